@@ -1,0 +1,1 @@
+"""The ViZDoom two-route navigation env."""

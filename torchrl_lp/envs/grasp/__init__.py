@@ -1,0 +1,1 @@
+"""The PyBullet Kinova Jaco2 grasping env."""
