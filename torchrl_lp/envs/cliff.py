@@ -1,0 +1,184 @@
+"""The slip cliff-walk as a native batched TorchRL env (the paper's grid-world, Fig. 1)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite
+from torchrl.envs import EnvBase
+
+from torchrl_lp.envs.cliff_layout import (
+    DEFAULT_LAYOUT,
+    N_ACTIONS,
+    CliffLayout,
+    parse_layout,
+    validate_max_steps,
+    validate_p_slip,
+)
+
+__all__ = ["DEFAULT_LAYOUT", "SlipCliffEnv"]
+
+
+class SlipCliffEnv(EnvBase):
+    """The slip cliff-walk, batched in torch: every step is a handful of table look-ups over the whole batch.
+
+    The dynamics are those of :mod:`torchrl_lp.envs.cliff_layout` (the oracle in :mod:`torchrl_lp.analysis` uses the
+    same move tables): actions 0 up, 1 right, 2 down, 3 left; acting from a ``~`` cell executes "down" with probability
+    ``p_slip``; entering ``C`` terminates as a failure, entering ``G`` terminates as a success with reward 1; after
+    ``max_steps`` actions the episode is truncated (a failure, never a success).
+
+    Keys (``B`` = ``batch_size``):
+
+    - ``action``: int64 ``[*B]``, the categorical action index (``Categorical(4)`` spec). A ``QValueActor`` built with
+      ``spec=env.action_spec_unbatched`` (or ``action_space="categorical"``) emits exactly this.
+    - ``observation``: int64 ``[*B]``, the row-major cell index (a tabular model's input).
+    - ``observation_onehot``: float32 ``[*B, n_cells]``, the same cell one-hot encoded (an MLP's input).
+    - ``position``: int64 ``[*B, 2]``, ``(row, col)``: the privileged key for the loop mask's ``GridCell``/``ExactMatch``.
+    - ``success``: bool ``[*B, 1]``, True exactly on the step that enters ``G``; ``reward`` float32 ``[*B, 1]`` equals it.
+    - ``risk_area``: bool ``[*B, 1]``, True while the agent stands on a ``~`` cell.
+    - ``step_count``: int64 ``[*B, 1]``, actions taken in the current episode.
+    - ``done`` / ``terminated`` / ``truncated``: bool ``[*B, 1]``.
+
+    The env keeps its state (cell, step count) internally; partial resets (``"_reset"`` of shape ``[*B, 1]``) reset only
+    the flagged envs. Stepping an env that is done without resetting it is outside the contract.
+
+    Args:
+        layout: the ASCII map (``S G C ~ . #``, see :func:`~torchrl_lp.envs.cliff_layout.parse_layout`) or a parsed
+            :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`. Defaults to the paper's reconstructed map.
+
+    Keyword Args:
+        p_slip: probability in [0, 1] that acting from a ``~`` cell executes "down". Defaults to 0.1.
+        max_steps: actions per episode before truncation, >= 1. Defaults to 30.
+        batch_size: the batch shape. Defaults to ``()`` (one env).
+        device: where the state and outputs live. Defaults to ``"cpu"``.
+        seed: seed of the env's own ``torch.Generator``; ``None`` draws a non-deterministic seed.
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> from torchrl_lp.envs import SlipCliffEnv
+        >>> env = SlipCliffEnv(batch_size=[8], seed=0)
+        >>> check_env_specs(env)
+        >>> td = env.rollout(30, break_when_any_done=False)
+        >>> td.shape, td["next", "position"].shape
+        (torch.Size([8, 30]), torch.Size([8, 30, 2]))
+    """
+
+    ACTION_DTYPE_ERROR = "SlipCliffEnv expects an integer categorical 'action' of shape {}, got dtype {} and shape {}."
+    ACTION_RANGE_ERROR = "SlipCliffEnv 'action' must be in {{0, 1, 2, 3}} (up, right, down, left); got {}."
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        layout: str | Sequence[str] | CliffLayout = DEFAULT_LAYOUT,
+        *,
+        p_slip: float = 0.1,
+        max_steps: int = 30,
+        batch_size: Sequence[int] | torch.Size = (),
+        device: torch.device | str = "cpu",
+        seed: int | None = None,
+    ) -> None:
+        super().__init__(device=device, batch_size=torch.Size(batch_size))
+        self.layout = parse_layout(layout)
+        self.p_slip = validate_p_slip(p_slip)
+        self.max_steps = validate_max_steps(max_steps)
+        grid, dev = self.layout, self.device
+        # Flat tables indexed by ``cell * N_ACTIONS + action`` / ``cell``: one gather per quantity per step.
+        self._next_flat = grid.next_cell.reshape(-1).to(dev)
+        self._slip_cell = grid.slip_cell.to(dev)
+        self._slip_mask = grid.slip_mask.to(dev)
+        # Compared with float32 uniforms: the slip rate is p_slip to within 2**-24.
+        self._slip_prob = (grid.slip_mask.to(torch.float32) * self.p_slip).to(dev)
+        self._goal_mask = grid.goal_mask.to(dev)
+        self._terminal_mask = grid.terminal_mask.to(dev)
+        self._positions = grid.positions.to(dev)
+        self._onehots = torch.eye(grid.n_cells, dtype=torch.float32, device=dev)
+        self._start = torch.tensor(grid.start_cell, device=dev)
+        self._cell = self._start.expand(self.batch_size).clone()
+        self._step_count = torch.zeros(self.batch_size, dtype=torch.long, device=dev)
+        self._generator = torch.Generator(device=dev)
+        self._make_specs()
+        self.set_seed(seed)
+
+    def _make_specs(self) -> None:
+        grid, shape, dev = self.layout, self.batch_size, self.device
+        flag = Binary(n=1, shape=(*shape, 1), dtype=torch.bool, device=dev)
+        self.observation_spec = Composite(
+            observation=Categorical(grid.n_cells, shape=shape, dtype=torch.long, device=dev),
+            observation_onehot=Bounded(0.0, 1.0, shape=(*shape, grid.n_cells), dtype=torch.float32, device=dev),
+            position=Bounded(
+                low=torch.zeros(*shape, 2, dtype=torch.long),
+                high=torch.tensor([grid.n_rows - 1, grid.n_cols - 1]).expand(*shape, 2).clone(),
+                shape=(*shape, 2),
+                dtype=torch.long,
+                device=dev,
+            ),
+            success=flag.clone(),
+            risk_area=flag.clone(),
+            step_count=Bounded(0, self.max_steps, shape=(*shape, 1), dtype=torch.long, device=dev),
+            shape=shape,
+            device=dev,
+        )
+        self.action_spec = Categorical(N_ACTIONS, shape=shape, dtype=torch.long, device=dev)
+        self.reward_spec = Bounded(0.0, 1.0, shape=(*shape, 1), dtype=torch.float32, device=dev)
+        self.done_spec = Composite(
+            done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=shape, device=dev
+        )
+
+    def _observe(self, cell: torch.Tensor, success: torch.Tensor) -> dict[str, torch.Tensor]:
+        # index_select / take: several times faster than advanced indexing on CPU.
+        flat_cell = cell.reshape(-1)
+        return {
+            "observation": cell,
+            "observation_onehot": self._onehots.index_select(0, flat_cell).reshape(*self.batch_size, -1),
+            "position": self._positions.index_select(0, flat_cell).reshape(*self.batch_size, 2),
+            "success": success,
+            "risk_area": self._slip_mask.take(cell).unsqueeze(-1),
+            "step_count": self._step_count.unsqueeze(-1),
+        }
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        if action.dtype.is_floating_point or action.dtype == torch.bool or action.shape != self.batch_size:
+            raise ValueError(self.ACTION_DTYPE_ERROR.format(tuple(self.batch_size), action.dtype, tuple(action.shape)))
+        invalid = (action < 0) | (action >= N_ACTIONS)
+        if invalid.any():
+            raise ValueError(self.ACTION_RANGE_ERROR.format(action[invalid].unique().tolist()))
+        cell = self._cell
+        moved = self._next_flat.take(cell * N_ACTIONS + action)
+        if self.p_slip > 0.0:
+            uniform = torch.rand(self.batch_size, generator=self._generator, device=self.device)
+            moved = torch.where(uniform < self._slip_prob.take(cell), self._slip_cell.take(cell), moved)
+        self._cell = moved
+        self._step_count = self._step_count + 1
+        success = self._goal_mask.take(moved).unsqueeze(-1)
+        terminated = self._terminal_mask.take(moved).unsqueeze(-1)
+        truncated = (self._step_count >= self.max_steps).unsqueeze(-1) & ~terminated
+        out = self._observe(moved, success)
+        out["reward"] = success.to(torch.float32)
+        out["terminated"] = terminated
+        out["truncated"] = truncated
+        out["done"] = terminated | truncated
+        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is None:
+            self._cell = self._start.expand(self.batch_size).clone()
+            self._step_count = torch.zeros_like(self._step_count)
+        else:
+            reset = reset.reshape(self.batch_size)
+            self._cell = torch.where(reset, self._start, self._cell)
+            self._step_count = torch.where(reset, 0, self._step_count)
+        not_done = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        out = self._observe(self._cell, not_done)
+        out.update(done=not_done, terminated=not_done.clone(), truncated=not_done.clone())
+        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            self._generator.seed()
+        else:
+            self._generator.manual_seed(seed)

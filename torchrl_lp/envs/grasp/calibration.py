@@ -1,0 +1,253 @@
+"""Scripted risky and safe controllers for :class:`~torchrl_lp.envs.grasp.env.JacoGraspEnv` and their route statistics.
+
+Run ``python -m torchrl_lp.envs.grasp.calibration --episodes 500`` to print the success / collision rates (95 % Wilson
+intervals) and episode lengths of both routes under the env's defaults. Measured with the defaults (``p_noise=0.2``,
+``disturbance_steps=1``, 500 episodes per route, seed 0)::
+
+    route   success  collision            truncated  mean steps
+    risky   0.658    0.342 [0.301, 0.385]  0.000      13.0
+    safe    1.000    0.000 [0.000, 0.008]  0.000      25.0
+
+The figures in this docstring are refreshed by hand from that command (see ``docs/sections/grasp.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from torchrl_lp.envs.grasp.env import ACTION_NAMES, GRASP_ACTION, JacoGraspEnv
+from torchrl_lp.envs.grasp.scene import GraspLayout
+
+__all__ = [
+    "RouteStats",
+    "WaypointController",
+    "risky_controller",
+    "run_controller",
+    "safe_controller",
+    "wilson_interval",
+]
+
+_UP = ACTION_NAMES.index("+z")
+
+
+def wilson_interval(successes: int, trials: int, *, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion.
+
+    Examples:
+        >>> [round(v, 3) for v in wilson_interval(0, 100)]
+        [0.0, 0.037]
+    """
+    if trials <= 0 or not 0 <= successes <= trials:
+        raise ValueError(f"need 0 <= successes <= trials and trials > 0, got successes={successes}, trials={trials}")
+    p = successes / trials
+    denominator = 1 + z * z / trials
+    center = (p + z * z / (2 * trials)) / denominator
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
+    return max(0.0, center - half), min(1.0, center + half)
+
+
+class WaypointController:
+    """Visit waypoints one axis move at a time, then grasp and lift: a closed-loop scripted policy on ``ee_pose``.
+
+    Each step moves along the axis with the largest error to the current waypoint (ties: x, then y, then z); a
+    waypoint counts as reached when every axis is within ``tolerance``. After the last waypoint it grasps, once
+    holding the object it moves up. Disturbances are corrected since the error is measured from the actual pose.
+
+    Args:
+        waypoints: end-effector positions to visit in order; the last one is where the grasp happens.
+
+    Keyword Args:
+        tolerance: per-axis distance that counts as reached, metres; just over half a step by default.
+
+    Examples:
+        >>> controller = WaypointController([(0.45, 0.15, 0.23)], tolerance=0.03)
+        >>> ACTION_NAMES[controller.act(np.array([0.45, -0.15, 0.23]), grasped=False)]
+        '+y'
+    """
+
+    WAYPOINTS_ERROR = "waypoints must be a non-empty sequence of (x, y, z), got shape {}."
+
+    def __init__(self, waypoints: Sequence[Sequence[float]], *, tolerance: float = 0.03) -> None:
+        waypoints = np.asarray(waypoints, dtype=np.float64)
+        if waypoints.ndim != 2 or waypoints.shape[0] == 0 or waypoints.shape[1] != 3:
+            raise ValueError(self.WAYPOINTS_ERROR.format(waypoints.shape))
+        self.waypoints = waypoints
+        self.tolerance = float(tolerance)
+        self._next = 0
+
+    def reset(self) -> None:
+        """Start again from the first waypoint."""
+        self._next = 0
+
+    def act(self, ee_pose: np.ndarray, *, grasped: bool) -> int:
+        """The discrete action for the current end-effector position."""
+        if grasped:
+            return _UP
+        while self._next < len(self.waypoints):
+            error = self.waypoints[self._next] - ee_pose
+            if np.all(np.abs(error) <= self.tolerance):
+                self._next += 1
+                continue
+            axis = int(np.argmax(np.abs(error)))
+            return 2 * axis + (0 if error[axis] > 0 else 1)
+        # At the grasp point; a disturbance after arrival sends the hand back through the last waypoint.
+        if np.any(np.abs(self.waypoints[-1] - ee_pose) > self.tolerance):
+            self._next = len(self.waypoints) - 1
+            return self.act(ee_pose, grasped=grasped)
+        return GRASP_ACTION
+
+
+def _grasp_point(layout: GraspLayout) -> tuple[float, float, float]:
+    return (layout.object_center[0], layout.object_center[1], layout.workspace_min[2])
+
+
+def risky_controller(layout: GraspLayout | None = None) -> WaypointController:
+    """Straight over the wall at the start height (through the noisy area), down to the object, grasp, lift."""
+    layout = layout if layout is not None else GraspLayout()
+    above_object = (layout.object_center[0], layout.object_center[1], layout.start[2])
+    return WaypointController([above_object, _grasp_point(layout)], tolerance=0.6 * layout.step)
+
+
+def safe_controller(layout: GraspLayout | None = None) -> WaypointController:
+    """Around the wall's inner end, two steps clear of the wall and outside the noisy area, then down, grasp, lift."""
+    layout = layout if layout is not None else GraspLayout()
+    detour_x = layout.wall_min[0] - 2 * layout.step
+    height = layout.start[2]
+    waypoints = [
+        (detour_x, layout.start[1], height),
+        (detour_x, layout.object_center[1], height),
+        (layout.object_center[0], layout.object_center[1], height),
+        _grasp_point(layout),
+    ]
+    return WaypointController(waypoints, tolerance=0.6 * layout.step)
+
+
+@dataclass(frozen=True)
+class RouteStats:
+    """Outcome counts of ``episodes`` scripted episodes.
+
+    Attributes:
+        episodes, successes, collisions, truncations: counts.
+        mean_steps: mean episode length over all episodes.
+        mean_steps_success: mean length of the successful ones (``nan`` without any).
+        disturbances, noisy_steps: disturbances applied and steps taken inside the noisy area (their ratio estimates
+            ``p_noise``).
+    """
+
+    episodes: int
+    successes: int
+    collisions: int
+    truncations: int
+    mean_steps: float
+    mean_steps_success: float
+    disturbances: int
+    noisy_steps: int
+
+    @property
+    def success_rate(self) -> float:
+        return self.successes / self.episodes
+
+    @property
+    def collision_rate(self) -> float:
+        return self.collisions / self.episodes
+
+    def collision_interval(self, *, z: float = 1.96) -> tuple[float, float]:
+        return wilson_interval(self.collisions, self.episodes, z=z)
+
+    def success_interval(self, *, z: float = 1.96) -> tuple[float, float]:
+        return wilson_interval(self.successes, self.episodes, z=z)
+
+
+def run_controller(
+    controller: WaypointController, *, episodes: int, seed: int = 0, env: JacoGraspEnv | None = None, **env_kwargs
+) -> RouteStats:
+    """Run ``controller`` for ``episodes`` episodes (episode ``i`` reset with seed ``seed + i``) and count outcomes.
+
+    Args:
+        controller: the scripted policy.
+
+    Keyword Args:
+        episodes: number of episodes, >= 1.
+        seed: seed of the first episode.
+        env: an env to reuse (left open); a state-mode env built from ``env_kwargs`` (and closed) when ``None``.
+        **env_kwargs: :class:`JacoGraspEnv` keyword arguments.
+
+    Examples:
+        >>> stats = run_controller(safe_controller(), episodes=2, obs_mode="state")
+        >>> stats.successes, stats.collisions, stats.mean_steps
+        (2, 0, 25.0)
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    own_env = env is None
+    if own_env:
+        env = JacoGraspEnv(**{"obs_mode": "state", **env_kwargs})
+    successes = collisions = truncations = disturbances = noisy_steps = 0
+    lengths, success_lengths = [], []
+    try:
+        for episode in range(episodes):
+            obs, info = env.reset(seed=seed + episode)
+            controller.reset()
+            steps = 0
+            while True:
+                in_noisy_area = bool(obs["risk_area"][0])
+                action = controller.act(obs["ee_pose"].astype(np.float64), grasped=info["grasped"])
+                obs, reward, terminated, truncated, info = env.step(action)
+                steps += 1
+                noisy_steps += in_noisy_area
+                disturbances += info["disturbed"]
+                if terminated or truncated:
+                    break
+            lengths.append(steps)
+            collisions += info["collision"]
+            truncations += truncated
+            if reward > 0:
+                successes += 1
+                success_lengths.append(steps)
+    finally:
+        if own_env:
+            env.close()
+    return RouteStats(
+        episodes=episodes,
+        successes=successes,
+        collisions=collisions,
+        truncations=truncations,
+        mean_steps=float(np.mean(lengths)),
+        mean_steps_success=float(np.mean(success_lengths)) if success_lengths else float("nan"),
+        disturbances=disturbances,
+        noisy_steps=noisy_steps,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Print both routes' statistics under the env defaults (or the given overrides)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--p-noise", type=float, default=None)
+    parser.add_argument("--disturbance-steps", type=int, default=None)
+    args = parser.parse_args(argv)
+    env_kwargs = {"obs_mode": "state"}
+    if args.p_noise is not None:
+        env_kwargs["p_noise"] = args.p_noise
+    if args.disturbance_steps is not None:
+        env_kwargs["disturbance_steps"] = args.disturbance_steps
+    print(f"{args.episodes} episodes per route, seeds {args.seed}..{args.seed + args.episodes - 1}, env {env_kwargs}")
+    print(f"{'route':7} {'success':>8} {'collision [95% Wilson]':>26} {'truncated':>10} {'steps':>6} {'p_noise est':>12}")
+    for name, controller in (("risky", risky_controller()), ("safe", safe_controller())):
+        stats = run_controller(controller, episodes=args.episodes, seed=args.seed, **env_kwargs)
+        low, high = stats.collision_interval()
+        noise = stats.disturbances / stats.noisy_steps if stats.noisy_steps else float("nan")
+        print(
+            f"{name:7} {stats.success_rate:8.3f} {stats.collision_rate:9.3f} [{low:.3f}, {high:.3f}] "
+            f"{stats.truncations / stats.episodes:10.3f} {stats.mean_steps_success:6.1f} {noise:12.3f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

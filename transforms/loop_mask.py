@@ -1,0 +1,281 @@
+"""The TorchRL adapter: a transform that attaches Loop-Penalty masks to collected trajectories."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.envs import EnvBase, Transform
+
+from .functional import loop_mask, loop_mask_pairwise
+from .similarity import KeyedMetric, PairwiseMetric, SimilarityMetric, as_nested_key
+
+__all__ = ["LoopMaskTransform", "metric_loop_mask"]
+
+
+def metric_loop_mask(metric: SimilarityMetric, tensordict: TensorDictBase, done: torch.Tensor, *, chunk_size: int = 256) -> torch.Tensor:
+    """The loop mask of steps ``tensordict`` (shape ``[*B, T]``, episodes delimited by ``done``) under ``metric``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_lp.transforms import ExactMatch
+        >>> td = TensorDict({"observation": torch.tensor([0, 1, 0, 2])}, batch_size=[4])
+        >>> metric_loop_mask(ExactMatch("observation"), td, torch.tensor([False, False, False, True]))
+        tensor([ True, False,  True,  True])
+    """
+    if tensordict.batch_size.numel() == 0:
+        return torch.ones(tensordict.shape, dtype=torch.bool)
+    if isinstance(metric, KeyedMetric):
+        return loop_mask(metric.keys(tensordict), done)
+    if isinstance(metric, PairwiseMetric):
+        return loop_mask_pairwise(metric.states(tensordict), done, metric.similar, chunk_size=chunk_size)
+    raise TypeError(LoopMaskTransform.METRIC_TYPE_ERR.format(metric=type(metric).__name__))
+
+
+class LoopMaskTransform(Transform):
+    """Writes the Loop-Penalty mask phi of every transition of a batch of trajectories.
+
+    ``phi_t`` (``out_key``, shape ``[*batch, 1]`` like ``done``) is True where step t keeps its value target and False where
+    t lies strictly inside a loop of its own episode (some i < t < j with ``s_i`` "equal" to ``s_j`` under ``metric``).
+    phi needs the whole episode, past and future, so the transform works on collected data, never inside an env.
+
+    Three ways to use it, as for any TorchRL trajectory transform:
+
+    - as a collector ``postproc`` (``Collector(..., postproc=t)``), or called directly on a batch: ``t(batch)``;
+    - as a replay-buffer transform (``ReplayBuffer(transform=t)``): masks are attached on ``extend``; ``sample()`` passes
+      the stored masks through and never recomputes them on random transitions;
+    - inside a ``Compose`` with other offline transforms.
+
+    Incomplete episodes. A collector with a fixed ``frames_per_batch`` cuts episodes. The transform never emits a mask
+    for a transition whose episode has not ended: it holds unfinished tails back per trajectory (read from ``traj_key``)
+    and emits them, masked, in a later call once the episode is done (as ``MultiStepTransform`` holds frames back). With
+    ``strict=True`` it raises instead. Episodes are delimited by ``done_key``; a row without ``traj_key`` must end every
+    episode it holds. Padded batches (``Collector(trajs_per_batch=..., traj_format="padded")``) are read through
+    ``("collector", "mask")``; padding gets ``phi = False``.
+
+    Output layout. A self-contained batch (nothing held back from earlier calls, nothing left unfinished) keeps its shape
+    and order, ``[N]`` or ``[B, T]``. Otherwise the output is the flat ``[N']`` batch of the transitions whose episodes
+    ended, grouped by trajectory id and in time order within a trajectory; with nothing to emit, the replay-buffer path
+    stores nothing and a direct call returns an empty batch.
+
+    Args:
+        metric (SimilarityMetric): when two states are the same (:class:`~torchrl_lp.transforms.ExactMatch`,
+            :class:`~torchrl_lp.transforms.GridCell`, :class:`~torchrl_lp.transforms.EpsilonBall`, or your own).
+
+    Keyword Args:
+        out_key (NestedKey): where phi is written. Default ``"loop_mask"``.
+        done_key (NestedKey): the episode-end flag. Default ``("next", "done")``.
+        traj_key (NestedKey): the trajectory id written by TorchRL collectors. Default ``("collector", "traj_ids")``.
+        strict (bool): raise on a batch with an unfinished episode instead of holding it back. Default False.
+        dtype (torch.dtype): the dtype of phi, ``torch.bool`` (default) or a floating dtype (1.0 keeps, 0.0 masks).
+        chunk_size (int): pairwise metrics compare this many steps with a whole row at once (memory bound).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
+        >>> t = LoopMaskTransform(ExactMatch("observation"))
+        >>> batch = TensorDict(
+        ...     {"observation": torch.tensor([0, 1, 0, 2]), ("next", "done"): torch.tensor([[False], [False], [False], [True]])},
+        ...     batch_size=[4],
+        ... )
+        >>> t(batch)["loop_mask"].squeeze(-1)
+        tensor([ True, False,  True,  True])
+        >>> t.loop_rate
+        0.25
+    """
+
+    ENV_ERR = (
+        "LoopMaskTransform cannot be placed in an env: phi(s_t) needs the whole episode, past and future. Use it as a "
+        "collector postproc, a replay-buffer transform, or call it on collected trajectories."
+    )
+    MISSING_KEY_ERR = "LoopMaskTransform: the batch has no {what} entry {key!r} (its keys: {keys})."
+    DONE_SHAPE_ERR = "LoopMaskTransform: {key!r} must have shape {expected} (the batch shape, optionally with a trailing 1), got {shape}."
+    INCOMPLETE_NO_TRAJ_ERR = (
+        "LoopMaskTransform: rows {rows} end with an unfinished episode ({done_key!r} is False at the last step) and the batch "
+        "has no trajectory ids {traj_key!r} to join their continuation. Pass complete episodes (e.g. "
+        "Collector(trajs_per_batch=...)) or collector output, which carries trajectory ids."
+    )
+    STRICT_ERR = (
+        "LoopMaskTransform(strict=True): trajectories {trajs} have not ended in this batch; their loop masks need the rest "
+        "of the episode. Collect whole episodes (Collector(trajs_per_batch=...)) or use strict=False to hold them back."
+    )
+    TRAJ_REUSED_ERR = (
+        "LoopMaskTransform: trajectory id(s) {trajs} continue after their episode ended (a trajectory id that goes back to "
+        "an earlier episode). Every episode needs its own id under {traj_key!r}."
+    )
+    SAMPLE_WITHOUT_MASK_ERR = (
+        "LoopMaskTransform: the replay buffer sampled data without {out_key!r}. Masks are attached on extend() and never "
+        "recomputed on sampled (random) transitions: add the transform before extending the buffer."
+    )
+    METRIC_TYPE_ERR = "LoopMaskTransform: metric must be a KeyedMetric or a PairwiseMetric, got {metric}."
+    DTYPE_ERR = "LoopMaskTransform: dtype must be torch.bool or a floating dtype, got {dtype}."
+
+    def __init__(
+        self,
+        metric: SimilarityMetric,
+        *,
+        out_key: NestedKey = "loop_mask",
+        done_key: NestedKey = ("next", "done"),
+        traj_key: NestedKey = ("collector", "traj_ids"),
+        strict: bool = False,
+        dtype: torch.dtype = torch.bool,
+        chunk_size: int = 256,
+    ):
+        if not isinstance(metric, (KeyedMetric, PairwiseMetric)):
+            raise TypeError(self.METRIC_TYPE_ERR.format(metric=type(metric).__name__))
+        if dtype != torch.bool and not dtype.is_floating_point:
+            raise TypeError(self.DTYPE_ERR.format(dtype=dtype))
+        self.out_key = as_nested_key(out_key)
+        self.done_key = as_nested_key(done_key)
+        self.traj_key = as_nested_key(traj_key)
+        super().__init__(in_keys=[*metric.in_keys, self.done_key], out_keys=[self.out_key])
+        self.metric = metric
+        self.strict = strict
+        self.dtype = dtype
+        self.chunk_size = chunk_size
+        self._held: TensorDictBase | None = None
+        self._ended_trajs = torch.zeros(0, dtype=torch.int64)
+        self._attaches_on_extend = False
+        self.processed_transitions = 0
+        self.masked_transitions = 0
+        self.last_loop_rate = float("nan")
+
+    # -- where it may live -------------------------------------------------------------------------------------------
+    def set_container(self, container) -> None:
+        # Walk the Compose chain by hand: Transform.container fails on a Compose that has no container yet.
+        holder = container
+        while isinstance(holder, Transform):
+            ref = holder.__dict__.get("_container")
+            holder = ref() if ref is not None else None
+        if isinstance(holder, EnvBase):
+            raise ValueError(self.ENV_ERR)
+        super().set_container(container)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        raise ValueError(self.ENV_ERR)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        raise ValueError(self.ENV_ERR)
+
+    # -- the three entry points ---------------------------------------------------------------------------------------
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Attaches masks (collector postproc, direct call, ``Compose``); passes replay-buffer samples through."""
+        if self.out_key in tensordict.keys(True):
+            return tensordict
+        if self._attaches_on_extend:
+            raise KeyError(self.SAMPLE_WITHOUT_MASK_ERR.format(out_key=self.out_key))
+        return self._attach(tensordict)
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
+        """Replay-buffer ``extend``: attaches masks; returns None (nothing stored) while every episode is unfinished."""
+        self._attaches_on_extend = True
+        if self.out_key in tensordict.keys(True):
+            return tensordict
+        out = self._attach(tensordict)
+        return out if out.batch_size.numel() else None
+
+    # -- state -------------------------------------------------------------------------------------------------------
+    @property
+    def pending_transitions(self) -> int:
+        """Transitions held back because their episode has not ended yet."""
+        return 0 if self._held is None else self._held.batch_size.numel()
+
+    @property
+    def loop_rate(self) -> float:
+        """Fraction of masked steps among all transitions emitted so far (NaN before any)."""
+        if self.processed_transitions == 0:
+            return float("nan")
+        return self.masked_transitions / self.processed_transitions
+
+    def reset_state(self) -> None:
+        """Drops held-back tails, the record of ended trajectories and the loop-rate counters."""
+        self._held = None
+        self._ended_trajs = torch.zeros(0, dtype=torch.int64)
+        self.processed_transitions = 0
+        self.masked_transitions = 0
+        self.last_loop_rate = float("nan")
+
+    # -- the work ----------------------------------------------------------------------------------------------------
+    def _attach(self, tensordict: TensorDictBase) -> TensorDictBase:
+        keys = set(tensordict.keys(True))
+        if self.done_key not in keys:
+            raise KeyError(self.MISSING_KEY_ERR.format(what="done", key=self.done_key, keys=sorted(map(str, keys))))
+        if tensordict.ndim == 0:
+            raise ValueError(self.DONE_SHAPE_ERR.format(key="batch", expected="[N] or [B, T]", shape="[] (a single step)"))
+        if tensordict.batch_size.numel() == 0:
+            return self._write(tensordict, torch.ones(tensordict.shape, dtype=torch.bool))
+        if self.traj_key not in keys:
+            return self._attach_rows(tensordict)
+        return self._attach_trajectories(tensordict)
+
+    def _done(self, tensordict: TensorDictBase) -> torch.Tensor:
+        done = tensordict.get(self.done_key)
+        if done.shape == (*tensordict.shape, 1):
+            done = done.squeeze(-1)
+        if done.shape != tensordict.shape:
+            raise ValueError(self.DONE_SHAPE_ERR.format(key=self.done_key, expected=[*tensordict.shape], shape=list(done.shape)))
+        return done.bool()
+
+    def _write(self, tensordict: TensorDictBase, phi: torch.Tensor, counted: torch.Tensor | None = None) -> TensorDictBase:
+        """Sets phi (shape ``tensordict.shape``) and updates the loop-rate counters over the ``counted`` steps."""
+        counted_phi = phi if counted is None else phi[counted]
+        emitted = counted_phi.numel()
+        masked = int((~counted_phi).sum())
+        self.processed_transitions += emitted
+        self.masked_transitions += masked
+        self.last_loop_rate = masked / emitted if emitted else float("nan")
+        tensordict.set(self.out_key, phi.to(self.dtype).unsqueeze(-1))
+        return tensordict
+
+    def _attach_rows(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """No trajectory ids: every row ``[..., T]`` is self-contained and must end its last episode."""
+        done = self._done(tensordict)
+        if done.numel() and not done[..., -1].all():
+            rows = (~done[..., -1]).reshape(-1).nonzero().squeeze(-1).tolist()
+            raise ValueError(self.INCOMPLETE_NO_TRAJ_ERR.format(rows=rows[:10], done_key=self.done_key, traj_key=self.traj_key))
+        return self._write(tensordict, metric_loop_mask(self.metric, tensordict, done, chunk_size=self.chunk_size))
+
+    def _attach_trajectories(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Collector output: join held-back tails by trajectory id, emit ended episodes, hold the rest back."""
+        self._done(tensordict)  # validates the shape before anything is held
+        flat = tensordict.reshape(-1)
+        source_index = torch.arange(flat.batch_size.numel())
+        padding_mask = flat.get(("collector", "mask"), None)
+        if padding_mask is not None:
+            source_index = source_index[padding_mask.reshape(-1).bool()]
+            flat = flat[source_index]
+        prepended = self._held is not None and self._held.batch_size.numel() > 0
+        if prepended:
+            flat = torch.cat([self._held, flat], 0)
+        trajs = flat.get(self.traj_key).reshape(-1).to(torch.int64)
+        reused = torch.isin(trajs, self._ended_trajs)
+        if reused.any():
+            raise ValueError(self.TRAJ_REUSED_ERR.format(trajs=trajs[reused].unique()[:10].tolist(), traj_key=self.traj_key))
+        order = torch.sort(trajs, stable=True).indices  # groups each trajectory, time order kept within it
+        flat, trajs = flat[order], trajs[order]
+        done = self._done(flat)
+        last_of_traj = torch.ones_like(done)
+        last_of_traj[:-1] = trajs[1:] != trajs[:-1]
+        if (done & ~last_of_traj).any():
+            raise ValueError(self.TRAJ_REUSED_ERR.format(trajs=trajs[done & ~last_of_traj].unique()[:10].tolist(), traj_key=self.traj_key))
+        traj_group = torch.cumsum(torch.cat([torch.zeros(1, dtype=torch.int64), last_of_traj[:-1].long()]), 0)
+        ended = done[last_of_traj][traj_group]
+        if self.strict and not ended.all():
+            raise ValueError(self.STRICT_ERR.format(trajs=trajs[~ended].unique()[:10].tolist()))
+        held = flat[~ended]
+        self._held = held if held.batch_size.numel() else None
+        emitted = flat[ended]
+        phi = metric_loop_mask(self.metric, emitted, done[ended], chunk_size=self.chunk_size)
+        self._ended_trajs = torch.cat([self._ended_trajs, trajs[ended & last_of_traj]])
+        if prepended or held.batch_size.numel():
+            return self._write(emitted, phi)
+        # Self-contained: scatter back into the caller's shape and order; padding keeps phi False.
+        full_phi = torch.zeros(tensordict.batch_size.numel(), dtype=torch.bool)
+        full_phi[source_index[order]] = phi
+        counted = None if padding_mask is None else padding_mask.reshape(tensordict.shape).bool()
+        return self._write(tensordict, full_phi.reshape(tensordict.shape), counted)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(metric={self.metric!r}, out_key={self.out_key!r}, strict={self.strict})"

@@ -1,0 +1,299 @@
+"""State-similarity metrics: when are two states "the same" for the loop mask? The user's extension point.
+
+Two kinds:
+
+- :class:`KeyedMetric` maps every state to an int64 key; equal keys mean equal states. The mask then costs one sort
+  (:func:`~torchrl_lp.transforms.functional.loop_mask`). Keys only need to be consistent within one call of
+  :meth:`KeyedMetric.keys`: the transform always computes the keys of whole episodes in one call.
+- :class:`PairwiseMetric` decides similarity of two states directly (an epsilon ball, a learned embedding); the mask
+  then compares all pairs of steps of an episode, in chunks (:func:`~torchrl_lp.transforms.functional.loop_mask_pairwise`).
+
+Built in: :class:`ExactMatch`, :class:`GridCell` (the paper's privileged position variant), :class:`EpsilonBall`, and
+:class:`KeyFunction` / :class:`EmbeddingBall` to build a metric from any callable or ``nn.Module``. All are constructible
+from hydra configs (``_target_: torchrl_lp.transforms.GridCell``).
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from collections.abc import Callable, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
+from torch import nn
+
+__all__ = [
+    "SimilarityMetric",
+    "KeyedMetric",
+    "PairwiseMetric",
+    "ExactMatch",
+    "GridCell",
+    "EpsilonBall",
+    "KeyFunction",
+    "EmbeddingBall",
+]
+
+
+def as_nested_key(key) -> NestedKey:
+    """A NestedKey from a string, a tuple, or a list (as hydra configs give nested keys)."""
+    if isinstance(key, str):
+        return key
+    return unravel_key(tuple(key))
+
+
+def _unique_row_keys(rows: torch.Tensor) -> torch.Tensor:
+    """Collision-free int64 keys for the rows of a 2-d tensor: equal rows get equal keys, unequal rows never collide."""
+    if rows.shape[0] == 0:
+        return torch.zeros(0, dtype=torch.int64, device=rows.device)
+    return torch.unique(rows, dim=0, return_inverse=True)[1]
+
+
+class SimilarityMetric(abc.ABC):
+    """Base of all metrics: reads ``in_keys`` from a TensorDict of steps.
+
+    Args:
+        in_keys (sequence of NestedKey): the entries of each step the metric reads.
+    """
+
+    MISSING_KEY_ERR = "{metric} reads the key {key!r}, which the tensordict does not hold (it has {keys})."
+    BATCH_SHAPE_ERR = "{metric}: entry {key!r} has shape {shape}, whose leading dims do not match the batch {batch}."
+
+    def __init__(self, in_keys: Sequence[NestedKey]):
+        self.in_keys = [as_nested_key(key) for key in in_keys]
+
+    def _read(self, tensordict: TensorDictBase) -> list[torch.Tensor]:
+        values = []
+        for key in self.in_keys:
+            value = tensordict.get(key, None)
+            if value is None:
+                raise KeyError(self.MISSING_KEY_ERR.format(metric=type(self).__name__, key=key, keys=sorted(map(str, tensordict.keys(True, True)))))
+            if value.shape[: tensordict.ndim] != tensordict.shape:
+                raise ValueError(self.BATCH_SHAPE_ERR.format(metric=type(self).__name__, key=key, shape=tuple(value.shape), batch=tuple(tensordict.shape)))
+            values.append(value)
+        return values
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(in_keys={self.in_keys})"
+
+
+class KeyedMetric(SimilarityMetric):
+    """A metric that maps each state to an int64 key (the fast path). Subclasses implement :meth:`keys`."""
+
+    @abc.abstractmethod
+    def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Returns int64 keys of shape ``tensordict.shape``."""
+
+
+class PairwiseMetric(SimilarityMetric):
+    """A metric that decides similarity of two states (the general path).
+
+    Subclasses implement :meth:`states` (a tensor ``[*batch, *F]`` per step) and :meth:`similar`.
+    """
+
+    @abc.abstractmethod
+    def states(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Returns the per-step tensor ``[*tensordict.shape, *F]`` that :meth:`similar` compares."""
+
+    @abc.abstractmethod
+    def similar(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """``a`` ``[R, n, *F]``, ``b`` ``[R, m, *F]`` -> bool ``[R, n, m]``."""
+
+
+class ExactMatch(KeyedMetric):
+    """Exact equality of a whole observation tensor of any dtype and shape.
+
+    Equal tensors get equal keys and unequal tensors never collide: keys are the rank of each distinct value, not a hash.
+    Floating-point ``-0.0`` equals ``0.0``; NaN (never equal to itself) is rejected.
+
+    Args:
+        key (NestedKey): the observation entry, e.g. ``"observation"`` or ``"position"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"position": torch.tensor([[0, 1], [2, 3], [0, 1]])}, batch_size=[3])
+        >>> ExactMatch("position").keys(td)
+        tensor([0, 1, 0])
+    """
+
+    NAN_ERR = "ExactMatch: entry {key!r} holds NaN, which is never equal to itself; clean the observation first."
+
+    def __init__(self, key: NestedKey):
+        super().__init__([key])
+
+    def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
+        (value,) = self._read(tensordict)
+        rows = value.reshape(tensordict.batch_size.numel(), -1)
+        if rows.dtype.is_floating_point:
+            if torch.isnan(rows).any():
+                raise ValueError(self.NAN_ERR.format(key=self.in_keys[0]))
+            rows = rows + 0.0  # -0.0 + 0.0 == +0.0: equal floats get equal bytes
+        if rows.shape[1] == 1 and not rows.dtype.is_floating_point and rows.dtype != torch.uint64:
+            keys = rows[:, 0].to(torch.int64)  # an integer scalar (e.g. a cell index) is its own key
+        else:
+            byte_rows = rows.contiguous().view(torch.uint8).reshape(rows.shape[0], -1)
+            keys = _unique_row_keys(byte_rows)
+        return keys.reshape(tensordict.shape)
+
+
+class GridCell(KeyedMetric):
+    """Discretised continuous position: two states are the same iff they fall in the same grid cell.
+
+    The paper's privileged-information variant (ViZDoom x/y, an end-effector pose): the env exposes the position for
+    training only, the policy never reads it.
+
+    Args:
+        key (NestedKey): the position entry, shape ``[*batch, D]``.
+        cell_size (float or sequence of float): the cell edge, one for all dimensions or one per dimension.
+
+    Keyword Args:
+        origin (float or sequence of float): the corner of cell 0 (default 0).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"position": torch.tensor([[0.1, 0.2], [0.9, 0.4], [1.2, 0.3]])}, batch_size=[3])
+        >>> GridCell("position", cell_size=1.0).keys(td)
+        tensor([0, 0, 1])
+    """
+
+    CELL_SIZE_ERR = "GridCell: cell_size must be finite and > 0, got {cell_size}."
+    NONFINITE_ERR = "GridCell: entry {key!r} holds NaN or inf positions (first at flat index {index}); cells are undefined."
+
+    def __init__(self, key: NestedKey, cell_size: float | Sequence[float], *, origin: float | Sequence[float] = 0.0):
+        super().__init__([key])
+        sizes = torch.as_tensor(cell_size, dtype=torch.float64)
+        if sizes.numel() == 0 or not torch.isfinite(sizes).all() or (sizes <= 0).any():
+            raise ValueError(self.CELL_SIZE_ERR.format(cell_size=cell_size))
+        self.cell_size = sizes
+        self.origin = torch.as_tensor(origin, dtype=torch.float64)
+
+    def cells(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The integer cell coordinates ``[*batch, D]``."""
+        (value,) = self._read(tensordict)
+        position = value.to(torch.float64)
+        if position.ndim == tensordict.ndim:
+            position = position.unsqueeze(-1)
+        finite = torch.isfinite(position)
+        if not finite.all():
+            index = int((~finite).reshape(-1).nonzero()[0])
+            raise ValueError(self.NONFINITE_ERR.format(key=self.in_keys[0], index=index))
+        return torch.floor((position - self.origin.to(position.device)) / self.cell_size.to(position.device)).to(torch.int64)
+
+    def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
+        cells = self.cells(tensordict).reshape(tensordict.batch_size.numel(), -1)
+        return _unique_row_keys(cells).reshape(tensordict.shape)
+
+
+class _BallMetric(PairwiseMetric):
+    """States within distance ``eps`` (p-norm) of each other are the same; subclasses say what is compared."""
+
+    EPS_ERR = "{metric}: eps must be finite and > 0, got {eps}."
+
+    def __init__(self, in_keys: Sequence[NestedKey], eps: float, p: float):
+        super().__init__(in_keys)
+        if not math.isfinite(eps) or eps <= 0:
+            raise ValueError(self.EPS_ERR.format(metric=type(self).__name__, eps=eps))
+        self.eps = float(eps)
+        self.p = float(p)
+
+    def similar(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return torch.cdist(a, b, p=self.p) <= self.eps
+
+
+class EpsilonBall(_BallMetric):
+    """Two states are the same iff their distance is at most ``eps`` (not transitive: uses the pairwise path).
+
+    Args:
+        key (NestedKey): the entry compared, shape ``[*batch, *F]`` (flattened to vectors).
+        eps (float): the radius, > 0.
+
+    Keyword Args:
+        p (float): the norm of the distance (default 2).
+
+    Examples:
+        >>> import torch
+        >>> metric = EpsilonBall("position", eps=0.5)
+        >>> metric.similar(torch.tensor([[[0.0, 0.0]]]), torch.tensor([[[0.3, 0.3], [1.0, 0.0]]]))
+        tensor([[[ True, False]]])
+    """
+
+    NONFINITE_ERR = "EpsilonBall: entry {key!r} holds NaN or inf values; distances are undefined."
+
+    def __init__(self, key: NestedKey, eps: float, *, p: float = 2.0):
+        super().__init__([key], eps, p)
+
+    def states(self, tensordict: TensorDictBase) -> torch.Tensor:
+        (value,) = self._read(tensordict)
+        if not torch.isfinite(value).all():
+            raise ValueError(self.NONFINITE_ERR.format(key=self.in_keys[0]))
+        return value.reshape(*tensordict.shape, -1).to(torch.float32)
+
+
+class KeyFunction(KeyedMetric):
+    """A keyed metric from any callable: ``fn(*values) -> int64 keys`` of shape ``[*batch]``.
+
+    Args:
+        fn (callable): receives the ``in_keys`` entries (in order) and returns integer keys.
+
+    Keyword Args:
+        in_keys (sequence of NestedKey): the entries passed to ``fn``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"observation": torch.tensor([4, 9, 14])}, batch_size=[3])
+        >>> KeyFunction(lambda obs: obs % 5, in_keys=["observation"]).keys(td)  # the column of a 5-wide grid
+        tensor([4, 4, 4])
+    """
+
+    KEYS_ERR = "KeyFunction: fn must return integer keys of shape {expected}, got {shape} with dtype {dtype}."
+
+    def __init__(self, fn: Callable[..., torch.Tensor], *, in_keys: Sequence[NestedKey]):
+        super().__init__(in_keys)
+        self.fn = fn
+
+    def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
+        keys = self.fn(*self._read(tensordict))
+        if keys.shape != tensordict.shape or keys.dtype.is_floating_point or keys.dtype == torch.bool:
+            raise ValueError(self.KEYS_ERR.format(expected=tuple(tensordict.shape), shape=tuple(keys.shape), dtype=keys.dtype))
+        return keys.to(torch.int64)
+
+
+class EmbeddingBall(_BallMetric):
+    """Similarity in a (learned) embedding space: ``||embed(s_i) - embed(s_j)||_p <= eps``.
+
+    The embedding runs without gradients: the mask is a training signal, not part of the model being trained.
+
+    Args:
+        embedding (callable or nn.Module): maps the ``in_keys`` entries ``[N, ...]`` to embeddings ``[N, D]``.
+
+    Keyword Args:
+        in_keys (sequence of NestedKey): the entries passed to ``embedding``.
+        eps (float): the radius in embedding space, > 0.
+        p (float): the norm (default 2).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> metric = EmbeddingBall(torch.nn.Flatten(), in_keys=["pixels"], eps=1.0)
+        >>> td = TensorDict({"pixels": torch.zeros(3, 1, 4, 4)}, batch_size=[3])
+        >>> metric.states(td).shape
+        torch.Size([3, 16])
+    """
+
+    EMBEDDING_ERR = "EmbeddingBall: the embedding must return a tensor of shape [{n}, D], got {shape}."
+
+    def __init__(self, embedding: Callable[..., torch.Tensor] | nn.Module, *, in_keys: Sequence[NestedKey], eps: float, p: float = 2.0):
+        super().__init__(in_keys, eps, p)
+        self.embedding = embedding
+
+    def states(self, tensordict: TensorDictBase) -> torch.Tensor:
+        flat = [value.reshape(tensordict.batch_size.numel(), *value.shape[tensordict.ndim :]) for value in self._read(tensordict)]
+        with torch.no_grad():
+            embedded = self.embedding(*flat)
+        if embedded.ndim != 2 or embedded.shape[0] != tensordict.batch_size.numel():
+            raise ValueError(self.EMBEDDING_ERR.format(n=tensordict.batch_size.numel(), shape=tuple(embedded.shape)))
+        return embedded.reshape(*tensordict.shape, -1).to(torch.float32)
