@@ -9,7 +9,7 @@ Four paths of SlipCliffEnv are timed, so the report can say which one meets the 
 - ``env.rollout``: the public rollout with auto-reset and stacking (random actions from the action spec).
 
 Each figure is the best of ``--repeats`` timings (the machine is shared). Run:
-``python benchmarks/bench_cliff_env.py [--batch 4096] [--steps 2000] [--repeats 3]``.
+``python benchmarks/bench_cliff_env.py [--batch 4096] [--steps 2000] [--repeats 5]``.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000, help="batched steps per timing of _step / env.step")
     parser.add_argument("--rollout-steps", type=int, default=100, help="length of each timed env.rollout")
     parser.add_argument("--gym-steps", type=int, default=2000, help="steps per timing of the gymnasium baselines")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)

@@ -442,6 +442,25 @@ def test_mc_lp_padded_rows_equal_flat_episodes():
     torch.testing.assert_close(loss(data)["loss"], loss(flat)["loss"])
 
 
+def test_mc_lp_keys_and_estimator_options():
+    generator = torch.Generator().manual_seed(14)
+    data = mc_batch(generator).reshape(-1)
+    actor, _ = q_table_actor()  # zero-initialised
+    loss = MCLPLoss(actor, reduction="none")
+    assert float(loss.value_estimator.gamma) == 1.0
+    assert "loop_mask" in loss.in_keys and ("next", "observation") not in loss.in_keys
+    loss.set_keys(return_to_go=("stored", "G"), loop_mask="phi")
+    data["phi"] = data.pop("loop_mask")
+    loss.write_returns_to_go(data)
+    assert ("stored", "G") in data.keys(include_nested=True)
+    data["stored", "G"] = torch.full_like(data["stored", "G"], 2.0)  # the stored returns are what the loss uses
+    torch.testing.assert_close(loss(data)["loss"], (2.0 * data["phi"].float().squeeze(-1)).pow(2))
+    loss.make_value_estimator(gamma=0.5)
+    assert float(loss.value_estimator.gamma) == 0.5 and loss.value_estimator.loop_mask_key == "phi"
+    with pytest.raises(ValueError, match="Monte-Carlo estimator only"):
+        loss.make_value_estimator(ValueEstimators.TD1)
+
+
 def test_mc_lp_missing_mask_names_the_key():
     actor, _ = q_table_actor()
     with pytest.raises(KeyError, match="'loop_mask'"):

@@ -143,8 +143,9 @@ class SlipCliffEnv(EnvBase):
         action = tensordict.get("action")
         if action.dtype.is_floating_point or action.dtype == torch.bool or action.shape != self.batch_size:
             raise ValueError(self.ACTION_DTYPE_ERROR.format(tuple(self.batch_size), action.dtype, tuple(action.shape)))
-        invalid = (action < 0) | (action >= N_ACTIONS)
-        if invalid.any():
+        # Valid actions 0..3 have no bit above the lowest two (negatives have them all): one op instead of two compares.
+        if (action & ~(N_ACTIONS - 1)).any():
+            invalid = (action < 0) | (action >= N_ACTIONS)
             raise ValueError(self.ACTION_RANGE_ERROR.format(action[invalid].unique().tolist()))
         cell = self._cell
         moved = self._next_flat.take(cell * N_ACTIONS + action)
@@ -161,6 +162,7 @@ class SlipCliffEnv(EnvBase):
         out["terminated"] = terminated
         out["truncated"] = truncated
         out["done"] = terminated | truncated
+        # _new_unsafe skips the per-entry shape checks (the specs fix the shapes), as TorchRL's gym and brax wrappers do.
         return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:

@@ -88,8 +88,9 @@ class SuccessEvaluation:
 
 
 def _flat(tensordict: TensorDictBase, key: NestedKey, batch_numel: int) -> torch.Tensor | None:
+    """``tensordict[key]`` as a flat bool tensor on the CPU, where the episode bookkeeping lives; None if absent."""
     value = tensordict.get(key, None)
-    return None if value is None else value.reshape(batch_numel).bool()
+    return None if value is None else value.reshape(batch_numel).bool().cpu()
 
 
 @torch.no_grad()
@@ -166,7 +167,7 @@ def evaluate_success(
             done = _flat(step, "done", n_envs)
             success = _flat(step, success_key, n_envs)
             if success is None:
-                success = step.get("reward").reshape(n_envs) > 0
+                success = step.get("reward").reshape(n_envs).cpu() > 0
             success = success & done
             step_risk = _flat(step, risk_key, n_envs)
             if step_risk is not None:
@@ -183,7 +184,7 @@ def evaluate_success(
             if bool(timed_out.any()):
                 for key in env.done_keys:
                     done_value = td.get(key)
-                    td.set(key, done_value | timed_out.reshape(done_value.shape))
+                    td.set(key, done_value | timed_out.to(done_value.device).reshape(done_value.shape))
             if bool(ended.any()):
                 td = env.maybe_reset(td)
                 length[ended] = 0

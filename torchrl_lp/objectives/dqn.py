@@ -155,17 +155,15 @@ class DQNLPLoss(DQNLoss):
         """
         if value_type in (None, ValueEstimators.TD0):
             hyperparams.setdefault("gamma", 1.0)
-            estimator = LoopPenaltyTD0Estimator(
+            value_type = LoopPenaltyTD0Estimator(
                 value_network=self.value_network, loop_penalty=self.loop_penalty, **hyperparams
             )
-            super().make_value_estimator(estimator)
-            self._forward_value_estimator_keys()
-            return self
-        if self.loop_penalty and isinstance(value_type, ValueEstimators):
-            raise ValueError(
-                f"DQNLPLoss with loop_penalty=True supports the TD0 estimator only, got {value_type}."
-            )
+            hyperparams = {}
+        elif self.loop_penalty and isinstance(value_type, ValueEstimators):
+            raise ValueError(f"DQNLPLoss with loop_penalty=True supports the TD0 estimator only, got {value_type}.")
         super().make_value_estimator(value_type, **hyperparams)
+        # An attached estimator keeps its default keys until they are forwarded (pytorch/rl issue #2503).
+        self._forward_value_estimator_keys()
         return self
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.objectives import DQNLoss
 from torchrl.objectives.value import ValueEstimatorBase
 from torchrl.objectives.value.functional import reward2go
 
@@ -183,9 +182,10 @@ class MCLPLoss(DQNLPLoss):
     """MC-LP: regression of ``Q(s_t, a_t)`` on ``G_t * phi_t`` over complete episodes (Eq. 9).
 
     :class:`~torchrl_lp.objectives.DQNLPLoss` (so TorchRL's ``DQNLoss``: action gathering, reductions, priorities,
-    padding masks) with :class:`MonteCarloReturnEstimator` as its value estimator and no target network. Inputs are whole episodes in the
-    batched ``[B, T]`` layout (several episodes per row allowed, padded rows with ``("collector", "mask")``) or flat
-    ``[N]``; or any transitions carrying stored returns (``"return_to_go"``, see :meth:`write_returns_to_go`). With
+    padding masks) with :class:`MonteCarloReturnEstimator` as its value estimator and no target network. Inputs are
+    whole episodes in the batched ``[B, T]`` layout (several episodes per row allowed, padded rows with
+    ``("collector", "mask")``) or flat ``[N]``; or any transitions carrying stored returns (``"return_to_go"``, see
+    :meth:`write_returns_to_go`). With
     ``loop_penalty=False`` it equals ``DQNLoss(delay_value=False)`` with TorchRL's TD(1) estimator of the same gamma on
     complete terminated episodes.
 
@@ -258,10 +258,7 @@ class MCLPLoss(DQNLPLoss):
         """Builds the :class:`MonteCarloReturnEstimator` (``hyperparams``: ``gamma``); ``value_type`` must be None."""
         if value_type is not None:
             raise ValueError(f"MCLPLoss uses its Monte-Carlo estimator only, got value_type={value_type}.")
-        estimator = MonteCarloReturnEstimator(loop_penalty=self.loop_penalty, **hyperparams)
-        DQNLoss.make_value_estimator(self, estimator)
-        self._forward_value_estimator_keys()
-        return self
+        return super().make_value_estimator(MonteCarloReturnEstimator(loop_penalty=self.loop_penalty, **hyperparams))
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         super()._forward_value_estimator_keys(**kwargs)

@@ -1,1 +1,28 @@
-"""(filled in by its issue)."""
+"""Training: readable loops over whole episodes for QL, MC and PPO, with and without Loop Penalty.
+
+:func:`train` is what ``recipes/train.py`` calls: collect one episode per env with a TorchRL ``Collector``, attach loop
+masks with :class:`~torchrl_lp.transforms.LoopMaskTransform`, update, evaluate, log, checkpoint.
+"""
+
+from torchrl_lp.training.algorithms import AlgoConfig, PPOLearner, ValueLearner, make_learner
+from torchrl_lp.training.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_lp.training.episodes import first_episodes
+from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
+from torchrl_lp.training.loop import train, validate_config
+from torchrl_lp.training.tasks import TASKS, Task, make_task
+
+__all__ = [
+    "AlgoConfig",
+    "EpisodeEpsilonGreedy",
+    "PPOLearner",
+    "TASKS",
+    "Task",
+    "ValueLearner",
+    "first_episodes",
+    "load_checkpoint",
+    "make_learner",
+    "make_task",
+    "save_checkpoint",
+    "train",
+    "validate_config",
+]

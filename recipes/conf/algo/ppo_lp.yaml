@@ -1,0 +1,11 @@
+# Clipped PPO with Loop Penalty (PPO-LP, Eq. 11): advantage x phi after normalisation: lr 1e-4, clip 0.1, entropy 2e-4.
+name: ppo_lp
+family: ppo
+loop_penalty: true
+lr: 1.0e-4
+clip_epsilon: 0.1
+entropy_coeff: 2.0e-4
+gae_lambda: 0.95
+mask_value_target: false
+epochs: 4
+minibatch_size: 256

@@ -1,0 +1,10 @@
+# Q-learning: lr and epsilon from the paper's Tables 2-3.
+name: ql
+family: ql
+loop_penalty: false
+lr: 0.1
+epsilon_low: 0.3
+epsilon_high: 0.3
+epochs: 1
+minibatch_size: 0
+target_update_interval: 0

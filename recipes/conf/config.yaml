@@ -1,0 +1,38 @@
+# torchrl-lp training recipe. Override anything on the command line, e.g.
+#   python recipes/train.py env=cliff algo=ql gamma=0.9 seed=3 train.episodes=2000
+defaults:
+  - env: cliff
+  - algo: ql_lp
+  - optional env_algo: ${env}_${algo}
+  - _self_
+
+seed: 0
+gamma: 1.0            # 1.0 optimises the success rate itself
+resume: false         # continue from hydra.run.dir's checkpoint.pt
+logger: csv           # csv | tensorboard | wandb
+progress: true        # tqdm bar
+plots: true
+torch_threads: 1
+
+train:
+  episodes: 1000      # training episodes in total
+  num_envs: 4         # episodes collected (one per env) and learnt from per update
+
+eval:
+  every: 1            # evaluate after every N updates (the paper: after every training episode)
+  episodes: 10        # the paper tests ten episodes
+  num_envs: 10
+  final_episodes: 1000
+  final_num_envs: 100
+
+checkpoint:
+  every: 50           # updates between checkpoints (and always at the end)
+
+hydra:
+  run:
+    dir: outputs/${env.name}/${algo.name}_gamma${gamma}/seed${seed}
+  sweep:
+    dir: multirun/${env.name}/${algo.name}_gamma${gamma}
+    subdir: seed${seed}
+  job:
+    chdir: false

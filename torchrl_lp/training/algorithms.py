@@ -1,0 +1,172 @@
+"""The three learners (QL, MC, PPO), each an exploring policy, a greedy policy and an ``update(episodes)`` step.
+
+All three learn from a flat batch of whole episodes that carries the loop mask (``"loop_mask"``); with
+``loop_penalty=False`` they are the plain algorithms and ignore it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torch import nn
+from torchrl.envs import EnvBase
+from torchrl.objectives import HardUpdate, ValueEstimators
+
+from torchrl_lp.models import make_ppo_actor_critic, make_q_value_actor
+from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss, MCLPLoss
+from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
+from torchrl_lp.training.tasks import Task, num_actions
+
+__all__ = ["AlgoConfig", "Learner", "ValueLearner", "PPOLearner", "make_learner", "FAMILIES"]
+
+FAMILIES = ("ql", "mc", "ppo")
+UNKNOWN_FAMILY_ERR = "Unknown algorithm family {family!r}; choose one of {choices}."
+
+
+@dataclass
+class AlgoConfig:
+    """Hyper-parameters of one run (defaults: the paper's Tables 2-3 and Appendix A.3)."""
+
+    family: str
+    loop_penalty: bool
+    gamma: float
+    lr: float
+    epsilon_low: float = 0.3
+    epsilon_high: float = 0.3
+    epochs: int = 1
+    minibatch_size: int = 0  # 0: the whole batch of episodes at once
+    target_update_interval: int = 0  # QL with a neural network: hard target updates every N gradient steps (0: none)
+    entropy_coeff: float = 2e-4
+    clip_epsilon: float = 0.1
+    gae_lambda: float = 0.95
+    mask_value_target: bool = False
+    max_grad_norm: float = 10.0
+
+
+class Learner(nn.Module):
+    """An exploring ``policy`` for collection, a ``greedy`` one for evaluation, and ``update``."""
+
+    policy: nn.Module
+    greedy: nn.Module
+    optimizer: torch.optim.Optimizer
+
+    def update(self, episodes: TensorDictBase) -> dict[str, float]:
+        raise NotImplementedError
+
+    def minibatches(self, episodes: TensorDictBase, size: int):
+        """The transitions in a random order, ``size`` at a time (all at once for ``size == 0``)."""
+        n = episodes.batch_size.numel()
+        if size <= 0 or size >= n:
+            yield episodes
+            return
+        order = torch.randperm(n)
+        for start in range(0, n, size):
+            yield episodes[order[start : start + size]]
+
+
+class ValueLearner(Learner):
+    """QL (Eq. 10, Algorithm 1) or MC (Eq. 9): regress ``Q(s_t, a_t)`` on the (loop-penalised) target, on whole episodes.
+
+    A Q-table learns by SGD on ``0.5 * (y - Q)^2`` summed over the batch, with each (state, action) pair's terms
+    averaged over its occurrences: ``Q(s, a) += lr * mean(y - Q(s, a))``, the tabular update of Algorithm 1 (a pair
+    repeated in a loop moves once by its mean error, not once per visit). A neural Q-network learns by Adam on the mean
+    squared error, with a target network for QL when ``target_update_interval > 0``.
+    """
+
+    def __init__(self, task: Task, env: EnvBase, config: AlgoConfig):
+        super().__init__()
+        q_net, in_key = task.q_network(env)
+        self.tabular = task.tabular
+        self.greedy = make_q_value_actor(q_net, num_actions=num_actions(env), in_key=in_key)
+        explore = EpisodeEpsilonGreedy(num_actions(env), low=config.epsilon_low, high=config.epsilon_high)
+        self.policy = TensorDictSequential(self.greedy, explore)
+        loss_kwargs = dict(loop_penalty=config.loop_penalty, gamma=config.gamma, loss_function="half_l2" if self.tabular else "l2",
+                           reduction="none" if self.tabular else "mean")
+        if config.family == "mc":
+            self.loss = MCLPLoss(self.greedy, **loss_kwargs)
+        else:
+            self.loss = DQNLPLoss(self.greedy, delay_value=config.target_update_interval > 0, **loss_kwargs)
+        self.target_updater = HardUpdate(self.loss, value_network_update_interval=config.target_update_interval) if config.target_update_interval > 0 else None
+        self.is_mc = config.family == "mc"
+        self.config = config
+        optimizer = torch.optim.SGD if self.tabular else torch.optim.Adam
+        self.optimizer = optimizer(self.loss.parameters(), lr=config.lr)
+
+    def q_table(self) -> torch.Tensor | None:
+        """The learned ``[n_states, n_actions]`` table (tabular models only)."""
+        return self.greedy.module[0].module.table.detach().clone() if self.tabular else None
+
+    def _pair_weights(self, batch: TensorDictBase) -> torch.Tensor:
+        in_key = self.greedy.in_keys[0]
+        pairs = batch.get(in_key).reshape(-1) * num_actions_of(self.greedy) + batch.get("action").reshape(-1)
+        _, inverse, counts = torch.unique(pairs, return_inverse=True, return_counts=True)
+        return 1.0 / counts[inverse].to(torch.float32)
+
+    def update(self, episodes: TensorDictBase) -> dict[str, float]:
+        if self.is_mc:
+            self.loss.write_returns_to_go(episodes)  # returns need whole episodes; minibatches then carry them
+        losses = []
+        for _ in range(self.config.epochs):
+            for batch in self.minibatches(episodes, self.config.minibatch_size):
+                loss = self.loss(batch)["loss"]
+                if self.tabular:
+                    loss = (loss.reshape(-1) * self._pair_weights(batch)).sum()
+                self.optimizer.zero_grad()
+                loss.backward()
+                if not self.tabular:
+                    nn.utils.clip_grad_norm_(self.loss.parameters(), self.config.max_grad_norm)
+                self.optimizer.step()
+                if self.target_updater is not None:
+                    self.target_updater.step()
+                losses.append(loss.detach())
+        return {"loss": float(torch.stack(losses).mean())}
+
+
+def num_actions_of(actor) -> int:
+    return int(actor.spec["action"].space.n)
+
+
+class PPOLearner(Learner):
+    """PPO / PPO-LP (Eq. 11): GAE over whole episodes, then clipped-surrogate epochs over minibatches."""
+
+    def __init__(self, task: Task, env: EnvBase, config: AlgoConfig):
+        super().__init__()
+        net, in_key = task.ppo_network(env)
+        self.policy, self.critic = make_ppo_actor_critic(net, num_actions=num_actions(env), in_key=in_key)
+        self.greedy = self.policy  # evaluation runs it under ExplorationType.DETERMINISTIC: the mode of the policy
+        self.loss = ClipPPOLPLoss(
+            self.policy,
+            self.critic,
+            loop_penalty=config.loop_penalty,
+            mask_value_target=config.mask_value_target,
+            clip_epsilon=config.clip_epsilon,
+            entropy_coeff=config.entropy_coeff,
+            normalize_advantage=True,
+        )
+        self.loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
+        self.config = config
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.lr)
+
+    def update(self, episodes: TensorDictBase) -> dict[str, float]:
+        totals = []
+        for _ in range(self.config.epochs):
+            with torch.no_grad():
+                self.loss.value_estimator(episodes, params=self.loss.critic_network_params, target_params=self.loss.target_critic_network_params)
+            for batch in self.minibatches(episodes, self.config.minibatch_size):
+                parts = self.loss(batch)
+                total = parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"]
+                self.optimizer.zero_grad()
+                total.backward()
+                nn.utils.clip_grad_norm_(self.loss.parameters(), self.config.max_grad_norm)
+                self.optimizer.step()
+                totals.append(total.detach())
+        return {"loss": float(torch.stack(totals).mean())}
+
+
+def make_learner(task: Task, env: EnvBase, config: AlgoConfig) -> Learner:
+    if config.family not in FAMILIES:
+        raise ValueError(UNKNOWN_FAMILY_ERR.format(family=config.family, choices=list(FAMILIES)))
+    return PPOLearner(task, env, config) if config.family == "ppo" else ValueLearner(task, env, config)

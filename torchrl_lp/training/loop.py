@@ -1,0 +1,152 @@
+"""The training loop shared by every env and algorithm: collect whole episodes, mask loops, update, evaluate, log.
+
+Read :func:`train` top to bottom: that is the whole algorithm. The rest of this module is set-up and book-keeping.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+from tqdm.auto import tqdm
+from torchrl.collectors import Collector
+
+from torchrl_lp.eval import evaluate_success
+from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
+from torchrl_lp.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
+from torchrl_lp.training.episodes import first_episodes
+from torchrl_lp.training.logging import make_logger
+from torchrl_lp.training.report import cliff_analysis, cliff_references, plot_learning_curve
+from torchrl_lp.training.tasks import Task, make_task
+from torchrl_lp.transforms import LoopMaskTransform
+
+__all__ = ["train", "validate_config"]
+
+CHECKPOINT = "checkpoint.pt"
+RESULTS = "results.json"
+BAD_VALUE_ERR = "Config error: {name} must be {rule}, got {value!r}."
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Rejects bad values before anything is built or trained."""
+    checks = [
+        ("gamma", cfg.gamma, lambda v: 0.0 < v <= 1.0, "in (0, 1]"),
+        ("algo.lr", cfg.algo.lr, lambda v: v > 0, "> 0"),
+        ("train.episodes", cfg.train.episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+        ("train.num_envs", cfg.train.num_envs, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+        ("eval.episodes", cfg.eval.episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+        ("eval.final_episodes", cfg.eval.final_episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+        ("eval.final_num_envs", cfg.eval.final_num_envs, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+        ("eval.every", cfg.eval.every, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+        ("checkpoint.every", cfg.checkpoint.every, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+    ]
+    for name, value, ok, rule in checks:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not ok(value):
+            raise ValueError(BAD_VALUE_ERR.format(name=name, rule=rule, value=value))
+
+
+def algo_config(cfg: DictConfig) -> AlgoConfig:
+    fields = {k: v for k, v in OmegaConf.to_container(cfg.algo, resolve=True).items() if k != "name"}
+    return AlgoConfig(gamma=float(cfg.gamma), **fields)
+
+
+def build_task(cfg: DictConfig) -> Task:
+    kwargs = OmegaConf.to_container(cfg.env.kwargs, resolve=True) if "kwargs" in cfg.env else {}
+    return make_task(cfg.env.name, metric=instantiate(cfg.env.metric), **kwargs)
+
+
+def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
+    """Trains one (env, algo, gamma, seed) run in ``run_dir`` and returns its ``results.json`` content."""
+    validate_config(cfg)
+    run_dir = Path(run_dir)
+    if cfg.resume and not (run_dir / CHECKPOINT).is_file():
+        load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
+    torch.set_num_threads(cfg.torch_threads)
+    seed_everything(cfg.seed)
+    task = build_task(cfg)
+    env, eval_env = task.make_env(cfg.train.num_envs, cfg.seed), task.make_env(cfg.eval.num_envs, cfg.seed + 1)
+    learner = make_learner(task, env, algo_config(cfg))
+    loop_mask = LoopMaskTransform(task.metric)
+    collector = Collector(env, learner.policy, frames_per_batch=cfg.train.num_envs * task.max_steps, total_frames=-1, reset_at_each_iter=True)
+    iterations = math.ceil(cfg.train.episodes / cfg.train.num_envs)
+    state = {"iteration": 0, "episodes": 0, "frames": 0, "wall_time_s": 0.0, "history": []}
+    if cfg.resume:
+        state = restore(run_dir / CHECKPOINT, learner)
+    logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
+    started = time.perf_counter() - state["wall_time_s"]
+    batches = iter(collector)
+    with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:
+        for iteration in range(state["iteration"], iterations):
+            collector.set_seed(cfg.seed * 100_003 + iteration)  # env randomness is a function of (seed, iteration)
+            episodes = loop_mask(first_episodes(next(batches)))
+            metrics = learner.update(episodes)
+            state["episodes"] += cfg.train.num_envs
+            state["frames"] += episodes.batch_size.numel()
+            row = {"iteration": iteration + 1, "episodes": state["episodes"], "frames": state["frames"], "loss": metrics["loss"],
+                   "loop_rate": loop_mask.last_loop_rate, "train_success": float(episodes["next", "success"].float().sum() / cfg.train.num_envs)}
+            if (iteration + 1) % cfg.eval.every == 0:
+                eval_env.set_seed(cfg.seed * 100_003 + iteration + 50_000_017)
+                row["eval_success"] = evaluate_success(eval_env, learner.greedy, episodes=cfg.eval.episodes, max_steps=task.max_steps).success_rate
+            if task.layout is not None and getattr(learner, "tabular", False):
+                row["exact_success"] = cliff_analysis(task, learner.q_table(), exact_only=True)["exact_greedy_success"]
+            state["wall_time_s"] = time.perf_counter() - started
+            row["wall_time_s"] = state["wall_time_s"]
+            state["history"].append(row)
+            for name, value in row.items():
+                logger.log_scalar(name, value, step=state["episodes"])
+            state["iteration"] = iteration + 1
+            if state["iteration"] % cfg.checkpoint.every == 0 or state["iteration"] == iterations:
+                save_checkpoint(checkpoint_state(state, learner), run_dir / CHECKPOINT)
+            progress.set_postfix(success=row.get("eval_success", float("nan")), loops=f"{row['loop_rate']:.2f}")
+            progress.update()
+    collector.shutdown()
+    return finish(cfg, task, learner, state, run_dir)
+
+
+def checkpoint_state(state: dict[str, Any], learner: Learner) -> dict[str, Any]:
+    return {**state, "learner": learner.state_dict(), "optimizer": learner.optimizer.state_dict(), "rng": rng_state()}
+
+
+def restore(path: Path, learner: Learner) -> dict[str, Any]:
+    checkpoint = load_checkpoint(path)
+    learner.load_state_dict(checkpoint.pop("learner"))
+    learner.optimizer.load_state_dict(checkpoint.pop("optimizer"))
+    set_rng_state(checkpoint.pop("rng"))
+    return checkpoint
+
+
+def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    """The final 1000-episode evaluation, results.json, and the plots."""
+    final_env = task.make_env(cfg.eval.final_num_envs, cfg.seed + 999_983)
+    final = evaluate_success(final_env, learner.greedy, episodes=cfg.eval.final_episodes, max_steps=task.max_steps)
+    results = {
+        "env": cfg.env.name,
+        "algo": cfg.algo.name,
+        "gamma": float(cfg.gamma),
+        "seed": int(cfg.seed),
+        "success_rate": final.success_rate,
+        "ci_low": final.ci_low,
+        "ci_high": final.ci_high,
+        "eval_episodes": final.episodes,
+        "mean_episode_length": final.mean_length,
+        "risky_success_fraction": final.risky_success_fraction,
+        "train_episodes": state["episodes"],
+        "train_frames": state["frames"],
+        "wall_time_s": state["wall_time_s"],
+        "history": state["history"],
+    }
+    if task.layout is not None:
+        results.update(cliff_references(task, float(cfg.gamma)))
+    if task.layout is not None and getattr(learner, "tabular", False):
+        results.update(cliff_analysis(task, learner.q_table(), plot_path=run_dir / "q_values.png" if cfg.plots else None))
+    if cfg.plots:
+        plot_learning_curve(state["history"], run_dir / "learning_curve.png", title=f"{cfg.env.name} {cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}",
+                            optimum=task.optimal_success_rate)
+    (run_dir / RESULTS).write_text(json.dumps(results, indent=2))
+    return results

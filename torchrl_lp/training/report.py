@@ -1,0 +1,67 @@
+"""What a run writes besides its scalars: the learning-curve figure and, on the cliff, the exact analysis of its Q-table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+
+from torchrl_lp.analysis import (  # noqa: E402
+    discounted_optimal_policy,
+    evaluate_policy,
+    greedy_loop_cells,
+    greedy_policy,
+    plot_value_heatmap,
+    value_plateaus,
+)
+
+__all__ = ["cliff_references", "cliff_analysis", "plot_learning_curve"]
+
+
+def cliff_references(task, gamma: float) -> dict[str, Any]:
+    """The exact yardsticks of a cliff run: the optimum and the success of the policy optimal for the gamma-discounted
+    binary return."""
+    discounted = discounted_optimal_policy(task.layout, p_slip=task.p_slip, gamma=gamma)
+    return {
+        "layout": task.layout,
+        "optimal_success_rate": task.optimal_success_rate,
+        "discounted_optimal_success": float(evaluate_policy(task.layout, discounted.policy, p_slip=task.p_slip, max_steps=task.max_steps).success_rate),
+    }
+
+
+def cliff_analysis(task, q_table: torch.Tensor, *, exact_only: bool = False, plot_path: Path | None = None) -> dict[str, Any]:
+    """Exact success of the greedy policy of ``q_table`` and, unless ``exact_only``, its uniformity measures."""
+    exact = evaluate_policy(task.layout, greedy_policy(q_table), p_slip=task.p_slip, max_steps=task.max_steps).success_rate
+    out: dict[str, Any] = {"exact_greedy_success": float(exact)}
+    if exact_only:
+        return out
+    plateaus = value_plateaus(task.layout, q_table)
+    out["value_plateau_max_spread"] = plateaus.max_spread
+    out["greedy_loop_cells"] = greedy_loop_cells(task.layout, q_table, p_slip=task.p_slip).tolist()
+    out["q_table"] = q_table.tolist()
+    if plot_path is not None:
+        plot_value_heatmap(task.layout, q_table, plot_path, show_q_values=True, title=plot_path.parent.name)
+    return out
+
+
+def plot_learning_curve(history: list[dict[str, float]], path: Path, *, title: str, optimum: float | None = None) -> Path:
+    """Evaluated success rate (and the exact greedy success where known) against training episodes."""
+    figure, axes = plt.subplots(figsize=(6, 3.5))
+    for key, label in (("eval_success", "evaluated (greedy)"), ("exact_success", "exact (greedy policy)"), ("train_success", "training episodes")):
+        points = [(row["episodes"], row[key]) for row in history if key in row]
+        if points:
+            x, y = zip(*points)
+            axes.plot(x, y, label=label, lw=1.2)
+    if optimum is not None:
+        axes.axhline(optimum, color="k", ls="--", lw=0.8, label="optimum")
+    axes.set(xlabel="training episodes", ylabel="success rate", ylim=(-0.02, 1.02), title=title)
+    axes.legend(loc="lower right", fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
