@@ -67,13 +67,16 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     run_dir = Path(run_dir)
     if cfg.resume and not (run_dir / CHECKPOINT).is_file():
         load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
+    run_dir.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
     task = build_task(cfg)
     env, eval_env = task.make_env(cfg.train.num_envs, cfg.seed), task.make_env(cfg.eval.num_envs, cfg.seed + 1)
     learner = make_learner(task, env, algo_config(cfg))
     loop_mask = LoopMaskTransform(task.metric)
-    collector = Collector(env, learner.policy, frames_per_batch=cfg.train.num_envs * task.max_steps, total_frames=-1, reset_at_each_iter=True)
+    collector = Collector(env, learner.policy, frames_per_batch=cfg.train.num_envs * task.max_steps, total_frames=-1, reset_at_each_iter=True,
+                          auto_register_policy_transforms=False)
     iterations = math.ceil(cfg.train.episodes / cfg.train.num_envs)
     state = {"iteration": 0, "episodes": 0, "frames": 0, "wall_time_s": 0.0, "history": []}
     if cfg.resume:
