@@ -16,7 +16,7 @@ torch_threads: 1
 
 train:
   episodes: 1000      # training episodes in total
-  num_envs: 4         # episodes collected (one per env) and learnt from per update
+  num_envs: 4         # episodes collected per iteration, one per env, with one policy (1: purely online)
 
 eval:
   every: 1            # evaluate after every N updates (the paper: after every training episode)

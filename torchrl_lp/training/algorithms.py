@@ -19,6 +19,7 @@ from torchrl_lp.models import make_ppo_actor_critic, make_q_value_actor
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss, MCLPLoss
 from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.tasks import Task, num_actions
+from torchrl_lp.transforms.functional import episode_ids
 
 __all__ = ["AlgoConfig", "Learner", "ValueLearner", "PPOLearner", "make_learner", "FAMILIES"]
 
@@ -38,6 +39,7 @@ class AlgoConfig:
     epsilon_high: float = 0.3
     epochs: int = 1
     minibatch_size: int = 0  # 0: the whole batch of episodes at once
+    per_episode: bool = False  # one update per episode, in turn (Algorithm 1), instead of minibatches over the batch
     target_update_interval: int = 0  # QL with a neural network: hard target updates every N gradient steps (0: none)
     entropy_coeff: float = 2e-4
     clip_epsilon: float = 0.1
@@ -56,8 +58,13 @@ class Learner(nn.Module):
     def update(self, episodes: TensorDictBase) -> dict[str, float]:
         raise NotImplementedError
 
-    def minibatches(self, episodes: TensorDictBase, size: int):
-        """The transitions in a random order, ``size`` at a time (all at once for ``size == 0``)."""
+    def minibatches(self, episodes: TensorDictBase, size: int, *, per_episode: bool = False):
+        """The transitions in a random order, ``size`` at a time (all at once for ``size == 0``), or with
+        ``per_episode`` each episode in turn, in time order (Algorithm 1's update at the end of every episode)."""
+        if per_episode:
+            lengths = torch.unique_consecutive(episode_ids(episodes.get(("next", "done")).reshape(-1)), return_counts=True)[1]
+            yield from episodes.split(lengths.tolist(), 0)
+            return
         n = episodes.batch_size.numel()
         if size <= 0 or size >= n:
             yield episodes
@@ -72,7 +79,8 @@ class ValueLearner(Learner):
 
     A Q-table learns by SGD on ``0.5 * (y - Q)^2`` summed over the batch, with each (state, action) pair's terms
     averaged over its occurrences: ``Q(s, a) += lr * mean(y - Q(s, a))``, the tabular update of Algorithm 1 (a pair
-    repeated in a loop moves once by its mean error, not once per visit). A neural Q-network learns by Adam on the mean
+    repeated in a loop moves once by its mean error, not once per visit). With ``per_episode`` (the cliff's default)
+    each collected episode is one such update, in turn, as Algorithm 1 updates at the end of every episode. A neural Q-network learns by Adam on the mean
     squared error, with a target network for QL when ``target_update_interval > 0``.
     """
 
@@ -110,7 +118,7 @@ class ValueLearner(Learner):
             self.loss.write_returns_to_go(episodes)  # returns need whole episodes; minibatches then carry them
         losses = []
         for _ in range(self.config.epochs):
-            for batch in self.minibatches(episodes, self.config.minibatch_size):
+            for batch in self.minibatches(episodes, self.config.minibatch_size, per_episode=self.config.per_episode):
                 loss = self.loss(batch)["loss"]
                 if self.tabular:
                     loss = (loss.reshape(-1) * self._pair_weights(batch)).sum()

@@ -112,7 +112,7 @@ def doom_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str 
 
     def make_env(num_envs: int, seed: int | None) -> EnvBase:
         env = make_doom_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True, max_steps=max_steps, **env_kwargs)
-        return TransformedEnv(env, StepCounter())
+        return env.append_transform(StepCounter())  # make_doom_env returns a TransformedEnv: extend it, do not nest it
 
     q_network, ppo_network = _pixel_networks(observation_key)
     return Task(name="doom", make_env=make_env, max_steps=max_steps, metric=metric, q_network=q_network, ppo_network=ppo_network)

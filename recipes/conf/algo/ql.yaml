@@ -7,4 +7,5 @@ epsilon_low: 0.3
 epsilon_high: 0.3
 epochs: 1
 minibatch_size: 0
+per_episode: true   # one update per episode, in turn (Algorithm 1)
 target_update_interval: 0
