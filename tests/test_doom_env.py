@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import struct
@@ -17,7 +18,7 @@ from torchrl.envs.utils import check_env_specs
 
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
 from torchrl_lp.envs.doom import ACTIONS, DoomEngineError, DoomMapConfig, DoomTwoRoutesEnv, make_doom_env
-from torchrl_lp.envs.doom.calibration import RandomController, WaypointController, run_episodes, wilson_interval
+from torchrl_lp.envs.doom.calibration import RandomController, WaypointController, run_episodes
 from torchrl_lp.envs.doom.mapgen import Rect, build_geometry, pack_wad, textmap_text
 
 torch.set_num_threads(1)
@@ -46,6 +47,18 @@ def _vizdoom_children() -> list[int]:
         if name == "vizdoom" and int(fields[1]) == os.getpid():
             pids.append(int(entry))
     return pids
+
+
+class _Replay:
+    """A TorchRL policy replaying recorded actions."""
+
+    def __init__(self, actions):
+        self.actions, self.step = actions, 0
+
+    def __call__(self, td):
+        td.set("action", self.actions[self.step])
+        self.step += 1
+        return td
 
 
 def _episode(env, seed, actions):
@@ -130,17 +143,6 @@ def test_geometry_routes_stay_inside_the_map_and_risk_only_on_the_short_route():
     assert geometry.goal.contains(*geometry.short_route[-1]) and not geometry.goal.contains(*geometry.start)
 
 
-def test_wilson_interval_matches_closed_form():
-    low, high = wilson_interval(3, 100)
-    z, n, p = 1.96, 100, 0.03
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    assert (low, high) == pytest.approx((centre - half, centre + half))
-    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
-    with pytest.raises(ValueError, match="11/10"):
-        wilson_interval(11, 10)
-
-
 # ---------------------------------------------------------------- gymnasium env
 
 def test_gymnasium_check_env(env):
@@ -208,9 +210,22 @@ def test_death_terminates_without_reward_and_timeout_truncates():
             if terminated or truncated:
                 break
         assert truncated and not terminated and reward == 0.0 and not info["dead"]
-        assert steps == 60 // env.frame_skip
+        assert steps == 60 // env.frame_skip == env.max_steps
     finally:
         env.close()
+
+
+def test_max_steps_truncates_on_that_step_even_with_extra_health():
+    env = DoomTwoRoutesEnv(max_steps=7, config={"extra_health_max": 30})
+    try:
+        for seed in range(3):
+            env.reset(seed=seed)
+            outcomes = [env.step(TURN_LEFT)[2:4] for _ in range(7)]
+            assert outcomes == [(False, False)] * 6 + [(False, True)]
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="max_steps"):
+        DoomTwoRoutesEnv(max_steps=0)
 
 
 def test_seeded_episodes_are_reproducible_across_envs(env):
@@ -252,12 +267,21 @@ def test_torchrl_single_env_specs_and_keys():
     env = make_doom_env(seed=0, categorical_action_encoding=True)
     try:
         check_env_specs(env)
+        env.set_seed(0)  # check_env_specs consumed episodes: start the seeded sequence again
         td = env.rollout(5)
         assert td["pixels"].shape == (5, 3, 64, 64) and td["pixels"].dtype == torch.float32
         assert 0.0 <= td["pixels"].min() and td["pixels"].max() <= 1.0
         for key in ("success", "risk_area", "done", "terminated", "truncated"):
             assert td["next", key].dtype == torch.bool and td["next", key].shape == (5, 1)
         assert td["next", "position"].shape == (5, 2) and td["next", "health"].shape == (5, 1)
+        assert td["action"].dtype == torch.int64 and td["action"].shape == (5,)
+        again = make_doom_env(seed=0, categorical_action_encoding=True)
+        try:
+            replay = again.rollout(5, _Replay(td["action"]))
+        finally:
+            again.close()
+        for key in ("pixels", "position", "health"):  # same seed, same actions: the same episode
+            assert torch.equal(replay["next", key], td["next", key])
     finally:
         env.close()
 
@@ -268,6 +292,7 @@ def test_torchrl_parallel_env_specs():
         check_env_specs(env)
         td = env.rollout(4)
         assert td.batch_size == (2, 4) and td["next", "success"].shape == (2, 4, 1)
+        assert td["action"].shape == (2, 4, len(ACTIONS)) and (td["action"].sum(-1) == 1).all()  # one-hot
         assert not torch.equal(td["next", "health"][0], td["next", "health"][1]) or \
             not torch.equal(td["next", "position"][0], td["next", "position"][1]) or \
             not torch.equal(td["pixels"][0], td["pixels"][1])
@@ -310,3 +335,13 @@ def test_nothing_written_to_cwd_and_close_is_idempotent(tmp_path, monkeypatch):
     assert not Path(env.scratch_dir).exists()
     with pytest.raises(RuntimeError, match="closed"):
         env.step(FORWARD)
+
+
+def test_a_forgotten_env_still_removes_its_scratch_dir():
+    env = DoomTwoRoutesEnv()
+    env.reset(seed=0)
+    scratch = Path(env.scratch_dir)
+    assert scratch.is_dir()
+    del env
+    gc.collect()
+    assert not scratch.exists()

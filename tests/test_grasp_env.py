@@ -1,7 +1,8 @@
-"""The Jaco2 grasping env: gymnasium and TorchRL API, collision and success detection, noisy area, seeding, rendering."""
+"""The Jaco2 grasping env: gymnasium / TorchRL API, collision and success detection, noisy area, seeding, rendering."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -13,13 +14,9 @@ from gymnasium.utils.env_checker import check_env
 from torchrl.envs.utils import check_env_specs
 
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
-from torchrl_lp.envs.grasp import (
-    ACTION_NAMES,
-    GRASP_ACTION,
-    GraspLayout,
-    JacoGraspEnv,
+from torchrl_lp.envs.grasp import ACTION_NAMES, GRASP_ACTION, GraspLayout, JacoGraspEnv, make_grasp_env
+from torchrl_lp.envs.grasp.calibration import (
     WaypointController,
-    make_grasp_env,
     risky_controller,
     run_controller,
     safe_controller,
@@ -32,11 +29,15 @@ PLUS_X, MINUS_X, PLUS_Y, MINUS_Y, PLUS_Z, MINUS_Z = range(6)
 LAYOUT = GraspLayout()
 STEPS_ACROSS = round((LAYOUT.object_center[1] - LAYOUT.start[1]) / LAYOUT.step)
 STEPS_DOWN = round((LAYOUT.start[2] - LAYOUT.workspace_min[2]) / LAYOUT.step)
-STEPS_IN = round((LAYOUT.start[0] - (LAYOUT.wall_min[0] - 2 * LAYOUT.step)) / LAYOUT.step)
-RISKY_ACTIONS = [PLUS_Y] * STEPS_ACROSS + [MINUS_Z] * STEPS_DOWN + [GRASP_ACTION, PLUS_Z, PLUS_Z]
-SAFE_ACTIONS = (
-    [MINUS_X] * STEPS_IN + [PLUS_Y] * STEPS_ACROSS + [PLUS_X] * STEPS_IN + [MINUS_Z] * STEPS_DOWN + [GRASP_ACTION]
-) + [PLUS_Z, PLUS_Z]
+STEPS_IN = round((LAYOUT.start[0] - (LAYOUT.wall_min[0] - LAYOUT.step)) / LAYOUT.step)
+STEPS_UP = math.ceil(LAYOUT.lift_height / LAYOUT.step - 1e-9)
+SAFE_DETOUR = [MINUS_X] * STEPS_IN + [PLUS_Y] * STEPS_ACROSS + [PLUS_X] * STEPS_IN
+ROUTES = {  # (grasp_mode, route) -> actions
+    ("primitive", "risky"): [PLUS_Y] * STEPS_ACROSS + [GRASP_ACTION],
+    ("primitive", "safe"): SAFE_DETOUR + [GRASP_ACTION],
+    ("manual", "risky"): [PLUS_Y] * STEPS_ACROSS + [MINUS_Z] * STEPS_DOWN + [GRASP_ACTION] + [PLUS_Z] * STEPS_UP,
+    ("manual", "safe"): SAFE_DETOUR + [MINUS_Z] * STEPS_DOWN + [GRASP_ACTION] + [PLUS_Z] * STEPS_UP,
+}
 
 
 @pytest.fixture(scope="module")
@@ -47,10 +48,16 @@ def state_env():
 
 
 @pytest.fixture(scope="module")
-def quiet_env():
-    env = JacoGraspEnv(obs_mode="state", p_noise=0.0)
-    yield env
-    env.close()
+def quiet_envs():
+    envs = {mode: JacoGraspEnv(obs_mode="state", p_noise=0.0, grasp_mode=mode) for mode in ("primitive", "manual")}
+    yield envs
+    for env in envs.values():
+        env.close()
+
+
+@pytest.fixture(scope="module")
+def quiet_env(quiet_envs):
+    return quiet_envs["primitive"]
 
 
 def play(env, actions, *, seed=0):
@@ -65,18 +72,20 @@ def play(env, actions, *, seed=0):
 
 
 def link_aabbs_overlap_wall(env) -> bool:
-    """Independent broad-phase check: does any robot link's AABB overlap the wall box?"""
+    """Independent broad-phase check: does any robot link's AABB overlap one of the wall's boxes?"""
     scene = env._scene
-    wall_low, wall_high = np.asarray(LAYOUT.wall_min), np.asarray(LAYOUT.wall_max)
     for link in range(scene.num_links):
         low, high = (np.asarray(v) for v in pybullet.getAABB(scene.robot, link, physicsClientId=scene._client))
-        if np.all(low <= wall_high) and np.all(high >= wall_low):
-            return True
+        for wall_low, wall_high in LAYOUT.wall_boxes():
+            if np.all(low <= np.asarray(wall_high)) and np.all(high >= np.asarray(wall_low)):
+                return True
     return False
 
 
 # ---------------------------------------------------------------------------------------------------------- API
-@pytest.mark.parametrize("kwargs", [{"obs_mode": "state"}, {"obs_mode": "pixels"}, {"obs_mode": "state", "continuous": True}])
+@pytest.mark.parametrize(
+    "kwargs", [{"obs_mode": "state"}, {"obs_mode": "pixels"}, {"obs_mode": "state", "continuous": True}]
+)
 def test_gymnasium_check_env(kwargs):
     env = JacoGraspEnv(**kwargs)
     try:
@@ -129,7 +138,7 @@ def test_torchrl_factory_specs_and_keys(obs_mode):
 
 
 def test_torchrl_factory_two_workers():
-    env = make_grasp_env(num_workers=2, seed=3, obs_mode="state", max_steps=5)
+    env = make_grasp_env(num_workers=2, seed=3, obs_mode="state", max_steps=5, mp_start_method="fork")
     try:
         check_env_specs(env)
         td = env.rollout(5, break_when_any_done=False)
@@ -202,9 +211,10 @@ def test_hand_crossing_at_start_height_clears_the_wall(quiet_env):
     ]
 
 
-@pytest.mark.parametrize("actions", [RISKY_ACTIONS, SAFE_ACTIONS], ids=["risky", "safe"])
-def test_grasp_and_lift_succeeds_exactly_at_the_end(quiet_env, actions):
-    transitions = play(quiet_env, actions)
+@pytest.mark.parametrize("grasp_mode, route", sorted(ROUTES))
+def test_grasp_and_lift_succeeds_exactly_at_the_end(quiet_envs, grasp_mode, route):
+    actions = ROUTES[grasp_mode, route]
+    transitions = play(quiet_envs[grasp_mode], actions)
     assert len(transitions) == len(actions)
     rewards = [t[1] for t in transitions]
     successes = [bool(t[0]["success"][0]) for t in transitions]
@@ -212,34 +222,57 @@ def test_grasp_and_lift_succeeds_exactly_at_the_end(quiet_env, actions):
     assert successes == [False] * (len(actions) - 1) + [True]
     obs, _, terminated, truncated, info = transitions[-1]
     assert terminated and not truncated and info["grasped"] and not info["collision"]
-    # The cube really moved with the hand: lifted by the two up-steps, independent of the env's success test.
+    # The cube really moved with the hand: lifted by whole steps, independent of the env's success test.
     cube = obs["observation"][3:6]
-    assert cube[2] - LAYOUT.object_center[2] == pytest.approx(2 * LAYOUT.step, abs=5e-3)
+    assert cube[2] - LAYOUT.object_center[2] == pytest.approx(STEPS_UP * LAYOUT.step, abs=5e-3)
     assert obs["observation"][6] == 1.0
     assert [t[4]["grasped"] for t in transitions].index(True) == actions.index(GRASP_ACTION)
 
 
-def test_safe_route_avoids_the_noisy_area_and_is_much_longer(quiet_env):
-    safe = play(quiet_env, SAFE_ACTIONS)
-    risky = play(quiet_env, RISKY_ACTIONS)
+@pytest.mark.parametrize("grasp_mode", ["primitive", "manual"])
+def test_safe_route_avoids_the_noisy_area_and_is_much_longer(quiet_envs, grasp_mode):
+    safe = play(quiet_envs[grasp_mode], ROUTES[grasp_mode, "safe"])
+    risky = play(quiet_envs[grasp_mode], ROUTES[grasp_mode, "risky"])
     assert not any(t[0]["risk_area"][0] for t in safe)
     assert any(t[0]["risk_area"][0] for t in risky)
     assert len(safe) >= 1.5 * len(risky)
 
 
-def test_grasp_away_from_the_object_does_nothing(quiet_env):
-    transitions = play(quiet_env, [GRASP_ACTION, MINUS_Z, GRASP_ACTION])
-    assert not any(t[4]["grasped"] for t in transitions)
+@pytest.mark.parametrize("grasp_mode", ["primitive", "manual"])
+def test_grasp_away_from_the_object_does_nothing(quiet_envs, grasp_mode):
+    transitions = play(quiet_envs[grasp_mode], [GRASP_ACTION, MINUS_X, GRASP_ACTION, MINUS_Z, GRASP_ACTION])
+    assert len(transitions) == 5 and not any(t[4]["grasped"] or t[2] for t in transitions)
     np.testing.assert_allclose(transitions[-1][0]["observation"][3:6], LAYOUT.object_center, atol=1e-6)
+    expected = np.asarray(LAYOUT.start) - LAYOUT.step * np.array([1.0, 0.0, 1.0])
+    np.testing.assert_allclose(transitions[-1][0]["ee_pose"], expected, atol=5e-3)
 
 
-def test_reach_mode_succeeds_on_arrival():
-    env = JacoGraspEnv(obs_mode="state", p_noise=0.0, success_mode="reach")
+@pytest.mark.parametrize("grasp_mode", ["primitive", "manual"])
+def test_reach_mode_succeeds_on_arrival(grasp_mode):
+    env = JacoGraspEnv(obs_mode="state", p_noise=0.0, success_mode="reach", grasp_mode=grasp_mode)
     try:
-        transitions = play(env, RISKY_ACTIONS)
-        assert len(transitions) == STEPS_ACROSS + STEPS_DOWN and transitions[-1][1] == 1.0
+        route = ROUTES[grasp_mode, "risky"]
+        arrival = route.index(GRASP_ACTION) + (1 if grasp_mode == "primitive" else 0)
+        transitions = play(env, route)
+        assert len(transitions) == arrival and transitions[-1][1] == 1.0 and not transitions[-1][4]["grasped"]
         ee = transitions[-1][0]["ee_pose"]
         assert np.linalg.norm(ee - np.asarray(LAYOUT.object_center)) <= LAYOUT.reach_radius
+    finally:
+        env.close()
+
+
+def test_random_start_draws_free_lattice_points_on_both_sides():
+    env = JacoGraspEnv(obs_mode="state", start="random")
+    try:
+        starts = np.stack([env.reset(seed=seed)[0]["ee_pose"] for seed in range(40)])
+        assert np.all(starts[:, 2] == pytest.approx(LAYOUT.start[2], abs=5e-3))
+        lattice = (starts[:, :2] - np.asarray(LAYOUT.start[:2])) / LAYOUT.step
+        np.testing.assert_allclose(lattice, np.round(lattice), atol=0.1)
+        assert not any(LAYOUT.in_noisy_area(start) for start in starts)
+        assert (starts[:, 1] < 0).any() and (starts[:, 1] > 0).any() and len(np.unique(lattice.round(), axis=0)) > 8
+        for seed in range(10):
+            env.reset(seed=seed)
+            assert not env._scene.touches_wall()
     finally:
         env.close()
 
@@ -258,9 +291,14 @@ def test_continuous_actions_move_the_target_and_grasp():
     env = JacoGraspEnv(obs_mode="state", p_noise=0.0, continuous=True)
     try:
         env.reset(seed=0)
-        obs, *_ = env.step(np.array([-1.0, 0.5, 0.0, -1.0], dtype=np.float32))
-        expected = np.asarray(LAYOUT.start) + LAYOUT.step * np.array([-1.0, 0.5, 0.0])
+        obs, *_ = env.step(np.array([-1.0, -0.5, 0.0, -1.0], dtype=np.float32))
+        expected = np.asarray(LAYOUT.start) + LAYOUT.step * np.array([-1.0, -0.5, 0.0])
         np.testing.assert_allclose(obs["ee_pose"], expected, atol=5e-3)
+        env.reset(seed=0)
+        across = np.array([0.0, 1.0, 0.0, -0.5], dtype=np.float32)
+        transitions = [env.step(across) for _ in range(STEPS_ACROSS)]
+        transitions.append(env.step(np.array([0.0, 0.0, 0.0, 0.5], dtype=np.float32)))
+        assert [t[1] for t in transitions] == [0.0] * STEPS_ACROSS + [1.0] and transitions[-1][4]["grasped"]
     finally:
         env.close()
 
@@ -285,27 +323,31 @@ def test_disturbance_frequency_inside_the_noisy_area(state_env):
 
 
 def test_disturbances_are_lattice_moves():
-    """With p_noise=1 every step inside the area adds a push that is a whole number of steps on each axis."""
-    env = JacoGraspEnv(obs_mode="state", p_noise=1.0)
-    pushes = set()
+    """With p_noise=1 every step inside the area adds a push of a whole number of steps per axis, not all zero.
+
+    The noisy area is moved away from the wall (a custom layout) so that most pushes do not end the episode.
+    """
+    layout = dataclasses.replace(LAYOUT, noisy_min=(0.1, -0.35, 0.0), noisy_max=(0.5, -0.15, 0.4))
+    env = JacoGraspEnv(obs_mode="state", p_noise=1.0, layout=layout)
+    pushes = []
     try:
         obs, _ = env.reset(seed=5)
-        for _ in range(80):
+        for _ in range(100):
             before = env._target.copy()
             was_inside = bool(obs["risk_area"][0])
-            action = PLUS_Y if obs["ee_pose"][1] < 0 else MINUS_Y
+            action = MINUS_X if obs["ee_pose"][0] > layout.start[0] - 1.5 * layout.step else PLUS_X
             obs, _, terminated, truncated, info = env.step(action)
             assert info["disturbed"] == was_inside
             if terminated or truncated:
                 obs, _ = env.reset()
                 continue
-            intended = LAYOUT.clamp(before + LAYOUT.step * np.array([0.0, 1.0 if action == PLUS_Y else -1.0, 0.0]))
-            push_in_steps = (env._target - intended) / LAYOUT.step
+            move = np.array([-1.0 if action == MINUS_X else 1.0, 0.0, 0.0])
+            push_in_steps = (env._target - layout.clamp(before + layout.step * move)) / layout.step
             np.testing.assert_allclose(push_in_steps, np.round(push_in_steps), atol=1e-9)
             assert np.all(np.abs(push_in_steps) <= env.disturbance_steps + 1e-9)
             if was_inside:
-                pushes.add(tuple(np.round(push_in_steps).astype(int)))
-        assert len(pushes - {(0, 0, 0)}) >= 4
+                pushes.append(tuple(np.round(push_in_steps).astype(int)))
+        assert len(pushes) > 30 and len(set(pushes) - {(0, 0, 0)}) >= 6
     finally:
         env.close()
 
@@ -383,7 +425,7 @@ def test_pixels_are_reproducible_and_show_the_arm_moving():
 
 # ---------------------------------------------------------------------------------------------------------- rendering
 def test_proxy_rendering_approximates_the_stock_meshes():
-    """The proxy boxes stand where the real links are: their silhouettes overlap the meshes' far more than another pose's."""
+    """Proxy boxes stand where the real links are: their silhouette overlaps the meshes' much more than other poses'."""
     proxy, mesh = JacoGraspEnv(renderer="proxy", p_noise=0.0), JacoGraspEnv(renderer="mesh", p_noise=0.0)
     try:
         masks = {}

@@ -125,7 +125,7 @@ def grasp_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str
 
     def make_env(num_envs: int, seed: int | None) -> EnvBase:
         env = make_grasp_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True, max_steps=max_steps, **env_kwargs)
-        return TransformedEnv(env, StepCounter())
+        return env.append_transform(StepCounter())
 
     q_network, ppo_network = _pixel_networks(observation_key)
     return Task(name="grasp", make_env=make_env, max_steps=max_steps, metric=metric, q_network=q_network, ppo_network=ppo_network)

@@ -55,7 +55,7 @@ def make_doom_env(
     Args:
         num_workers: number of env processes; 1 builds a plain in-process ``GymEnv``.
         seed: if given, ``env.set_seed(seed)`` (a ``ParallelEnv`` seeds worker ``i`` with a seed derived from it).
-        categorical_action_encoding: integer actions instead of TorchRL's default one-hot encoding.
+        categorical_action_encoding: int64 action indices (``Categorical(5)``) instead of TorchRL's one-hot encoding.
         **env_kwargs: keyword arguments of :class:`DoomTwoRoutesEnv` (``config``, ``frame_size``, ``grayscale``, ...).
 
     Examples:

@@ -4,9 +4,21 @@ The scripted controllers steer with the privileged position and angle along the 
 success, death and timeout rates over N seeded episodes (episode ``i`` is ``reset(seed=seed + i)``), with 95 % Wilson
 score intervals. Run ``python -m torchrl_lp.envs.doom.calibration --episodes 200`` to print the table.
 
-Measured with the defaults (``DoomMapConfig()``, 200 episodes each, seeds 0..199, 2-core CPU)::
+Measured with the defaults (``DoomMapConfig()``: corridor 512, alcove 128 wide x 64 deep, bullet damage 9 x U{1,2,3},
+skill 3, initial health U{100..130}, timeout 2100 tics = 525 agent steps), 200 episodes, seeds 0..199::
 
-    FILLED IN BELOW
+    controller                  success                  death                timeout  steps/ep
+    short_route    54.5% [47.6%, 61.3%]   45.5% [38.7%, 52.4%]    0.0% [ 0.0%,  1.9%]      23.5
+    long_route   100.0% [98.1%, 100.0%]    0.0% [ 0.0%,  1.9%]    0.0% [ 0.0%,  1.9%]      72.0
+    random         8.5% [ 5.4%, 13.2%]   81.0% [75.0%, 85.8%]   10.5% [ 7.0%, 15.5%]     127.1
+
+(seeds 1000..1299: short-route death 45.0 % [39.5, 50.7], long route 0 deaths, random success 9.0 % [6.3, 12.8]).
+The random policy dies mostly in the corridor; 12 of its 17 successes went through it. Tuning (40-200 episodes each):
+the death rate is steep in the monster's window. Corridor 384, alcove 64 wide, no extra health: damage 7 -> 0 %,
+alcove 32 deep -> 93 %. Corridor 512, alcove 128 wide: health +U{0..50} with damage 9 -> 36 %, damage 10 -> 58 %;
+health +U{0..30} with damage 9 -> 45 % (the default). The 512 corridor keeps the window the monster sees through its
+alcove's mouth inside the corridor (at 384 it reaches into the start room). A 1400-tic timeout gave random success
+6.0 % [3.5, 10.2], 1050 tics 3.5 % [1.7, 7.0].
 
 Examples:
     >>> from torchrl_lp.envs.doom import DoomTwoRoutesEnv
@@ -26,28 +38,13 @@ import math
 
 import numpy as np
 
+from torchrl_lp.eval import wilson_interval
 from torchrl_lp.envs.doom.env import ACTIONS, DoomTwoRoutesEnv
 from torchrl_lp.envs.doom.mapgen import DoomMapConfig
 
-__all__ = ["EpisodeStats", "RandomController", "WaypointController", "calibrate", "run_episodes", "wilson_interval"]
+__all__ = ["EpisodeStats", "RandomController", "WaypointController", "calibrate", "run_episodes"]
 
 _ACTION = {name: index for index, (name, _) in enumerate(ACTIONS)}
-
-
-def wilson_interval(successes: int, trials: int, *, z: float = 1.96) -> tuple[float, float]:
-    """The Wilson score interval for a binomial proportion.
-
-    Examples:
-        >>> [round(v, 3) for v in wilson_interval(5, 10)]
-        [0.237, 0.763]
-    """
-    if trials <= 0 or not 0 <= successes <= trials:
-        raise ValueError(f"wilson_interval needs 0 <= successes <= trials and trials > 0, got {successes}/{trials}.")
-    p = successes / trials
-    denominator = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denominator
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 class WaypointController:

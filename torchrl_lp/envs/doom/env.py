@@ -30,10 +30,12 @@ Examples:
 
 from __future__ import annotations
 
+import operator
 import os
 import shutil
 import tempfile
 import threading
+import weakref
 from collections.abc import Mapping
 
 import gymnasium as gym
@@ -46,8 +48,10 @@ __all__ = ["ACTIONS", "DoomEngineError", "DoomTwoRoutesEnv"]
 
 _BUTTONS = (vzd.Button.MOVE_FORWARD, vzd.Button.TURN_LEFT, vzd.Button.TURN_RIGHT)
 
-#: The discrete actions, as (name, button vector over MOVE_FORWARD, TURN_LEFT, TURN_RIGHT). A keyboard turn is about
-#: 7 degrees per tic, so one action (4 tics) turns about 28 degrees; walking covers about 6.5 units per tic.
+#: The discrete actions, as (name, button vector over MOVE_FORWARD, TURN_LEFT, TURN_RIGHT). Measured at frame skip 4:
+#: held turning rotates about 14 degrees per action (a full turn takes about 26 actions), an isolated turn action about
+#: 7 degrees (the engine's slow-turn tics), and an action's effect shows partly in the next observation; walking reaches
+#: about 32 map units per action after 4 actions of acceleration and slides on after the button is released.
 ACTIONS: tuple[tuple[str, tuple[int, int, int]], ...] = (
     ("forward", (1, 0, 0)),
     ("turn_left", (0, 1, 0)),
@@ -63,6 +67,15 @@ _ENGINE_FAILURES = (vzd.ViZDoomErrorException, vzd.ViZDoomUnexpectedExitExceptio
 # ViZDoom starts its engine (and writes its ini file) relative to the process's working directory, which is global:
 # the lock keeps two envs built from threads of one process from interleaving their chdir calls.
 _CWD_LOCK = threading.Lock()
+
+
+def _release_engine(game: vzd.DoomGame, scratch_dir: str) -> None:
+    try:
+        game.close()
+    except _ENGINE_FAILURES:
+        pass  # the engine is already gone: nothing left to shut down
+    finally:
+        shutil.rmtree(scratch_dir, ignore_errors=True)
 
 
 class DoomEngineError(RuntimeError):
@@ -87,6 +100,8 @@ class DoomTwoRoutesEnv(gym.Env):
         grayscale: render GRAY8 and emit ``pixels`` with one channel.
         frame_skip: engine tics per agent step (the action is repeated).
         engine_resolution: a ``vizdoom.ScreenResolution`` member name, e.g. ``"RES_160X120"``.
+        max_steps: the time limit in agent steps (``truncated`` on the step that reaches it); defaults to
+            ``config.episode_timeout_tics // frame_skip`` (525 steps = 60 s of game time).
         render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns the last engine frame).
 
     Examples:
@@ -113,6 +128,7 @@ class DoomTwoRoutesEnv(gym.Env):
         grayscale: bool = False,
         frame_skip: int = 4,
         engine_resolution: str = "RES_160X120",
+        max_steps: int | None = None,
         render_mode: str | None = None,
     ):
         if config is None:
@@ -130,6 +146,11 @@ class DoomTwoRoutesEnv(gym.Env):
             raise ValueError(f"DoomTwoRoutesEnv: render_mode must be None or 'rgb_array', got {render_mode!r}.")
         if not hasattr(vzd.ScreenResolution, engine_resolution):
             raise ValueError(f"DoomTwoRoutesEnv: unknown engine_resolution {engine_resolution!r}.")
+        if max_steps is None:
+            max_steps = config.episode_timeout_tics // frame_skip
+        if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+            raise ValueError(f"DoomTwoRoutesEnv: max_steps must be an int >= 1, got {max_steps!r}.")
+        self.max_steps = max_steps
         self.config = config
         self.frame_skip = int(frame_skip)
         self.render_mode = render_mode
@@ -143,6 +164,9 @@ class DoomTwoRoutesEnv(gym.Env):
         except BaseException:
             shutil.rmtree(self.scratch_dir, ignore_errors=True)
             raise
+        # Runs on close(), or when a never-closed env is collected or the interpreter exits: engine first (it saves its
+        # ini file into the scratch dir on exit), then the scratch dir.
+        self._release = weakref.finalize(self, _release_engine, self._game, self.scratch_dir)
         self._closed = False
         channels = 1 if grayscale else 3
         bounds = self.scenario.geometry.bounds
@@ -157,12 +181,13 @@ class DoomTwoRoutesEnv(gym.Env):
         self.action_space = gym.spaces.Discrete(len(ACTIONS))
         self._buttons = [list(buttons) for _, buttons in ACTIONS]
         src_h, src_w = self._game.get_screen_height(), self._game.get_screen_width()
-        self._rows = ((np.arange(height) + 0.5) * src_h / height).astype(np.intp)
+        # Nearest-neighbour sampling grid: row indices as a column, so that frame[rows, cols] is [H, W(, C)].
+        self._rows = ((np.arange(height) + 0.5) * src_h / height).astype(np.intp)[:, None]
         self._cols = ((np.arange(width) + 0.5) * src_w / width).astype(np.intp)
-        self._channels = channels
         self._last_frame = None
         self._last_pixels = np.zeros((height, width, channels), np.uint8)
         self._initial_health = 100.0
+        self._steps = 0
 
     @property
     def game(self) -> vzd.DoomGame:
@@ -186,7 +211,8 @@ class DoomTwoRoutesEnv(gym.Env):
         game.set_render_crosshair(False)
         game.set_available_buttons(list(_BUTTONS))
         game.set_available_game_variables(list(_GAME_VARIABLES))
-        game.set_episode_timeout(self.config.episode_timeout_tics)
+        # The step limit is counted here; the engine's own timeout (2 spare tics: the health tic at reset) never fires first.
+        game.set_episode_timeout(self.max_steps * self.frame_skip + 2)
         game.set_doom_skill(self.config.skill)
         game.add_game_args("+sv_cheats 1")  # for the in-engine random initial health (`give health`)
         with _CWD_LOCK:
@@ -207,25 +233,26 @@ class DoomTwoRoutesEnv(gym.Env):
         except _ENGINE_FAILURES as error:
             raise DoomEngineError(self.ENGINE_CRASH_MESSAGE.format(env=self, error=error)) from error
 
-    def _observe(self, finished: bool):
+    def _observe(self, finished: bool, dead: bool):
         game = self._game
         if finished:
             # No state once the episode ended: the variables still hold the last values; pixels keep the last frame.
             x, y, angle, health = (self._engine(game.get_game_variable, v) for v in _GAME_VARIABLES)
+            pixels = self._last_pixels.copy()
         else:
             state = self._engine(game.get_state)
             x, y, angle, health = state.game_variables
-            frame = state.screen_buffer
-            self._last_frame = frame
-            picked = frame[self._rows][:, self._cols]
-            self._last_pixels = picked.reshape(picked.shape[0], picked.shape[1], self._channels)
+            self._last_frame = frame = state.screen_buffer
+            pixels = frame[self._rows, self._cols]  # one fancy-index copy: [H, 1] x [W] -> [H, W(, 3)]
+            if pixels.ndim == 2:
+                pixels = pixels[..., None]
+            self._last_pixels = pixels
         geometry = self.scenario.geometry
-        success = geometry.goal.contains(x, y) and not self._engine(game.is_player_dead)
         obs = {
-            "pixels": self._last_pixels.copy(),
+            "pixels": pixels,
             "position": np.array([x, y], np.float32),
             "health": np.array([health], np.float32),
-            "success": np.array([success]),
+            "success": np.array([not dead and geometry.goal.contains(x, y)]),
             "risk_area": np.array([geometry.risk_area.contains(x, y)]),
         }
         return obs, float(angle)
@@ -240,21 +267,27 @@ class DoomTwoRoutesEnv(gym.Env):
             self._engine(self._game.send_game_command, f"give health {extra_health}")
             # Console commands run on the next tic: advance one so that the first observation shows the new health.
             self._engine(self._game.advance_action, 1)
-        obs, angle = self._observe(finished=False)
+        obs, angle = self._observe(finished=False, dead=False)
+        self._steps = 0
         self._initial_health = float(obs["health"][0])
         return obs, {"angle": angle, "dead": False, "initial_health": self._initial_health}
 
     def step(self, action):
-        if not self.action_space.contains(action):
-            raise ValueError(self.BAD_ACTION_MESSAGE.format(env=self, n=len(ACTIONS), action=action))
+        try:
+            index = operator.index(action)  # ints, numpy integers and 0-d integer arrays
+        except TypeError:
+            index = -1
+        if not 0 <= index < len(self._buttons):
+            raise ValueError(self.BAD_ACTION_MESSAGE.format(env=self, n=len(self._buttons), action=action))
         game = self._game
-        self._engine(game.make_action, self._buttons[int(action)], self.frame_skip)
+        self._engine(game.make_action, self._buttons[index], self.frame_skip)
         finished = self._engine(game.is_episode_finished)
         dead = bool(self._engine(game.is_player_dead))
-        obs, angle = self._observe(finished)
+        obs, angle = self._observe(finished, dead)
+        self._steps += 1
         success = bool(obs["success"][0])
         terminated = success or dead
-        truncated = finished and not terminated
+        truncated = not terminated and (finished or self._steps >= self.max_steps)
         info = {"angle": angle, "dead": dead, "initial_health": self._initial_health}
         return obs, float(success), terminated, truncated, info
 
@@ -268,9 +301,4 @@ class DoomTwoRoutesEnv(gym.Env):
         if self._closed:
             return
         self._closed = True
-        try:
-            self._game.close()
-        except _ENGINE_FAILURES:
-            pass  # the engine is already gone: nothing left to shut down
-        finally:
-            shutil.rmtree(self.scratch_dir, ignore_errors=True)
+        self._release()

@@ -103,7 +103,8 @@ class DoomMapConfig:
         monster_damage: damage per bullet (the engine multiplies it by a random 1..3).
         monster_spread: horizontal bullet spread in degrees.
         skill: Doom skill level 1..5 (1 and 5 change damage taken).
-        episode_timeout_tics: the episode's time limit in tics (35 per second).
+        episode_timeout_tics: the episode's time limit in tics (35 per second); the env's default ``max_steps`` is
+            this divided by its frame skip.
         extra_health_max: the player's initial health is drawn uniformly from ``100 .. 100 + extra_health_max``
             at every reset (the paper's "random initial health"); 0 disables it.
 

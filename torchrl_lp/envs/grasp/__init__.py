@@ -1,42 +1,39 @@
 """The PyBullet Kinova Jaco2 grasping env (``torchrl_lp/JacoGrasp-v0``) and its TorchRL factory.
 
 Importing this package imports ``torchrl_lp.envs`` first, which registers the gymnasium ids (in worker processes too).
-No physics client starts before an env is built.
+No physics client starts before an env is built. The scripted controllers and route statistics live in
+:mod:`torchrl_lp.envs.grasp.calibration` (``python -m torchrl_lp.envs.grasp.calibration``).
 """
 
 from __future__ import annotations
 
 from torchrl.envs import EnvBase, EnvCreator, GymEnv, ParallelEnv, ToTensorImage, TransformedEnv
 
-from torchrl_lp.envs.grasp.calibration import (
-    RouteStats,
-    WaypointController,
-    risky_controller,
-    run_controller,
-    safe_controller,
-    wilson_interval,
+from torchrl_lp.envs.grasp.env import (
+    ACTION_NAMES,
+    GRASP_ACTION,
+    GRASP_MODES,
+    OBS_MODES,
+    START_MODES,
+    SUCCESS_MODES,
+    JacoGraspEnv,
 )
-from torchrl_lp.envs.grasp.env import ACTION_NAMES, GRASP_ACTION, OBS_MODES, SUCCESS_MODES, JacoGraspEnv
 from torchrl_lp.envs.grasp.scene import RENDERERS, CameraSpec, GraspLayout, JacoScene
 
 __all__ = [
     "ACTION_NAMES",
     "ENV_ID",
     "GRASP_ACTION",
+    "GRASP_MODES",
     "OBS_MODES",
     "RENDERERS",
+    "START_MODES",
     "SUCCESS_MODES",
     "CameraSpec",
     "GraspLayout",
     "JacoGraspEnv",
     "JacoScene",
-    "RouteStats",
-    "WaypointController",
     "make_grasp_env",
-    "risky_controller",
-    "run_controller",
-    "safe_controller",
-    "wilson_interval",
 ]
 
 ENV_ID = "torchrl_lp/JacoGrasp-v0"
@@ -55,7 +52,12 @@ class _GymEnvFactory:
 
 
 def make_grasp_env(
-    *, num_workers: int = 1, seed: int | None = None, categorical_action_encoding: bool = False, **env_kwargs
+    *,
+    num_workers: int = 1,
+    seed: int | None = None,
+    categorical_action_encoding: bool = False,
+    mp_start_method: str | None = None,
+    **env_kwargs,
 ) -> EnvBase:
     """The grasping env as a TorchRL env: ``GymEnv``, or a ``ParallelEnv`` of ``num_workers`` processes.
 
@@ -68,6 +70,8 @@ def make_grasp_env(
             under an ``if __name__ == "__main__":`` guard).
         seed: seeds the env (each worker gets its own seed derived from it); unseeded when ``None``.
         categorical_action_encoding: discrete actions as int64 indices instead of one-hot.
+        mp_start_method: the ``ParallelEnv`` start method (``"fork"`` starts workers several times faster than
+            TorchRL's default ``"spawn"``); ignored for one worker.
         **env_kwargs: :class:`~torchrl_lp.envs.grasp.env.JacoGraspEnv` keyword arguments (``obs_mode``, ``renderer``,
             ``continuous``, ``p_noise``, ...).
 
@@ -85,7 +89,10 @@ def make_grasp_env(
     if isinstance(num_workers, bool) or not isinstance(num_workers, int) or num_workers < 1:
         raise ValueError(NUM_WORKERS_ERROR.format(num_workers))
     factory = _GymEnvFactory(categorical_action_encoding, dict(env_kwargs))
-    env: EnvBase = factory() if num_workers == 1 else ParallelEnv(num_workers, EnvCreator(factory))
+    if num_workers == 1:
+        env: EnvBase = factory()
+    else:
+        env = ParallelEnv(num_workers, EnvCreator(factory), mp_start_method=mp_start_method)
     if env_kwargs.get("obs_mode", "pixels") == "pixels":
         env = TransformedEnv(env, ToTensorImage(in_keys=["pixels"]))
     if seed is not None:

@@ -1,14 +1,22 @@
 """Scripted risky and safe controllers for :class:`~torchrl_lp.envs.grasp.env.JacoGraspEnv` and their route statistics.
 
-Run ``python -m torchrl_lp.envs.grasp.calibration --episodes 500`` to print the success / collision rates (95 % Wilson
-intervals) and episode lengths of both routes under the env's defaults. Measured with the defaults (``p_noise=0.2``,
-``disturbance_steps=1``, 500 episodes per route, seed 0)::
+Run ``python -m torchrl_lp.envs.grasp.calibration --episodes 2000 --random-policy`` to print the success / collision
+rates (95 % Wilson intervals), the mean length of successful episodes and the measured disturbance rate per noisy
+step, for both routes under the env's defaults (``--grasp-mode manual`` for the manual grasp). The defaults
+(``p_noise=0.2``, ``disturbance_steps=1``, the default :class:`~torchrl_lp.envs.grasp.scene.GraspLayout`) were tuned
+with it; measured (2000 episodes per route, seeds 0..1999)::
 
-    route   success  collision            truncated  mean steps
-    risky   0.658    0.342 [0.301, 0.385]  0.000      13.0
-    safe    1.000    0.000 [0.000, 0.008]  0.000      25.0
+    route                   success     collision [95% Wilson]  truncated  steps  p_noise est
+    risky                     0.662     0.338 [0.318, 0.359]      0.000    5.2        0.197
+    safe                      1.000     0.000 [0.000, 0.002]      0.000   11.0          nan
+    random                    0.001     0.833 [0.815, 0.848]      0.167   15.0        0.195
+    random, random start      0.044     0.755 [0.736, 0.773]      0.201   12.3        0.250
 
-The figures in this docstring are refreshed by hand from that command (see ``docs/sections/grasp.md``).
+(manual grasp: the same rates, 8.2 and 14.0 steps; the random rows: uniformly random actions from the fixed start
+and from ``start="random"``, the exploration baseline). Targets: risky 25-50 % collisions, safe < 2 %, safe route
+>= 1.5x the risky one's steps (11 / 5.2 = 2.1x). "p_noise est" is disturbances per step taken inside the noisy area;
+it sits slightly below 0.2 because a disturbance often ends the episode, which stops the count (the unbiased check,
+at a fixed number of steps, is in ``tests/test_grasp_env.py``).
 """
 
 from __future__ import annotations
@@ -20,10 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from torchrl_lp.envs.grasp.env import ACTION_NAMES, GRASP_ACTION, JacoGraspEnv
+from torchrl_lp.envs.grasp.env import ACTION_NAMES, GRASP_ACTION, GRASP_MODES, JacoGraspEnv
 from torchrl_lp.envs.grasp.scene import GraspLayout
 
 __all__ = [
+    "RandomController",
     "RouteStats",
     "WaypointController",
     "risky_controller",
@@ -102,29 +111,46 @@ class WaypointController:
         return GRASP_ACTION
 
 
-def _grasp_point(layout: GraspLayout) -> tuple[float, float, float]:
-    return (layout.object_center[0], layout.object_center[1], layout.workspace_min[2])
+class RandomController:
+    """Uniformly random discrete actions (a seeded generator): the exploration baseline.
+
+    Examples:
+        >>> RandomController(seed=0).act(np.zeros(3), grasped=False) in range(len(ACTION_NAMES))
+        True
+    """
+
+    def __init__(self, *, seed: int = 0) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self) -> None:
+        """Nothing to reset: the generator runs on across episodes."""
+
+    def act(self, ee_pose: np.ndarray, *, grasped: bool) -> int:
+        return int(self._rng.integers(len(ACTION_NAMES)))
 
 
-def risky_controller(layout: GraspLayout | None = None) -> WaypointController:
-    """Straight over the wall at the start height (through the noisy area), down to the object, grasp, lift."""
+def _approach(layout: GraspLayout, grasp_mode: str) -> list[tuple[float, float, float]]:
+    """The last waypoints: above the cube at the start height, and for a manual grasp down at the cube."""
+    x, y, _ = layout.object_center
+    above = [(x, y, layout.start[2])]
+    if grasp_mode not in GRASP_MODES:
+        raise ValueError(f"grasp_mode must be one of {GRASP_MODES}, got {grasp_mode!r}")
+    return above if grasp_mode == "primitive" else above + [(x, y, layout.workspace_min[2])]
+
+
+def risky_controller(layout: GraspLayout | None = None, *, grasp_mode: str = "primitive") -> WaypointController:
+    """Straight over the wall at the start height (through the noisy area) to the cube, then grasp (and lift)."""
     layout = layout if layout is not None else GraspLayout()
-    above_object = (layout.object_center[0], layout.object_center[1], layout.start[2])
-    return WaypointController([above_object, _grasp_point(layout)], tolerance=0.6 * layout.step)
+    return WaypointController(_approach(layout, grasp_mode), tolerance=0.6 * layout.step)
 
 
-def safe_controller(layout: GraspLayout | None = None) -> WaypointController:
-    """Around the wall's inner end, two steps clear of the wall and outside the noisy area, then down, grasp, lift."""
+def safe_controller(layout: GraspLayout | None = None, *, grasp_mode: str = "primitive") -> WaypointController:
+    """Around the wall's inner end, a step clear of the wall and outside the noisy area, then grasp (and lift)."""
     layout = layout if layout is not None else GraspLayout()
-    detour_x = layout.wall_min[0] - 2 * layout.step
+    detour_x = layout.wall_min[0] - layout.step
     height = layout.start[2]
-    waypoints = [
-        (detour_x, layout.start[1], height),
-        (detour_x, layout.object_center[1], height),
-        (layout.object_center[0], layout.object_center[1], height),
-        _grasp_point(layout),
-    ]
-    return WaypointController(waypoints, tolerance=0.6 * layout.step)
+    waypoints = [(detour_x, layout.start[1], height), (detour_x, layout.object_center[1], height)]
+    return WaypointController(waypoints + _approach(layout, grasp_mode), tolerance=0.6 * layout.step)
 
 
 @dataclass(frozen=True)
@@ -164,7 +190,12 @@ class RouteStats:
 
 
 def run_controller(
-    controller: WaypointController, *, episodes: int, seed: int = 0, env: JacoGraspEnv | None = None, **env_kwargs
+    controller: WaypointController | RandomController,
+    *,
+    episodes: int,
+    seed: int = 0,
+    env: JacoGraspEnv | None = None,
+    **env_kwargs,
 ) -> RouteStats:
     """Run ``controller`` for ``episodes`` episodes (episode ``i`` reset with seed ``seed + i``) and count outcomes.
 
@@ -180,7 +211,7 @@ def run_controller(
     Examples:
         >>> stats = run_controller(safe_controller(), episodes=2, obs_mode="state")
         >>> stats.successes, stats.collisions, stats.mean_steps
-        (2, 0, 25.0)
+        (2, 0, 11.0)
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -231,20 +262,31 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--p-noise", type=float, default=None)
     parser.add_argument("--disturbance-steps", type=int, default=None)
+    parser.add_argument("--grasp-mode", choices=GRASP_MODES, default="primitive")
+    parser.add_argument("--random-policy", action="store_true", help="also run uniformly random actions")
     args = parser.parse_args(argv)
-    env_kwargs = {"obs_mode": "state"}
+    env_kwargs = {"obs_mode": "state", "grasp_mode": args.grasp_mode}
     if args.p_noise is not None:
         env_kwargs["p_noise"] = args.p_noise
     if args.disturbance_steps is not None:
         env_kwargs["disturbance_steps"] = args.disturbance_steps
     print(f"{args.episodes} episodes per route, seeds {args.seed}..{args.seed + args.episodes - 1}, env {env_kwargs}")
-    print(f"{'route':7} {'success':>8} {'collision [95% Wilson]':>26} {'truncated':>10} {'steps':>6} {'p_noise est':>12}")
-    for name, controller in (("risky", risky_controller()), ("safe", safe_controller())):
-        stats = run_controller(controller, episodes=args.episodes, seed=args.seed, **env_kwargs)
+    # steps: mean length of the successful episodes.
+    header = ("route", "success", "collision [95% Wilson]", "truncated", "steps", "p_noise est")
+    print(f"{header[0]:22} {header[1]:>8} {header[2]:>26} {header[3]:>10} {header[4]:>6} {header[5]:>12}")
+    runs = {
+        "risky": (risky_controller(grasp_mode=args.grasp_mode), {}),
+        "safe": (safe_controller(grasp_mode=args.grasp_mode), {}),
+    }
+    if args.random_policy:
+        runs["random"] = (RandomController(seed=args.seed), {})
+        runs["random, random start"] = (RandomController(seed=args.seed), {"start": "random"})
+    for name, (controller, extra_kwargs) in runs.items():
+        stats = run_controller(controller, episodes=args.episodes, seed=args.seed, **env_kwargs, **extra_kwargs)
         low, high = stats.collision_interval()
         noise = stats.disturbances / stats.noisy_steps if stats.noisy_steps else float("nan")
         print(
-            f"{name:7} {stats.success_rate:8.3f} {stats.collision_rate:9.3f} [{low:.3f}, {high:.3f}] "
+            f"{name:22} {stats.success_rate:8.3f} {stats.collision_rate:9.3f} [{low:.3f}, {high:.3f}] "
             f"{stats.truncations / stats.episodes:10.3f} {stats.mean_steps_success:6.1f} {noise:12.3f}"
         )
 

@@ -10,50 +10,73 @@ from gymnasium import spaces
 
 from torchrl_lp.envs.grasp.scene import RENDERERS, CameraSpec, GraspLayout, JacoScene
 
-__all__ = ["ACTION_NAMES", "GRASP_ACTION", "OBS_MODES", "SUCCESS_MODES", "JacoGraspEnv"]
+__all__ = [
+    "ACTION_NAMES",
+    "GRASP_ACTION",
+    "GRASP_MODES",
+    "OBS_MODES",
+    "START_MODES",
+    "SUCCESS_MODES",
+    "JacoGraspEnv",
+]
 
 ACTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z", "grasp")
 GRASP_ACTION = ACTION_NAMES.index("grasp")
 _MOVES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64)
 OBS_MODES = ("pixels", "state")
 SUCCESS_MODES = ("lift", "reach")
+GRASP_MODES = ("primitive", "manual")
+START_MODES = ("fixed", "random")
 STATE_SIZE = 7
 
 
 class JacoGraspEnv(gym.Env):
     """Reach over or around a wall, grasp a red cube and lift it, with a Kinova Jaco2 in PyBullet (DIRECT mode).
 
-    Layout (:class:`~torchrl_lp.envs.grasp.scene.GraspLayout`, metres, robot base at the origin): the hand starts 23 cm
-    above the table on one side of a wall (the obstacle: 18 cm high, 10 cm thick, running outward from 25 cm in front
-    of the base); the cube lies 40 cm away on the other side. The workspace ceiling is the start height. The **risky
-    route** goes straight over the wall through the **noisy area** (the whole column above the wall and 12.5 cm beside
-    it): 15 steps (8 across, 4 down, grasp, 2 up). The **safe route** goes around the wall's inner end next to the
-    robot base, outside the noisy area: 27 steps (1.8x). Inside the noisy area, with probability ``p_noise`` per step,
-    the commanded end-effector target is displaced by a random lattice vector, uniform over the non-zero vectors of
+    Layout (:class:`~torchrl_lp.envs.grasp.scene.GraspLayout`, metres, robot base at the origin, one action = one
+    10 cm lattice step): the hand starts 23 cm above the table (the workspace ceiling) on one side of a wall (the
+    obstacle: 10 cm thick, running outward from 25 cm in front of the base, 38 cm high, taller than the ceiling)
+    that has a gap (18 cm high, 16 cm wide) on the straight line to the cube, 40 cm away on the other side. The
+    **risky route** goes straight through the gap, which with 10 cm of its approach on either side of the wall is
+    the **noisy area**: 5 steps (4 across, grasp). The
+    **safe route** goes around the wall's inner end next to the robot base, outside the noisy area: 11 steps (2.2x;
+    with ``grasp_mode="manual"`` 8 and 14 steps). Inside the noisy area, with probability ``p_noise`` per step, the
+    commanded end-effector target is displaced by a random lattice vector, uniform over the non-zero vectors of
     ``{-disturbance_steps, ..., disturbance_steps}^3`` times ``step`` (then clamped to the workspace), so positions
-    stay on the action lattice; the policy has to correct it, and a push down over the wall makes the hand touch it.
-    Any contact of the arm with the wall ends the episode as a failure.
+    stay on the action lattice; a push sideways or down makes the hand touch the wall (a push along the gap only
+    needs correcting). Any contact of the arm with the wall ends the episode as a failure. The scripted risky
+    controller collides in 34 % of episodes, the safe one never (:mod:`~torchrl_lp.envs.grasp.calibration`).
 
-    Control: each action moves the commanded end-effector target by one ``step`` (5 cm); the arm goes there through
+    Control: each action moves the commanded end-effector target by one ``step`` (10 cm); the arm goes there through
     inverse kinematics (hand pointing down), positioned kinematically in joint-space sub-moves of about 1 cm of hand
     travel, with contacts against the wall checked on the real collision meshes after every sub-move (see
     :class:`~torchrl_lp.envs.grasp.scene.JacoScene`). Discrete actions (default): 0 ``+x``, 1 ``-x``, 2 ``+y``,
     3 ``-y``, 4 ``+z``, 5 ``-z``, 6 ``grasp``. Continuous (``continuous=True``): ``Box(-1, 1, (4,))``, the first three
     entries times ``step`` displace the target, a fourth entry > 0 is the grasp. The model's fingers are fixed joints,
-    so the grasp is modelled: the grasp action, with the end effector within ``grasp_radius`` (3 cm) of the cube's
-    centre, fixes the cube to the hand (it then moves with the hand; the action does nothing elsewhere); the robot
-    does not collide with the cube or the table.
+    so the grasp is modelled, as a fixed attachment of the cube to the hand (the cube then moves with the hand; the
+    robot never collides with the cube or the table):
+
+    - ``grasp_mode="primitive"`` (default, like the scripted grasp of PyBullet's ``KukaDiverseObjectEnv``): the grasp
+      action, with the hand within ``grasp_radius`` (3 cm) of the cube horizontally at any height, lowers the hand
+      to the cube, attaches it and lifts it by ``lift_height``, all in that one step (wall contacts checked all the
+      way). This keeps the search two-dimensional, so that random exploration can find the reward;
+    - ``grasp_mode="manual"``: the grasp action attaches the cube when the end effector is within ``grasp_radius``
+      of its centre; lowering and lifting are the policy's ``-z`` / ``+z`` moves.
+
+    Elsewhere the grasp action does nothing (a wasted step).
 
     Success (reward 1.0, ``terminated``): ``success_mode="lift"`` (default): the cube grasped and lifted
-    ``lift_height`` above its resting height; ``"reach"``: the end effector within ``reach_radius`` of the cube's centre.
+    ``lift_height`` above its resting height; ``"reach"``: the end effector within ``reach_radius`` of the cube's
+    centre (the grasp primitive then stops after lowering the hand).
     Failure: wall contact (``terminated``, reward 0, ``info["collision"]``) or ``max_steps`` actions (``truncated``).
 
     Observation (``Dict``):
 
     - ``pixels`` (``obs_mode="pixels"``): uint8 RGB ``(height, width, 3)`` from the fixed camera of
-      :class:`~torchrl_lp.envs.grasp.scene.CameraSpec` (beyond the wall's outer end, 0.95 m out along the wall and 0.65 m
-      up, looking back down at the robot: the wall runs up the middle of the image, the start side left, the cube
-      right, the noisy area drawn as a yellow patch on the table);
+      :class:`~torchrl_lp.envs.grasp.scene.CameraSpec`: above the wall's line, 0.85 m out from the base and 1.1 m
+      up, looking back down at the gap at about 60 degrees (steep enough that the tall wall hides neither the gap
+      nor the cube); the wall runs up the middle of the image, the start side left, the cube right, the robot at the
+      top, the noisy area marked yellow on the table;
     - ``observation`` (``obs_mode="state"``): float32 ``(7,)``: end-effector xyz, cube xyz, grasped flag;
     - ``ee_pose``: float32 ``(3,)``, the end-effector position (privileged: for the loop mask, not a policy input);
     - ``success``: bool ``(1,)``, True exactly on the successful step;
@@ -68,8 +91,12 @@ class JacoGraspEnv(gym.Env):
         continuous: continuous actions instead of the 7 discrete ones.
         p_noise: disturbance probability per step inside the noisy area. Defaults to 0.2 (the paper's).
         disturbance_steps: largest disturbance per axis, in steps. Defaults to 1.
-        max_steps: actions before truncation. Defaults to 40.
+        max_steps: actions before truncation. Defaults to 30.
         success_mode: ``"lift"`` or ``"reach"``.
+        grasp_mode: ``"primitive"`` or ``"manual"``.
+        start: ``"fixed"`` (the layout's start, default) or ``"random"``: each episode starts at a lattice point of
+            the start height drawn uniformly among those outside the noisy area, clear of the wall and not above the
+            cube (both sides of the wall), an exploration aid for training; evaluate with ``"fixed"``.
         layout: the geometry; camera: the camera placement.
         render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns the camera image).
 
@@ -77,21 +104,28 @@ class JacoGraspEnv(gym.Env):
         >>> import gymnasium as gym
         >>> import torchrl_lp.envs  # registers the ids
         >>> env = gym.make("torchrl_lp/JacoGrasp-v0", obs_mode="state")
-        >>> obs, info = env.reset(seed=0)
-        >>> sorted(obs), obs["ee_pose"].round(2).tolist()
-        (['ee_pose', 'observation', 'risk_area', 'success'], [0.45, -0.15, 0.23])
-        >>> for action in [2] * 8 + [5] * 4 + [6] + [4] * 2:  # the risky route: over the wall
+        >>> obs, info = env.reset(seed=2)
+        >>> sorted(obs), [round(float(v), 2) for v in obs["ee_pose"]]
+        (['ee_pose', 'observation', 'risk_area', 'success'], [0.45, -0.2, 0.23])
+        >>> for action in [2] * 4 + [6]:  # the risky route: 4 x "+y" through the gap, then grasp
+        ...     obs, reward, terminated, truncated, info = env.step(action)
+        >>> reward, terminated, info["grasped"], bool(obs["success"][0])
+        (1.0, True, True, True)
+        >>> obs, info = env.reset(seed=0)  # with this seed a push in the gap sends the hand into the wall
+        >>> for action in [2] * 4:
         ...     obs, reward, terminated, truncated, info = env.step(action)
         ...     if terminated:
         ...         break
-        >>> terminated, reward in (0.0, 1.0)
-        (True, True)
+        >>> reward, terminated, info["collision"], info["disturbed"]
+        (0.0, True, True, True)
         >>> env.close()
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     OBS_MODE_ERROR = "obs_mode must be one of {}, got {!r}."
     SUCCESS_MODE_ERROR = "success_mode must be one of {}, got {!r}."
+    GRASP_MODE_ERROR = "grasp_mode must be one of {}, got {!r}."
+    START_ERROR = "start must be one of {}, got {!r}."
     RENDERER_ERROR = "renderer must be one of {}, got {!r}."
     RENDER_MODE_ERROR = "render_mode must be None or 'rgb_array', got {!r}."
     PROBABILITY_ERROR = "p_noise must lie in [0, 1], got {!r}."
@@ -111,8 +145,10 @@ class JacoGraspEnv(gym.Env):
         continuous: bool = False,
         p_noise: float = 0.2,
         disturbance_steps: int = 1,
-        max_steps: int = 40,
+        max_steps: int = 30,
         success_mode: str = "lift",
+        grasp_mode: str = "primitive",
+        start: str = "fixed",
         layout: GraspLayout | None = None,
         camera: CameraSpec | None = None,
         render_mode: str | None = None,
@@ -121,6 +157,10 @@ class JacoGraspEnv(gym.Env):
             raise ValueError(self.OBS_MODE_ERROR.format(OBS_MODES, obs_mode))
         if success_mode not in SUCCESS_MODES:
             raise ValueError(self.SUCCESS_MODE_ERROR.format(SUCCESS_MODES, success_mode))
+        if start not in START_MODES:
+            raise ValueError(self.START_ERROR.format(START_MODES, start))
+        if grasp_mode not in GRASP_MODES:
+            raise ValueError(self.GRASP_MODE_ERROR.format(GRASP_MODES, grasp_mode))
         if renderer not in RENDERERS:
             raise ValueError(self.RENDERER_ERROR.format(RENDERERS, renderer))
         if render_mode not in (None, "rgb_array"):
@@ -143,6 +183,9 @@ class JacoGraspEnv(gym.Env):
         self._disturbances = lattice[np.any(lattice != 0, axis=1)].astype(np.float64) * self.layout.step
         self.max_steps = int(max_steps)
         self.success_mode = success_mode
+        self.grasp_mode = grasp_mode
+        self.start = start
+        self._start_positions: np.ndarray | None = None
         self.render_mode = render_mode
 
         if continuous:
@@ -162,7 +205,7 @@ class JacoGraspEnv(gym.Env):
             observation["observation"] = spaces.Box(-far, far, shape=(STATE_SIZE,), dtype=np.float32)
         self.observation_space = spaces.Dict(observation)
 
-        # The camera renders only in pixel mode or for render(); state-mode envs still build it (cheap) for render().
+        # State mode builds the same scene: the camera costs only when an image is rendered.
         self._scene: JacoScene | None = JacoScene(self.layout, renderer=renderer, camera=camera)
         self._target: np.ndarray | None = None
         self._steps = 0
@@ -207,12 +250,30 @@ class JacoGraspEnv(gym.Env):
         lifted = scene.object_position()[2] - self._object_rest_z >= self.layout.lift_height
         return scene.holding_object and bool(lifted)
 
+    def _grasp_primitive(self, scene: JacoScene) -> bool:
+        """Lower the hand to the cube, attach it and lift it (in reach mode: only lower); True on wall contact."""
+        layout = self.layout
+        self._target = np.array([layout.object_center[0], layout.object_center[1], layout.workspace_min[2]])
+        if scene.move_end_effector(self._target):
+            return True
+        if self.success_mode == "reach":
+            return False
+        scene.attach_object()
+        lift_steps = np.ceil(layout.lift_height / layout.step - 1e-9)
+        self._target = self._target + [0.0, 0.0, lift_steps * layout.step]
+        return scene.move_end_effector(self._target)
+
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         scene = self._require_scene()
-        scene.reset()
-        self._target = np.asarray(self.layout.start, dtype=np.float64)
+        if self.start == "random":
+            if self._start_positions is None:
+                self._start_positions = scene.free_start_positions()
+            self._target = self._start_positions[self.np_random.integers(len(self._start_positions))].copy()
+        else:
+            self._target = np.asarray(self.layout.start, dtype=np.float64)
+        scene.reset(self._target)
         self._steps = 0
         return self._observation(success=False), {"collision": False, "disturbed": False, "grasped": False}
 
@@ -225,10 +286,14 @@ class JacoGraspEnv(gym.Env):
         disturbed = self.layout.in_noisy_area(ee) and bool(self.np_random.random() < self.p_noise)
         if disturbed:
             displacement = displacement + self._disturbances[self.np_random.integers(len(self._disturbances))]
-        if grasp and np.linalg.norm(ee - scene.object_position()) <= self.layout.grasp_radius:
-            scene.attach_object()
-        self._target = self.layout.clamp(self._target + displacement)
-        collision = scene.move_end_effector(self._target)
+        to_object = scene.object_position() - ee
+        if grasp and self.grasp_mode == "primitive" and np.linalg.norm(to_object[:2]) <= self.layout.grasp_radius:
+            collision = self._grasp_primitive(scene)
+        else:
+            if grasp and np.linalg.norm(to_object) <= self.layout.grasp_radius:
+                scene.attach_object()
+            self._target = self.layout.clamp(self._target + displacement)
+            collision = scene.move_end_effector(self._target)
         self._steps += 1
         ee = scene.end_effector_position()
         success = not collision and self._succeeded(scene, ee)

@@ -4,7 +4,7 @@ The Kinova Jaco2 (j2s6s200) is the URDF shipped by the ``example-robot-data`` di
 paths are rewritten into a temporary copy (the project ships no copy of the model). Physics and contacts always use the
 real collision meshes. For the camera, :class:`JacoScene` can hide the real visual meshes (TinyRenderer skips fully
 transparent shapes) and draw one box per link instead, fitted to that link's collision mesh and posed from the real
-link each frame: a 64x64 frame then costs ~1 ms instead of ~19 ms.
+link each frame: a 64x64 frame then costs ~1.5 ms instead of ~20-30 ms (``benchmarks/bench_grasp.py``).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import math
 import re
 import shutil
 import tempfile
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,7 +48,7 @@ def jaco_urdf_path() -> Path:
     try:
         distribution = importlib.metadata.distribution(_DISTRIBUTION)
     except importlib.metadata.PackageNotFoundError as err:
-        raise FileNotFoundError(f"the Jaco2 model needs the '{_DISTRIBUTION}' package (pip install example-robot-data)") from err
+        raise FileNotFoundError(f"the Jaco2 model needs the '{_DISTRIBUTION}' package (pip install it)") from err
     for file in distribution.files or ():
         if str(file).endswith(_URDF_SUFFIX):
             return Path(distribution.locate_file(file))
@@ -83,15 +84,17 @@ class GraspLayout:
     """Geometry of the task in metres (world frame: robot base at the origin, table top at ``z = 0``).
 
     The hand starts above the start spot on one side of a long wall (the obstacle); the object lies on the other side.
-    Two routes: straight over the wall (short, through the noisy area that fills the whole column above the wall) or
-    around the wall's inner end near the robot base (long, noise-free). The workspace ceiling is the start height, so
-    no route passes higher above the wall than the risky one.
+    The wall is taller than the workspace ceiling (the start height) except for a gap (a notch, the wall's low part)
+    on the straight line from start to object. Two routes: through the gap (short, through the noisy area that fills
+    it: a push sideways or down makes the hand touch the wall) or around the wall's inner end near the robot base
+    (long, noise-free).
 
     Attributes:
         step: the end-effector displacement of one discrete move.
         start: initial end-effector position.
         object_center: centre of the cube to grasp; ``object_half``: its half side.
-        wall_min, wall_max: opposite corners of the obstacle box.
+        wall_min, wall_max: opposite corners of the wall's bounding box.
+        gap_x: the x range of the gap; gap_height: the wall's height there.
         noisy_min, noisy_max: opposite corners of the noisy area (a box).
         workspace_min, workspace_max: the end-effector target is clamped into this box.
         grasp_radius: the grasp action attaches the object when the end effector is this close to its centre.
@@ -104,21 +107,33 @@ class GraspLayout:
         (True, False)
     """
 
-    step: float = 0.05
+    step: float = 0.10
     start: tuple[float, float, float] = (0.45, -0.20, 0.23)
     object_center: tuple[float, float, float] = (0.45, 0.20, 0.02)
     object_half: float = 0.02
     wall_min: tuple[float, float, float] = (0.25, -0.05, 0.0)
-    wall_max: tuple[float, float, float] = (0.80, 0.05, 0.18)
-    noisy_min: tuple[float, float, float] = (0.20, -0.175, 0.0)
-    noisy_max: tuple[float, float, float] = (0.85, 0.175, 0.30)
-    workspace_min: tuple[float, float, float] = (0.10, -0.30, 0.03)
-    workspace_max: tuple[float, float, float] = (0.70, 0.30, 0.23)
+    wall_max: tuple[float, float, float] = (0.80, 0.05, 0.38)
+    gap_x: tuple[float, float] = (0.37, 0.53)
+    gap_height: float = 0.18
+    noisy_min: tuple[float, float, float] = (0.40, -0.15, 0.0)
+    noisy_max: tuple[float, float, float] = (0.50, 0.15, 0.40)
+    workspace_min: tuple[float, float, float] = (0.15, -0.30, 0.03)
+    workspace_max: tuple[float, float, float] = (0.55, 0.30, 0.23)
     table_min: tuple[float, float, float] = (-0.25, -0.50, -0.04)
     table_max: tuple[float, float, float] = (0.95, 0.50, 0.0)
     grasp_radius: float = 0.03
     lift_height: float = 0.08
     reach_radius: float = 0.03
+
+    def wall_boxes(self) -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
+        """The wall as three boxes ``(min, max)``: tall part, the low gap, tall part."""
+        (x0, y0, z0), (x1, y1, z1) = self.wall_min, self.wall_max
+        (g0, g1) = self.gap_x
+        return [
+            ((x0, y0, z0), (g0, y1, z1)),
+            ((g0, y0, z0), (g1, y1, self.gap_height)),
+            ((g1, y0, z0), (x1, y1, z1)),
+        ]
 
     def in_noisy_area(self, position) -> bool:
         """Whether ``position`` (x, y, z) lies inside the noisy area (bounds included)."""
@@ -128,6 +143,16 @@ class GraspLayout:
     def clamp(self, position) -> np.ndarray:
         """``position`` clamped into the workspace box."""
         return np.clip(np.asarray(position, dtype=np.float64), self.workspace_min, self.workspace_max)
+
+
+def _release(client: int, scratch_dir: Path | None) -> None:
+    """Disconnect ``client`` and remove ``scratch_dir`` (when the scene created it)."""
+    try:
+        pybullet.disconnect(physicsClientId=client)
+    except pybullet.error:
+        pass
+    if scratch_dir is not None:
+        shutil.rmtree(scratch_dir, ignore_errors=True)
 
 
 def _box_center_half(box_min, box_max) -> tuple[list[float], list[float]]:
@@ -144,10 +169,10 @@ class CameraSpec:
         fov_deg: vertical field of view; near, far: clipping distances.
     """
 
-    eye: tuple[float, float, float] = (0.95, 0.0, 0.65)
-    target: tuple[float, float, float] = (0.38, 0.0, 0.05)
+    eye: tuple[float, float, float] = (0.85, 0.0, 1.10)
+    target: tuple[float, float, float] = (0.33, 0.0, 0.05)
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    fov_deg: float = 50.0
+    fov_deg: float = 45.0
     near: float = 0.05
     far: float = 3.0
 
@@ -173,7 +198,7 @@ class JacoScene:
         >>> scene = JacoScene(GraspLayout(), renderer="proxy")
         >>> scene.reset()
         >>> np.round(scene.end_effector_position(), 2).tolist()
-        [0.45, -0.15, 0.23]
+        [0.45, -0.2, 0.23]
         >>> scene.render(64, 64).shape
         (64, 64, 3)
         >>> scene.close()
@@ -182,7 +207,7 @@ class JacoScene:
     RENDERER_ERROR = "renderer must be one of {}, got {!r}."
     CLOSED_ERROR = "this JacoScene is closed."
     SUBMOVE_LENGTH = 0.01
-    IK_ROUNDS = 5
+    IK_ROUNDS = 20
     _CACHE_DECIMALS = 4
 
     def __init__(
@@ -198,9 +223,11 @@ class JacoScene:
         self.layout = layout
         self.renderer = renderer
         self.camera = camera if camera is not None else CameraSpec()
-        self._own_scratch = scratch_dir is None
-        self._scratch = Path(tempfile.mkdtemp(prefix="jaco_grasp_")) if scratch_dir is None else Path(scratch_dir)
-        self._client = pybullet.connect(pybullet.DIRECT)
+        own_scratch = scratch_dir is None
+        self._scratch = Path(tempfile.mkdtemp(prefix="jaco_grasp_")) if own_scratch else Path(scratch_dir)
+        self._client: int | None = pybullet.connect(pybullet.DIRECT)
+        # Also released when the scene is garbage-collected without close().
+        self._release = weakref.finalize(self, _release, self._client, self._scratch if own_scratch else None)
         self._grasp_offset = None
         self._ik_cache: dict[tuple[float, ...], np.ndarray] = {}
         try:
@@ -211,6 +238,8 @@ class JacoScene:
 
     # ------------------------------------------------------------------ construction
     def _call(self, function, *args, **kwargs):
+        if self._client is None:
+            raise RuntimeError(self.CLOSED_ERROR)
         return function(*args, **kwargs, physicsClientId=self._client)
 
     def _static_box(self, box_min, box_max, rgba, *, collide: bool) -> int:
@@ -230,16 +259,19 @@ class JacoScene:
         self._ranges = [hi - lo for lo, hi in zip(self._lower, self._upper)]
 
         self.table = self._static_box(layout.table_min, layout.table_max, (0.85, 0.80, 0.70, 1.0), collide=True)
-        self.wall = self._static_box(layout.wall_min, layout.wall_max, (0.15, 0.25, 0.85, 1.0), collide=True)
+        blue = (0.15, 0.25, 0.85, 1.0)
+        self.wall_parts = [self._static_box(low, high, blue, collide=True) for low, high in layout.wall_boxes()]
         # The noisy area drawn as a thin yellow patch on the table, so the camera shows where it lies.
         noisy_floor_min = (layout.noisy_min[0], layout.noisy_min[1], 0.0)
         noisy_floor_max = (min(layout.noisy_max[0], layout.table_max[0]), layout.noisy_max[1], 0.002)
         self.noisy_patch = self._static_box(noisy_floor_min, noisy_floor_max, (0.95, 0.85, 0.2, 1.0), collide=False)
 
         half = [layout.object_half] * 3
-        object_visual = self._call(pybullet.createVisualShape, pybullet.GEOM_BOX, halfExtents=half, rgbaColor=(0.9, 0.1, 0.1, 1))
+        red = (0.9, 0.1, 0.1, 1.0)
+        object_visual = self._call(pybullet.createVisualShape, pybullet.GEOM_BOX, halfExtents=half, rgbaColor=red)
         object_collision = self._call(pybullet.createCollisionShape, pybullet.GEOM_BOX, halfExtents=half)
-        self.object = self._call(pybullet.createMultiBody, 0.1, object_collision, object_visual, layout.object_center)
+        # Mass 0: nothing is simulated, the object rests until attached and is then moved with the hand.
+        self.object = self._call(pybullet.createMultiBody, 0.0, object_collision, object_visual, layout.object_center)
 
         for link in range(-1, self.num_links):
             for other in (self.object, self.table):
@@ -261,7 +293,7 @@ class JacoScene:
         )
 
     def _build_proxies(self) -> None:
-        """Hide the stock meshes and add one box per link, fitted to its collision mesh (in the link's inertial frame)."""
+        """Hide the stock meshes; add one box per link, fitted to its collision mesh (in the link's inertial frame)."""
         finger_links = {
             link
             for link in range(self.num_links)
@@ -278,13 +310,17 @@ class JacoScene:
             center, half = _box_center_half(vertices.min(0), vertices.max(0))
             rgba = (0.75, 0.78, 0.9, 1.0) if link in finger_links else (0.25, 0.25, 0.28, 1.0)
             visual = self._call(
-                pybullet.createVisualShape, pybullet.GEOM_BOX, halfExtents=half, rgbaColor=rgba, visualFramePosition=center
+                pybullet.createVisualShape,
+                pybullet.GEOM_BOX,
+                halfExtents=half,
+                rgbaColor=rgba,
+                visualFramePosition=center,
             )
             self._proxies.append((link, self._call(pybullet.createMultiBody, 0.0, -1, visual, (0, 0, 0))))
 
     # ------------------------------------------------------------------ arm
     def _solve_ik_from(self, seed, position, *, rounds: int) -> list[float]:
-        """IK for the hand pointing down at ``position``, iterated ``rounds`` times starting from joint angles ``seed``."""
+        """IK for the hand pointing down at ``position``, iterated ``rounds`` times from joint angles ``seed``."""
         self._set_joints(seed)
         for _ in range(rounds):
             solution = self._call(
@@ -319,11 +355,37 @@ class JacoScene:
         return cached
 
     def _set_joints(self, angles) -> None:
-        for joint, angle in zip(_MOVABLE_JOINTS, angles):
-            self._call(pybullet.resetJointState, self.robot, joint, float(angle), 0.0)
+        self._call(
+            pybullet.resetJointStatesMultiDof, self.robot, list(_MOVABLE_JOINTS), [[float(angle)] for angle in angles]
+        )
 
     def _joint_angles(self) -> np.ndarray:
-        return np.asarray([state[0] for state in self._call(pybullet.getJointStates, self.robot, list(_MOVABLE_JOINTS))])
+        states = self._call(pybullet.getJointStates, self.robot, list(_MOVABLE_JOINTS))
+        return np.asarray([state[0] for state in states])
+
+    def free_start_positions(self) -> np.ndarray:
+        """Lattice points at the start height, ``(n, 3)``: inside the workspace, outside the noisy area, the arm clear
+        of the wall and the hand not already above the object (so that every episode needs at least one move)."""
+        layout = self.layout
+        axes = []
+        for axis in range(2):
+            low, high, origin = layout.workspace_min[axis], layout.workspace_max[axis], layout.start[axis]
+            first = np.ceil((low - origin) / layout.step - 1e-9)
+            last = np.floor((high - origin) / layout.step + 1e-9)
+            axes.append(origin + np.arange(first, last + 1) * layout.step)
+        current = self._joint_angles()
+        free = []
+        for x in axes[0]:
+            for y in axes[1]:
+                position = np.array([x, y, layout.start[2]])
+                above_object = np.linalg.norm(position[:2] - layout.object_center[:2]) <= layout.grasp_radius
+                if above_object or layout.in_noisy_area(position):
+                    continue
+                self._set_joints(self.joint_angles_for(position))
+                if not self.touches_wall():
+                    free.append(position)
+        self._set_joints(current)
+        return np.asarray(free)
 
     def end_effector_position(self) -> np.ndarray:
         """World position of the end-effector link (between the fingers), shape ``(3,)`` float64."""
@@ -332,7 +394,7 @@ class JacoScene:
 
     def touches_wall(self) -> bool:
         """Whether any robot link touches or penetrates the wall (real collision meshes)."""
-        return len(self._call(pybullet.getClosestPoints, self.robot, self.wall, 0.0)) > 0
+        return any(self._call(pybullet.getClosestPoints, self.robot, part, 0.0) for part in self.wall_parts)
 
     def move_end_effector(self, target) -> bool:
         """Move the arm to the joint angles of ``target`` in joint-space sub-moves of about ``SUBMOVE_LENGTH`` each.
@@ -384,10 +446,10 @@ class JacoScene:
         self._call(pybullet.resetBasePositionAndOrientation, self.object, *pose)
 
     # ------------------------------------------------------------------ episode
-    def reset(self) -> None:
-        """Arm to the start pose, object back on the table at rest, no grasp."""
+    def reset(self, start=None) -> None:
+        """Arm to ``start`` (the layout's start when ``None``), object back on the table at rest, no grasp."""
         self._grasp_offset = None
-        self._set_joints(self._home_joints)
+        self._set_joints(self._home_joints if start is None else self.joint_angles_for(start))
         self._call(pybullet.resetBasePositionAndOrientation, self.object, self.layout.object_center, (0, 0, 0, 1))
 
     def _camera_image(self, width: int, height: int, flags: int):
@@ -399,11 +461,13 @@ class JacoScene:
                 self._call(pybullet.resetBasePositionAndOrientation, body, state[0], state[1])
         projection = self._projection
         if width != height:
+            camera = self.camera
             projection = self._call(
-                pybullet.computeProjectionMatrixFOV, self.camera.fov_deg, width / height, self.camera.near, self.camera.far
+                pybullet.computeProjectionMatrixFOV, camera.fov_deg, width / height, camera.near, camera.far
             )
+        renderer = pybullet.ER_TINY_RENDERER
         return self._call(
-            pybullet.getCameraImage, width, height, self._view, projection, renderer=pybullet.ER_TINY_RENDERER, flags=flags
+            pybullet.getCameraImage, width, height, self._view, projection, renderer=renderer, flags=flags
         )
 
     def render(self, width: int, height: int) -> np.ndarray:
@@ -419,12 +483,5 @@ class JacoScene:
 
     def close(self) -> None:
         """Disconnect the client and remove the scratch dir; safe to call twice."""
-        if self._client is not None and self._client >= 0:
-            try:
-                pybullet.disconnect(physicsClientId=self._client)
-            except pybullet.error:
-                pass
-            self._client = None
-        if self._own_scratch and self._scratch is not None:
-            shutil.rmtree(self._scratch, ignore_errors=True)
-            self._scratch = None
+        self._release()
+        self._client = None
