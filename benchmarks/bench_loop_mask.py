@@ -7,7 +7,10 @@ share of a collector -> replay buffer loop on a real env. Prints figures and rat
 from __future__ import annotations
 
 import time
+import os
 import warnings
+
+os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
 import torch
 
@@ -21,15 +24,18 @@ from torchrl_lp.transforms import EpsilonBall, ExactMatch, LoopMaskTransform  # 
 from torchrl_lp.transforms.functional import loop_mask, loop_mask_pairwise  # noqa: E402
 
 
-def best_time(fn, repeats=5):
-    """Best wall time of ``repeats`` calls (after one warm-up): the least disturbed by other processes."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
+def best_times(*fns, repeats=7):
+    """Best wall time of each function over ``repeats`` interleaved rounds (after a warm-up): the least disturbed by
+    other processes, and load affects every function alike."""
+    for fn in fns:
         fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+    times = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, record in zip(fns, times):
+            start = time.perf_counter()
+            fn()
+            record.append(time.perf_counter() - start)
+    return [min(record) for record in times]
 
 
 def literal_algorithm_1(states, done):
@@ -53,8 +59,8 @@ def bench_exact_keys(rows=1024, length=1000):
     keys = torch.randint(0, 200, (rows, length), generator=generator)
     done = torch.rand(rows, length, generator=generator) < 0.01
     n = keys.numel()
-    t_mask = best_time(lambda: loop_mask(keys, done))
-    t_sort = best_time(lambda: torch.sort(keys.reshape(-1)))
+    flat = keys.reshape(-1)
+    t_mask, t_sort = best_times(lambda: loop_mask(keys, done), lambda: torch.sort(flat))
     print(f"exact keys B={rows} T={length}: {n / t_mask / 1e6:.1f} M transitions/s; torch.sort of {n} int64 keys: "
           f"{n / t_sort / 1e6:.1f} M keys/s; ratio {t_sort / t_mask:.2f} (target >= 0.5)")
 
@@ -67,7 +73,7 @@ def bench_vs_literal(length=1000):
     start = time.perf_counter()
     expected = literal_algorithm_1(states, flags)
     t_literal = time.perf_counter() - start
-    t_fast = best_time(lambda: loop_mask(keys, done), repeats=20)
+    (t_fast,) = best_times(lambda: loop_mask(keys, done), repeats=20)
     assert loop_mask(keys, done).tolist() == expected
     print(f"literal Algorithm 1, loop-free T={length}: {t_literal:.2f} s; loop_mask {t_fast * 1e6:.0f} us; "
           f"speed-up {t_literal / t_fast:,.0f}x (target >= 10,000x)")
@@ -79,33 +85,35 @@ def bench_pairwise(rows=64, length=500):
     done = torch.zeros(rows, length, dtype=torch.bool)
     done[:, -1] = True
     metric = EpsilonBall("position", eps=0.5)
-    t = best_time(lambda: loop_mask_pairwise(positions, done, metric.similar))
+    (t,) = best_times(lambda: loop_mask_pairwise(positions, done, metric.similar))
     print(f"pairwise epsilon ball B={rows} T={length}: {rows * length / t / 1e6:.2f} M transitions/s (target >= 1)")
 
 
-def bench_transform_in_collector_loop(num_envs=64, frames_per_batch=64 * 30, batches=40):
-    """Collector -> replay buffer on the batched cliff env with a random policy, with and without the transform."""
-
-    def run(with_mask):
-        env = SlipCliffEnv(batch_size=[num_envs], seed=0)
-        rb = ReplayBuffer(
-            storage=LazyTensorStorage(frames_per_batch * batches),
-            transform=LoopMaskTransform(ExactMatch("observation")) if with_mask else None,
-        )
-        collector = Collector(env, None, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * batches)
+def bench_transform_in_collector_loop(num_envs=64, frames_per_batch=64 * 30, batches=60):
+    """Collector -> replay buffer on the batched cliff env with a random policy. Every batch is extended into a plain
+    buffer and into one with the transform, one right after the other, so that machine load hits both alike; the
+    overhead is the masked extend's extra time against the plain loop (collection + extend)."""
+    env = SlipCliffEnv(batch_size=[num_envs], seed=0)
+    plain_rb = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch * batches))
+    masked_rb = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch * batches), transform=LoopMaskTransform(ExactMatch("observation")))
+    collector = Collector(env, None, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * batches)
+    collect = plain = masked = 0.0
+    start = time.perf_counter()
+    for batch in collector:
+        collect += time.perf_counter() - start
+        copy = batch.clone()
         start = time.perf_counter()
-        for batch in collector:
-            rb.extend(batch.reshape(-1) if not with_mask else batch)
-        elapsed = time.perf_counter() - start
-        collector.shutdown()
-        return elapsed
-
-    run(True)  # warm-up
-    plain = min(run(False) for _ in range(3))
-    masked = min(run(True) for _ in range(3))
-    frames = frames_per_batch * batches
-    print(f"collector -> replay buffer, SlipCliffEnv B={num_envs}, {frames} frames: {plain:.3f} s without, {masked:.3f} s "
-          f"with LoopMaskTransform; overhead {100 * (masked - plain) / plain:.1f} % of the loop (target <= 5 %)")
+        plain_rb.extend(batch.reshape(-1))
+        plain += time.perf_counter() - start
+        start = time.perf_counter()
+        masked_rb.extend(copy)
+        masked += time.perf_counter() - start
+        start = time.perf_counter()
+    collector.shutdown()
+    loop = collect + plain
+    print(f"collector -> replay buffer, SlipCliffEnv B={num_envs}, {frames_per_batch * batches} frames: loop {loop:.3f} s "
+          f"(collection {collect:.3f} s, plain extend {plain:.3f} s), extend with LoopMaskTransform {masked:.3f} s; "
+          f"overhead {100 * (masked - plain) / loop:.1f} % of the loop (target <= 5 %)")
 
 
 if __name__ == "__main__":

@@ -132,6 +132,15 @@ def test_held_tail_is_joined_with_its_continuation():
     assert transform.pending_transitions == 0
 
 
+@pytest.mark.parametrize("big", [2**40, -3])
+def test_ended_ids_outside_the_collector_range_are_remembered_too(big):
+    transform = LoopMaskTransform(ExactMatch("observation"))
+    transform(_steps([1, 2], [False, True], [big, big]))
+    transform(_steps([1, 2], [False, True], [7, 7]))
+    with pytest.raises(ValueError, match="continue after their episode ended"):
+        transform(_steps([3], [True], [big]))
+
+
 def test_trajectory_id_going_back_to_an_ended_episode_is_an_error():
     transform = LoopMaskTransform(ExactMatch("observation"))
     transform(_steps([1, 2], [False, True], [5, 5]))

@@ -13,6 +13,22 @@ from .similarity import KeyedMetric, PairwiseMetric, SimilarityMetric, as_nested
 __all__ = ["LoopMaskTransform", "metric_loop_mask"]
 
 
+def metric_states(metric: SimilarityMetric, tensordict: TensorDictBase) -> torch.Tensor:
+    """What ``metric`` compares, per step: int64 keys (keyed metrics) or state tensors (pairwise metrics)."""
+    if isinstance(metric, KeyedMetric):
+        return metric.keys(tensordict)
+    if isinstance(metric, PairwiseMetric):
+        return metric.states(tensordict)
+    raise TypeError(LoopMaskTransform.METRIC_TYPE_ERR.format(metric=type(metric).__name__))
+
+
+def mask_from_states(metric: SimilarityMetric, states: torch.Tensor, done: torch.Tensor, *, chunk_size: int = 256) -> torch.Tensor:
+    """The loop mask of steps whose :func:`metric_states` are ``states`` (episodes delimited by ``done``)."""
+    if isinstance(metric, KeyedMetric):
+        return loop_mask(states, done)
+    return loop_mask_pairwise(states, done, metric.similar, chunk_size=chunk_size)
+
+
 def metric_loop_mask(metric: SimilarityMetric, tensordict: TensorDictBase, done: torch.Tensor, *, chunk_size: int = 256) -> torch.Tensor:
     """The loop mask of steps ``tensordict`` (shape ``[*B, T]``, episodes delimited by ``done``) under ``metric``.
 
@@ -26,11 +42,7 @@ def metric_loop_mask(metric: SimilarityMetric, tensordict: TensorDictBase, done:
     """
     if tensordict.batch_size.numel() == 0:
         return torch.ones(tensordict.shape, dtype=torch.bool)
-    if isinstance(metric, KeyedMetric):
-        return loop_mask(metric.keys(tensordict), done)
-    if isinstance(metric, PairwiseMetric):
-        return loop_mask_pairwise(metric.states(tensordict), done, metric.similar, chunk_size=chunk_size)
-    raise TypeError(LoopMaskTransform.METRIC_TYPE_ERR.format(metric=type(metric).__name__))
+    return mask_from_states(metric, metric_states(metric, tensordict), done, chunk_size=chunk_size)
 
 
 class LoopMaskTransform(Transform):
@@ -135,12 +147,8 @@ class LoopMaskTransform(Transform):
         self.strict = strict
         self.dtype = dtype
         self.chunk_size = chunk_size
-        self._held: TensorDictBase | None = None
-        self._ended_trajs = torch.zeros(0, dtype=torch.int64)
         self._attaches_on_extend = False
-        self.processed_transitions = 0
-        self.masked_transitions = 0
-        self.last_loop_rate = float("nan")
+        self.reset_state()
 
     # -- where it may live -------------------------------------------------------------------------------------------
     def set_container(self, container) -> None:
@@ -192,10 +200,34 @@ class LoopMaskTransform(Transform):
     def reset_state(self) -> None:
         """Drops held-back tails, the record of ended trajectories and the loop-rate counters."""
         self._held = None
-        self._ended_trajs = torch.zeros(0, dtype=torch.int64)
+        self._ended_flags = torch.zeros(0, dtype=torch.bool)
+        self._ended_other = torch.zeros(0, dtype=torch.int64)
         self.processed_transitions = 0
         self.masked_transitions = 0
         self.last_loop_rate = float("nan")
+
+    # -- the record of ended trajectories: a flag per id for collector ids (small, non-negative), a list otherwise --
+    _FLAGGED_IDS = 2**24
+
+    def _ended_before(self, trajs: torch.Tensor) -> torch.Tensor:
+        flagged = (trajs >= 0) & (trajs < self._ended_flags.numel())
+        reused = torch.zeros_like(flagged)
+        reused[flagged] = self._ended_flags[trajs[flagged]]
+        if self._ended_other.numel():
+            reused |= torch.isin(trajs, self._ended_other)
+        return reused
+
+    def _record_ended(self, trajs: torch.Tensor) -> None:
+        flaggable = (trajs >= 0) & (trajs < self._FLAGGED_IDS)
+        if flaggable.any():
+            needed = int(trajs[flaggable].max()) + 1
+            if needed > self._ended_flags.numel():
+                grown = torch.zeros(max(needed, 2 * self._ended_flags.numel()), dtype=torch.bool)
+                grown[: self._ended_flags.numel()] = self._ended_flags
+                self._ended_flags = grown
+            self._ended_flags[trajs[flaggable]] = True
+        if not flaggable.all():
+            self._ended_other = torch.cat([self._ended_other, trajs[~flaggable]])
 
     # -- the work ----------------------------------------------------------------------------------------------------
     def _attach(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -238,24 +270,26 @@ class LoopMaskTransform(Transform):
         return self._write(tensordict, metric_loop_mask(self.metric, tensordict, done, chunk_size=self.chunk_size))
 
     def _attach_trajectories(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Collector output: join held-back tails by trajectory id, emit ended episodes, hold the rest back."""
+        """Collector output: join held-back tails by trajectory id, emit ended episodes, hold the rest back.
+
+        The grouping works on index tensors; the TensorDict itself is indexed at most twice (what is emitted, what is
+        held), and not at all for a self-contained batch, since collector batches carry many entries."""
         self._done(tensordict)  # validates the shape before anything is held
-        flat = tensordict.reshape(-1)
-        source_index = torch.arange(flat.batch_size.numel())
-        padding_mask = flat.get(("collector", "mask"), None)
+        stream = tensordict.reshape(-1)
+        source_index = torch.arange(stream.batch_size.numel())
+        padding_mask = stream.get(("collector", "mask"), None)
         if padding_mask is not None:
             source_index = source_index[padding_mask.reshape(-1).bool()]
-            flat = flat[source_index]
-        prepended = self._held is not None and self._held.batch_size.numel() > 0
+            stream = stream[source_index]
+        prepended = self._held is not None
         if prepended:
-            flat = torch.cat([self._held, flat], 0)
-        trajs = flat.get(self.traj_key).reshape(-1).to(torch.int64)
-        reused = torch.isin(trajs, self._ended_trajs)
+            stream = torch.cat([self._held, stream], 0)
+        trajs = stream.get(self.traj_key).reshape(-1).to(torch.int64)
+        reused = self._ended_before(trajs)
         if reused.any():
             raise ValueError(self.TRAJ_REUSED_ERR.format(trajs=trajs[reused].unique()[:10].tolist(), traj_key=self.traj_key))
         order = torch.sort(trajs, stable=True).indices  # groups each trajectory, time order kept within it
-        flat, trajs = flat[order], trajs[order]
-        done = self._done(flat)
+        trajs, done = trajs[order], self._done(stream)[order]
         last_of_traj = torch.ones_like(done)
         last_of_traj[:-1] = trajs[1:] != trajs[:-1]
         if (done & ~last_of_traj).any():
@@ -264,16 +298,16 @@ class LoopMaskTransform(Transform):
         ended = done[last_of_traj][traj_group]
         if self.strict and not ended.all():
             raise ValueError(self.STRICT_ERR.format(trajs=trajs[~ended].unique()[:10].tolist()))
-        held = flat[~ended]
-        self._held = held if held.batch_size.numel() else None
-        emitted = flat[ended]
-        phi = metric_loop_mask(self.metric, emitted, done[ended], chunk_size=self.chunk_size)
-        self._ended_trajs = torch.cat([self._ended_trajs, trajs[ended & last_of_traj]])
-        if prepended or held.batch_size.numel():
-            return self._write(emitted, phi)
+        emitted_index, held_index = order[ended], order[~ended]
+        states = metric_states(self.metric, stream)  # one call over every step, so keys agree across episodes
+        phi = mask_from_states(self.metric, states[emitted_index], done[ended], chunk_size=self.chunk_size)
+        self._record_ended(trajs[ended & last_of_traj])
+        self._held = stream[held_index] if held_index.numel() else None
+        if prepended or held_index.numel():
+            return self._write(stream[emitted_index], phi)
         # Self-contained: scatter back into the caller's shape and order; padding keeps phi False.
         full_phi = torch.zeros(tensordict.batch_size.numel(), dtype=torch.bool)
-        full_phi[source_index[order]] = phi
+        full_phi[source_index[emitted_index]] = phi
         counted = None if padding_mask is None else padding_mask.reshape(tensordict.shape).bool()
         return self._write(tensordict, full_phi.reshape(tensordict.shape), counted)
 
