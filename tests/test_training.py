@@ -1,6 +1,7 @@
 """The training loop, recipes and reproduction on the real cliff env: every algorithm, determinism, SIGKILL + resume,
 config errors, hydra multirun."""
 
+import importlib.util
 import json
 import os
 import signal
@@ -97,6 +98,18 @@ def test_bad_config_fails_before_training(override, message, tmp_path):
     with pytest.raises(ValueError, match=message):
         train(config(override), tmp_path)
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_loggers_by_name(tmp_path):
+    with pytest.raises(ValueError, match=r"Unknown logger 'nope'; choose one of \['csv', 'tensorboard', 'wandb'\]"):
+        train(config("logger=nope"), tmp_path / "a")
+    if importlib.util.find_spec("tensorboard") is None:
+        with pytest.raises(ImportError, match=r"logger=tensorboard needs the 'tensorboard' package"):
+            train(config("logger=tensorboard"), tmp_path / "b")
+    else:
+        train(config("logger=tensorboard"), tmp_path / "b")
+        assert list((tmp_path / "b").rglob("events.out.tfevents*"))
+    assert not (tmp_path / "a" / "checkpoint.pt").exists()
 
 
 def test_resume_without_checkpoint_fails_before_training(tmp_path):

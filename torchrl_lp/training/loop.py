@@ -26,7 +26,7 @@ from torchrl_lp.training.report import cliff_analysis, cliff_references, plot_le
 from torchrl_lp.training.tasks import Task, make_task
 from torchrl_lp.transforms import LoopMaskTransform
 
-__all__ = ["train", "validate_config"]
+__all__ = ["algo_config", "build_task", "train", "validate_config"]
 
 CHECKPOINT = "checkpoint.pt"
 RESULTS = "results.json"
@@ -68,6 +68,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     if cfg.resume and not (run_dir / CHECKPOINT).is_file():
         load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
     run_dir.mkdir(parents=True, exist_ok=True)
+    logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
@@ -81,7 +82,6 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     state = {"iteration": 0, "episodes": 0, "frames": 0, "wall_time_s": 0.0, "history": []}
     if cfg.resume:
         state = restore(run_dir / CHECKPOINT, learner)
-    logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
     started = time.perf_counter() - state["wall_time_s"]
     batches = iter(collector)
     with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:

@@ -102,20 +102,27 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 
 def plot_learning_curves(results: list[dict[str, Any]], path: Path) -> Path:
-    """Exact greedy success vs training episodes: mean over seeds with a min-max band (the paper's Fig. 6 left)."""
-    figure, axes = plt.subplots(figsize=(7, 4))
-    for algo, gamma in CLIFF_ROWS:
+    """Exact greedy success vs training episodes, one panel per row of the table: every seed (thin), their mean
+    (thick) and min-max band (the paper's Fig. 6 left)."""
+    figure, panels = plt.subplots(2, 3, figsize=(11, 5.5), sharex=True, sharey=True)
+    for axes, (algo, gamma) in zip(panels.flat, CLIFF_ROWS):
         runs = [r for r in results if r["algo"] == algo and r["gamma"] == gamma]
         if not runs:
             continue
         episodes = np.array([row["episodes"] for row in runs[0]["history"]])
         curves = np.array([[row["exact_success"] for row in r["history"]] for r in runs])
-        line = axes.plot(episodes, curves.mean(0), lw=1.3, label=f"{algo.upper().replace('_', '-')} gamma={gamma}")[0]
-        axes.fill_between(episodes, curves.min(0), curves.max(0), color=line.get_color(), alpha=0.15, lw=0)
-    axes.axhline(results[0]["optimal_success_rate"], color="k", ls="--", lw=0.8, label="optimum")
-    axes.set(xlabel="training episodes", ylabel="success rate of the greedy policy (exact)", ylim=(-0.02, 1.02),
-             title=f"Slip cliff-walk: mean and min-max over {len({r['seed'] for r in results})} seeds")
-    axes.legend(fontsize=7, loc="lower right")
+        for curve in curves:
+            axes.plot(episodes, curve, lw=0.6, alpha=0.5)
+        axes.fill_between(episodes, curves.min(0), curves.max(0), color="grey", alpha=0.15, lw=0)
+        axes.plot(episodes, curves.mean(0), color="k", lw=1.6, label="mean over seeds")
+        axes.axhline(runs[0]["optimal_success_rate"], color="k", ls="--", lw=0.8)
+        axes.set_title(f"{algo.upper().replace('_', '-')}  gamma={gamma}", fontsize=10)
+        axes.set_ylim(-0.02, 1.05)
+    for axes in panels[-1]:
+        axes.set_xlabel("training episodes")
+    for axes in panels[:, 0]:
+        axes.set_ylabel("exact success of greedy policy")
+    figure.suptitle(f"Slip cliff-walk: {len({r['seed'] for r in results})} seeds per panel (dashed: the optimum)")
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
