@@ -42,7 +42,9 @@ def run_cliff_reproduction(*, config_dir: str | Path, out_dir: str | Path, seeds
         for seed in range(seeds):
             run_dir = out_dir / f"{algo}_gamma{gamma}" / f"seed{seed}"
             run_dir.mkdir(parents=True, exist_ok=True)
-            overrides = ["env=cliff", f"algo={algo}", f"gamma={gamma}", f"seed={seed}", "progress=false", *extra_overrides]
+            # The curves use the exact success of the greedy policy, logged after every update, so the 10-episode
+            # Monte-Carlo evaluation runs only every 10th update here (the final 1000-episode one always runs).
+            overrides = ["env=cliff", f"algo={algo}", f"gamma={gamma}", f"seed={seed}", "progress=false", "eval.every=10", *extra_overrides]
             jobs.append((str(Path(config_dir).resolve()), overrides, str(run_dir)))
     results = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
