@@ -3,8 +3,8 @@
 defaults:
   - env: cliff
   - algo: ql_lp
-  - optional env_algo: ${env}_${algo}
   - _self_
+  - optional env_algo: ${env}_${algo}   # per-(env, algo) settings (e.g. doom_mc.yaml) override this file's
 
 seed: 0
 gamma: 1.0            # 1.0 optimises the success rate itself
@@ -16,7 +16,7 @@ torch_threads: 1
 
 train:
   episodes: 1000      # training episodes in total
-  num_envs: 4         # episodes collected per iteration, one per env, with one policy (1: purely online)
+  num_envs: 8         # episodes collected per iteration, one per env, with one policy (1: purely online)
 
 eval:
   every: 1            # evaluate after every N updates (the paper: after every training episode)

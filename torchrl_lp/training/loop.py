@@ -73,7 +73,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
     task = build_task(cfg)
-    env, eval_env = task.make_env(cfg.train.num_envs, cfg.seed), task.make_env(cfg.eval.num_envs, cfg.seed + 1)
+    env, eval_env = task.make_env(cfg.train.num_envs, cfg.seed), task.eval_env(cfg.eval.num_envs, cfg.seed + 1)
     learner = make_learner(task, env, algo_config(cfg))
     loop_mask = LoopMaskTransform(task.metric)
     collector = Collector(env, learner.policy, frames_per_batch=cfg.train.num_envs * task.max_steps, total_frames=-1, reset_at_each_iter=True,
@@ -82,34 +82,42 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     state = {"iteration": 0, "episodes": 0, "frames": 0, "wall_time_s": 0.0, "history": []}
     if cfg.resume:
         state = restore(run_dir / CHECKPOINT, learner)
-    started = time.perf_counter() - state["wall_time_s"]
-    batches = iter(collector)
-    with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:
-        for iteration in range(state["iteration"], iterations):
-            collector.set_seed(cfg.seed * 100_003 + iteration)  # env randomness is a function of (seed, iteration)
-            episodes = loop_mask(first_episodes(next(batches)))
-            metrics = learner.update(episodes)
-            state["episodes"] += cfg.train.num_envs
-            state["frames"] += episodes.batch_size.numel()
-            row = {"iteration": iteration + 1, "episodes": state["episodes"], "frames": state["frames"], "loss": metrics["loss"],
-                   "loop_rate": loop_mask.last_loop_rate, "train_success": float(episodes["next", "success"].float().sum() / cfg.train.num_envs)}
-            if (iteration + 1) % cfg.eval.every == 0:
-                eval_env.set_seed(cfg.seed * 100_003 + iteration + 50_000_017)
-                row["eval_success"] = evaluate_success(eval_env, learner.greedy, episodes=cfg.eval.episodes, max_steps=task.max_steps).success_rate
-            if task.layout is not None and getattr(learner, "tabular", False):
-                row["exact_success"] = cliff_analysis(task, learner.q_table(), exact_only=True)["exact_greedy_success"]
-            state["wall_time_s"] = time.perf_counter() - started
-            row["wall_time_s"] = state["wall_time_s"]
-            state["history"].append(row)
-            for name, value in row.items():
-                logger.log_scalar(name, value, step=state["episodes"])
-            state["iteration"] = iteration + 1
-            if state["iteration"] % cfg.checkpoint.every == 0 or state["iteration"] == iterations:
-                save_checkpoint(checkpoint_state(state, learner), run_dir / CHECKPOINT)
-            progress.set_postfix(success=row.get("eval_success", float("nan")), loops=f"{row['loop_rate']:.2f}")
-            progress.update()
-    collector.shutdown()
+    try:
+        started = time.perf_counter() - state["wall_time_s"]
+        batches = iter(collector)
+        with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:
+            for iteration in range(state["iteration"], iterations):
+                collector.set_seed(cfg.seed * 100_003 + iteration)  # env randomness is a function of (seed, iteration)
+                episodes = loop_mask(first_episodes(next(batches)))
+                metrics = learner.update(episodes)
+                row = record_iteration(cfg, task, learner, eval_env, episodes, metrics, loop_mask.last_loop_rate, state, iteration)
+                state["wall_time_s"] = row["wall_time_s"] = time.perf_counter() - started
+                for name, value in row.items():
+                    logger.log_scalar(name, value, step=state["episodes"])
+                state["iteration"] = iteration + 1
+                if state["iteration"] % cfg.checkpoint.every == 0 or state["iteration"] == iterations:
+                    save_checkpoint(checkpoint_state(state, learner), run_dir / CHECKPOINT)
+                progress.set_postfix(success=row.get("eval_success", float("nan")), loops=f"{row['loop_rate']:.2f}")
+                progress.update()
+    finally:
+        collector.shutdown()  # closes the training env; engine-backed envs hold processes
+        eval_env.close()
     return finish(cfg, task, learner, state, run_dir)
+
+
+def record_iteration(cfg, task: Task, learner: Learner, eval_env, episodes, metrics, loop_rate: float, state: dict[str, Any], iteration: int) -> dict[str, Any]:
+    """Advances the counters and appends this iteration's row (evaluation included, when due) to the history."""
+    state["episodes"] += cfg.train.num_envs
+    state["frames"] += episodes.batch_size.numel()
+    row = {"iteration": iteration + 1, "episodes": state["episodes"], "frames": state["frames"], "loss": metrics["loss"],
+           "loop_rate": loop_rate, "train_success": float(episodes["next", "success"].float().sum() / cfg.train.num_envs)}
+    if (iteration + 1) % cfg.eval.every == 0:
+        eval_env.set_seed(cfg.seed * 100_003 + iteration + 50_000_017)
+        row["eval_success"] = evaluate_success(eval_env, learner.greedy, episodes=cfg.eval.episodes, max_steps=task.max_steps).success_rate
+    if task.layout is not None and getattr(learner, "tabular", False):
+        row["exact_success"] = cliff_analysis(task, learner.q_table(), exact_only=True)["exact_greedy_success"]
+    state["history"].append(row)
+    return row
 
 
 def checkpoint_state(state: dict[str, Any], learner: Learner) -> dict[str, Any]:
@@ -126,8 +134,11 @@ def restore(path: Path, learner: Learner) -> dict[str, Any]:
 
 def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     """The final 1000-episode evaluation, results.json, and the plots."""
-    final_env = task.make_env(cfg.eval.final_num_envs, cfg.seed + 999_983)
-    final = evaluate_success(final_env, learner.greedy, episodes=cfg.eval.final_episodes, max_steps=task.max_steps)
+    final_env = task.eval_env(cfg.eval.final_num_envs, cfg.seed + 999_983)
+    try:
+        final = evaluate_success(final_env, learner.greedy, episodes=cfg.eval.final_episodes, max_steps=task.max_steps)
+    finally:
+        final_env.close()
     results = {
         "env": cfg.env.name,
         "algo": cfg.algo.name,

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from torch import nn
-from torchrl.envs import EnvBase, StepCounter, TransformedEnv
+from torchrl.envs import EnvBase, StepCounter
 
 from torchrl_lp.transforms import SimilarityMetric
 
@@ -37,6 +37,8 @@ class Task:
         optimal_success_rate: the exact optimum where it is known (the cliff), else None.
         layout: the cliff's ASCII map (for its exact analysis and plots), else None.
         p_slip: the cliff's slip probability, else None.
+        make_eval_env: like ``make_env``, for evaluation where it must differ from training (the grasp env trains from
+            random starts but is evaluated from its fixed start); None: ``make_env``.
     """
 
     name: str
@@ -49,6 +51,10 @@ class Task:
     optimal_success_rate: float | None = None
     layout: str | None = None
     p_slip: float | None = None
+    make_eval_env: Callable[[int, int | None], EnvBase] | None = None
+
+    def eval_env(self, num_envs: int, seed: int | None) -> EnvBase:
+        return (self.make_eval_env or self.make_env)(num_envs, seed)
 
 
 def num_actions(env: EnvBase) -> int:
@@ -87,14 +93,15 @@ def cliff_task(*, metric: SimilarityMetric, layout: str | None = None, p_slip: f
     )
 
 
-def _pixel_networks(observation_key: str):
+def _observation_networks(observation_key: str):
+    """The paper's networks (Fig. 7) for ``pixels`` ``[C, H, W]``, MLPs for a state vector."""
     from torchrl_lp.models import MCConvQNet, MLPQNet, PPOConvNet, PPOMLPNet
 
     def q_network(env: EnvBase) -> tuple[nn.Module, str]:
-        shape = env.observation_spec[observation_key].shape[-3:] if observation_key == "pixels" else env.observation_spec[observation_key].shape[-1:]
+        shape = env.observation_spec[observation_key].shape
         if observation_key == "pixels":
-            return MCConvQNet(num_actions=num_actions(env), in_channels=shape[0], image_size=tuple(shape[1:])), observation_key
-        return MLPQNet(in_features=shape[0], num_actions=num_actions(env)), observation_key
+            return MCConvQNet(num_actions=num_actions(env), in_channels=shape[-3], image_size=tuple(shape[-2:])), observation_key
+        return MLPQNet(in_features=shape[-1], num_actions=num_actions(env)), observation_key
 
     def ppo_network(env: EnvBase) -> tuple[nn.Module, str]:
         shape = env.observation_spec[observation_key].shape
@@ -105,30 +112,53 @@ def _pixel_networks(observation_key: str):
     return q_network, ppo_network
 
 
-def doom_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str = "pixels", env_kwargs: dict[str, Any] | None = None) -> Task:
+def _engine_task(
+    name: str,
+    make_engine_env: Callable[..., EnvBase],
+    *,
+    metric: SimilarityMetric,
+    max_steps: int,
+    observation_key: str,
+    env_kwargs: dict[str, Any] | None,
+    eval_env_kwargs: dict[str, Any] | None,
+) -> Task:
+    """A task over an engine-backed TorchRL factory (``make_doom_env`` / ``make_grasp_env``). ``eval_env_kwargs`` update
+    ``env_kwargs`` for evaluation (e.g. train from random starts, evaluate from the fixed one)."""
+    env_kwargs = dict(env_kwargs or {})
+
+    def factory(kwargs: dict[str, Any]) -> Callable[[int, int | None], EnvBase]:
+        def make_env(num_envs: int, seed: int | None) -> EnvBase:
+            env = make_engine_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True, max_steps=max_steps, **kwargs)
+            return env.append_transform(StepCounter())  # the factories return a TransformedEnv: extend it, do not nest it
+
+        return make_env
+
+    q_network, ppo_network = _observation_networks(observation_key)
+    return Task(
+        name=name,
+        make_env=factory(env_kwargs),
+        max_steps=max_steps,
+        metric=metric,
+        q_network=q_network,
+        ppo_network=ppo_network,
+        make_eval_env=factory({**env_kwargs, **eval_env_kwargs}) if eval_env_kwargs else None,
+    )
+
+
+def doom_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str = "pixels", env_kwargs: dict[str, Any] | None = None,
+              eval_env_kwargs: dict[str, Any] | None = None) -> Task:
     from torchrl_lp.envs.doom import make_doom_env
 
-    env_kwargs = dict(env_kwargs or {})
-
-    def make_env(num_envs: int, seed: int | None) -> EnvBase:
-        env = make_doom_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True, max_steps=max_steps, **env_kwargs)
-        return env.append_transform(StepCounter())  # make_doom_env returns a TransformedEnv: extend it, do not nest it
-
-    q_network, ppo_network = _pixel_networks(observation_key)
-    return Task(name="doom", make_env=make_env, max_steps=max_steps, metric=metric, q_network=q_network, ppo_network=ppo_network)
+    return _engine_task("doom", make_doom_env, metric=metric, max_steps=max_steps, observation_key=observation_key,
+                        env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs)
 
 
-def grasp_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str = "pixels", env_kwargs: dict[str, Any] | None = None) -> Task:
+def grasp_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str = "pixels", env_kwargs: dict[str, Any] | None = None,
+               eval_env_kwargs: dict[str, Any] | None = None) -> Task:
     from torchrl_lp.envs.grasp import make_grasp_env
 
-    env_kwargs = dict(env_kwargs or {})
-
-    def make_env(num_envs: int, seed: int | None) -> EnvBase:
-        env = make_grasp_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True, max_steps=max_steps, **env_kwargs)
-        return env.append_transform(StepCounter())
-
-    q_network, ppo_network = _pixel_networks(observation_key)
-    return Task(name="grasp", make_env=make_env, max_steps=max_steps, metric=metric, q_network=q_network, ppo_network=ppo_network)
+    return _engine_task("grasp", make_grasp_env, metric=metric, max_steps=max_steps, observation_key=observation_key,
+                        env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs)
 
 
 TASKS: dict[str, Callable[..., Task]] = {"cliff": cliff_task, "doom": doom_task, "grasp": grasp_task}

@@ -1,9 +1,8 @@
 # @package _global_
-# PPO on the paper's PPO network (Fig. 7 left) from pixels; lr 1e-4, clip 0.1 and entropy 2e-4 stay the paper's.
+# PPO on the paper's PPO network (Fig. 7 left) from pixels; lr 1e-4, clip 0.1 and entropy 2e-4 stay the paper's, and
+# train.num_envs stays 1 (doom_shared): a 4-worker ParallelEnv took 20 s per 4-episode iteration under load (measured).
 defaults:
   - doom_shared
   - _self_
-train:
-  num_envs: 4         # 4 episodes per PPO batch: the advantage normalisation needs more than one episode's spread
 algo:
-  minibatch_size: 64  # a batch of 4 episodes (~100-1000 transitions) gives 2-16 minibatches per epoch
+  minibatch_size: 64  # an episode of 30-262 transitions gives 1-5 minibatches per epoch (4 epochs)

@@ -1,0 +1,15 @@
+# @package _global_
+# MC on the paper's MC network (Fig. 7 right) from 64x64 pixels: the neural-network counterparts of Table 2's tabular
+# settings (the paper trains PPO on this task; MC runs because the losses are generic).
+defaults:
+  - grasp_shared
+  - _self_
+train:
+  episodes: 8000      # 0.17 s per episode, evaluations included (measured): ~23 min, plus ~2.5 min of final evaluation
+checkpoint:
+  every: 500          # every 500 episodes, ~1-2 min of training
+algo:
+  lr: 1.0e-4          # Adam; Table 2's 0.01 is a Q-table's SGD step
+  per_episode: false  # random minibatches over the episode's transitions instead of one whole-episode step
+  minibatch_size: 32  # an episode of 5-30 transitions gives 1 Adam step (the episode itself)
+  epochs: 1           # each episode is learnt from once, as in Monte-Carlo control

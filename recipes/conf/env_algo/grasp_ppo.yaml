@@ -1,0 +1,20 @@
+# @package _global_
+# PPO on the paper's PPO network (Fig. 7 left) from 64x64 pixels; lr 1e-4, clip 0.1, entropy 2e-4, 4 epochs stay the
+# algo defaults (the paper's).
+defaults:
+  - grasp_shared
+  - _self_
+train:
+  # 0.55 s per episode, evaluations included (measured: 2.2 s per 4-episode update, ~2/3 of it the 4 PPO epochs of
+  # conv forward+backward): ~28 min, plus ~2.5 min for the final 1000 episodes; ~40 min if the load slows it by 1.3x.
+  episodes: 3000
+  # 4 episodes per PPO batch: the advantage normalisation over a single episode of ~20 steps would recentre even a
+  # successful episode's advantages around zero. A 4-worker ParallelEnv collects at the same steps/s as one in-process
+  # env here (248 vs 251 steps/s, measured), so the batch costs nothing extra per episode.
+  num_envs: 4
+eval:
+  every: 10           # every 10 updates = 40 training episodes, as in grasp_shared for one env
+checkpoint:
+  every: 50           # every 200 episodes, ~2-3 min of training
+algo:
+  minibatch_size: 32  # a batch of 4 episodes (~60-120 transitions) gives 2-4 Adam steps per epoch
