@@ -2,7 +2,7 @@
 name: doom
 kwargs:
   # 262 actions = 1048 tics = 30 s of game time: 3.6x the scripted detour's 72 steps, and a uniformly random policy
-  # still succeeds 3.5 % of the time (docs/sections/doom.md). Every training episode costs max_steps agent steps
+  # still succeeds 3.5 % of the time (README, "The ViZDoom two-route env"). Every training episode costs max_steps agent steps
   # (the collector runs each env max_steps steps to hold one whole episode), so this limit sets a run's wall time.
   max_steps: 262
   observation_key: pixels  # the policy reads only the RGB frame; position feeds the loop mask alone

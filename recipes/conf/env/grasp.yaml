@@ -12,7 +12,7 @@ kwargs:
     width: 64
     height: 64
     # A uniformly random policy succeeds 4.4 % from random starts against 0.1 % from the fixed start
-    # (docs/sections/grasp.md), so PPO finds the sparse reward at all.
+    # (README, "Robot grasping env"), so PPO finds the sparse reward at all.
     start: random
   eval_env_kwargs:     # evaluation (every check and the final 1000 episodes) starts where the task starts
     start: fixed

@@ -1,6 +1,6 @@
 # @package _global_
 # Run-level settings shared by every algorithm on env=grasp (each grasp_<algo>.yaml includes this file and sizes its
-# own budget), so that one run fits in 60 minutes on the 2-core CPU machine: docs/sections/grasp_training.md has the
+# own budget), so that one run fits in 60 minutes on the 2-core CPU machine: the README ("Training on the grasp env") has the
 # measured figures. An episode costs max_steps = 30 agent steps (the collector runs every env 30 steps per iteration).
 train:
   num_envs: 1         # one in-process GymEnv: ParallelEnv workers collect no faster on 2 shared cores (measured)

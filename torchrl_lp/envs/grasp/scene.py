@@ -162,7 +162,7 @@ def _box_center_half(box_min, box_max) -> tuple[list[float], list[float]]:
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """A fixed pinhole camera looking at the workspace (see ``docs/sections/grasp.md`` for the view).
+    """A fixed pinhole camera looking at the workspace (the README's grasp section shows the view).
 
     Attributes:
         eye: camera position; target: the point it looks at; up: image up direction.
