@@ -15,7 +15,7 @@ from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.objectives import HardUpdate, ValueEstimators
 
-from torchrl_lp.models import make_ppo_actor_critic, make_q_value_actor
+from torchrl_lp.models import QTable, make_ppo_actor_critic, make_q_value_actor
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss, MCLPLoss
 from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.tasks import Task, num_actions
@@ -80,16 +80,17 @@ class ValueLearner(Learner):
     A Q-table learns by SGD on ``0.5 * (y - Q)^2`` summed over the batch, with each (state, action) pair's terms
     averaged over its occurrences: ``Q(s, a) += lr * mean(y - Q(s, a))``, the tabular update of Algorithm 1 (a pair
     repeated in a loop moves once by its mean error, not once per visit). With ``per_episode`` (the cliff's default)
-    each collected episode is one such update, in turn, as Algorithm 1 updates at the end of every episode. A neural Q-network learns by Adam on the mean
-    squared error, with a target network for QL when ``target_update_interval > 0``.
+    each collected episode is one such update, in turn, as Algorithm 1 updates at the end of every episode. A neural
+    Q-network learns by Adam on the mean squared error, with a target network for QL when ``target_update_interval > 0``.
     """
 
     def __init__(self, task: Task, env: EnvBase, config: AlgoConfig):
         super().__init__()
         q_net, in_key = task.q_network(env)
         self.tabular = task.tabular
-        self.greedy = make_q_value_actor(q_net, num_actions=num_actions(env), in_key=in_key)
-        explore = EpisodeEpsilonGreedy(num_actions(env), low=config.epsilon_low, high=config.epsilon_high)
+        self.num_actions = num_actions(env)
+        self.greedy = make_q_value_actor(q_net, num_actions=self.num_actions, in_key=in_key)
+        explore = EpisodeEpsilonGreedy(self.num_actions, low=config.epsilon_low, high=config.epsilon_high)
         self.policy = TensorDictSequential(self.greedy, explore)
         loss_kwargs = dict(loop_penalty=config.loop_penalty, gamma=config.gamma, loss_function="half_l2" if self.tabular else "l2",
                            reduction="none" if self.tabular else "mean")
@@ -105,11 +106,13 @@ class ValueLearner(Learner):
 
     def q_table(self) -> torch.Tensor | None:
         """The learned ``[n_states, n_actions]`` table (tabular models only)."""
-        return self.greedy.module[0].module.table.detach().clone() if self.tabular else None
+        if not self.tabular:
+            return None
+        return next(m for m in self.greedy.modules() if isinstance(m, QTable)).table.detach().clone()
 
     def _pair_weights(self, batch: TensorDictBase) -> torch.Tensor:
         in_key = self.greedy.in_keys[0]
-        pairs = batch.get(in_key).reshape(-1) * num_actions_of(self.greedy) + batch.get("action").reshape(-1)
+        pairs = batch.get(in_key).reshape(-1) * self.num_actions + batch.get("action").reshape(-1)
         _, inverse, counts = torch.unique(pairs, return_inverse=True, return_counts=True)
         return 1.0 / counts[inverse].to(torch.float32)
 
@@ -131,10 +134,6 @@ class ValueLearner(Learner):
                     self.target_updater.step()
                 losses.append(loss.detach())
         return {"loss": float(torch.stack(losses).mean())}
-
-
-def num_actions_of(actor) -> int:
-    return int(actor.spec["action"].space.n)
 
 
 class PPOLearner(Learner):
