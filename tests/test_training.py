@@ -159,3 +159,16 @@ def test_episode_epsilon_is_drawn_per_episode_and_ties_break_at_random():
     assert torch.equal(explore.epsilon, first_epsilon), "epsilon changed within an episode"
     with pytest.raises(ValueError, match="0 <= low <= high <= 1"):
         EpisodeEpsilonGreedy(4, low=0.6, high=0.5)
+
+
+def test_compare_recipe_tabulates_and_plots_finished_runs(tmp_path):
+    train(config("algo=mc", "plots=false"), tmp_path / "mc")
+    train(config("algo=mc_lp", "plots=false"), tmp_path / "mc_lp")
+    compare = [sys.executable, str(ROOT / "recipes" / "compare.py")]
+    result = subprocess.run([*compare, str(tmp_path / "mc"), str(tmp_path / "mc_lp"), "--out", str(tmp_path / "cmp.png")],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "MC gamma=1.0 seed=0" in result.stdout and "MC-LP gamma=1.0 seed=0" in result.stdout
+    assert (tmp_path / "cmp.png").stat().st_size > 0
+    missing = subprocess.run([*compare, str(tmp_path / "nothing")], capture_output=True, text=True)
+    assert missing.returncode != 0 and "no results.json in" in missing.stderr

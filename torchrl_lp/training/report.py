@@ -20,7 +20,7 @@ from torchrl_lp.analysis import (  # noqa: E402
     value_plateaus,
 )
 
-__all__ = ["cliff_references", "cliff_analysis", "plot_learning_curve"]
+__all__ = ["cliff_references", "cliff_analysis", "compare_table", "plot_learning_curve", "plot_runs"]
 
 
 def cliff_references(task, gamma: float) -> dict[str, Any]:
@@ -63,5 +63,36 @@ def plot_learning_curve(history: list[dict[str, float]], path: Path, *, title: s
     axes.legend(loc="lower right", fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def _label(run: dict[str, Any]) -> str:
+    return f"{run['algo'].upper().replace('_', '-')} gamma={run['gamma']} seed={run['seed']}"
+
+
+def compare_table(runs: list[dict[str, Any]]) -> str:
+    """One line per run: success with its Wilson interval, the route (share of successes through the risk area), budget."""
+    header = f"{'run':<28} {'success [95% CI]':>22} {'episodes':>8} {'via risk area':>13} {'mean length':>11} {'train episodes':>14} {'frames':>8} {'wall s':>7}"
+    lines = [header, "-" * len(header)]
+    for run in runs:
+        risky = "-" if run["risky_success_fraction"] is None else f"{run['risky_success_fraction']:.2f}"
+        lines.append(f"{_label(run):<28} {run['success_rate']:>8.3f} [{run['ci_low']:.3f}, {run['ci_high']:.3f}] {run['eval_episodes']:>8} "
+                     f"{risky:>13} {run['mean_episode_length']:>11.1f} {run['train_episodes']:>14} {run['train_frames']:>8} {run['wall_time_s']:>7.0f}")
+    return "\n".join(lines)
+
+
+def plot_runs(runs: list[dict[str, Any]], path: Path, *, key: str = "eval_success", title: str = "") -> Path:
+    """The ``key`` learning curve (e.g. the periodic greedy evaluation) of several runs against training episodes."""
+    figure, axes = plt.subplots(figsize=(7, 4))
+    for run in runs:
+        points = [(row["episodes"], row[key]) for row in run["history"] if key in row]
+        if points:
+            x, y = zip(*points)
+            axes.plot(x, y, lw=1.3, marker=".", label=f"{_label(run)}: final {run['success_rate']:.3f}")
+    axes.set(xlabel="training episodes", ylabel=key.replace("_", " "), ylim=(-0.02, 1.02), title=title)
+    axes.legend(fontsize=8, loc="lower right")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
     plt.close(figure)
     return path
