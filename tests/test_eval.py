@@ -4,6 +4,7 @@ native batched TorchRL env whose episodes (outcome, length, risk) are logged, so
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 
 import pytest
 import torch
@@ -216,3 +217,14 @@ def test_slip_cliff_routes_have_their_exact_success_rates():
     safe = evaluate_success(SlipCliffEnv(batch_size=[8], seed=0), greedy_table_actor(safe_route), episodes=50,
                             max_steps=30)
     assert (safe.success_rate, safe.mean_length, safe.risky_success_fraction) == (1.0, 9.0, 0.0)
+
+
+@pytest.mark.parametrize("successes, trials", [(0, 50), (17, 50), (50, 50), (341, 1000)])
+def test_wilson_interval_solves_its_defining_equation(successes, trials):
+    """The Wilson bounds are the roots p of (p_hat - p)^2 = z^2 p (1 - p) / n."""
+    z = NormalDist().inv_cdf(0.975)
+    p_hat = successes / trials
+    for bound in wilson_interval(successes, trials, confidence=0.95):
+        assert (p_hat - bound) ** 2 == pytest.approx(z * z * bound * (1 - bound) / trials, abs=1e-12)
+    low, high = wilson_interval(successes, trials, confidence=0.95)
+    assert low <= p_hat <= high

@@ -20,8 +20,8 @@ from torchrl_lp.envs.grasp.calibration import (
     risky_controller,
     run_controller,
     safe_controller,
-    wilson_interval,
 )
+from torchrl_lp.eval import wilson_interval
 
 torch.set_num_threads(1)
 
@@ -318,7 +318,7 @@ def test_disturbance_frequency_inside_the_noisy_area(state_env):
         if terminated or truncated:
             obs, _ = state_env.reset()
     assert disturbed_outside == 0 and inside > 1500
-    low, high = wilson_interval(disturbed_inside, inside, z=4.0)
+    low, high = wilson_interval(disturbed_inside, inside, confidence=math.erf(4.0 / math.sqrt(2.0)))  # a 4-sigma bound
     assert low <= state_env.p_noise <= high
 
 
@@ -369,17 +369,6 @@ def test_waypoint_controller_follows_the_largest_error():
     assert ACTION_NAMES[controller.act(np.array([0.3, 0.0, 0.1]), grasped=True)] == "+z"
     with pytest.raises(ValueError, match="waypoints"):
         WaypointController([])
-
-
-@pytest.mark.parametrize("successes, trials", [(0, 50), (17, 50), (50, 50), (341, 1000)])
-def test_wilson_interval_solves_its_defining_equation(successes, trials):
-    """The Wilson bounds are the roots p of (p_hat - p)^2 = z^2 p (1 - p) / n."""
-    z = 1.96
-    p_hat = successes / trials
-    for bound in wilson_interval(successes, trials, z=z):
-        assert (p_hat - bound) ** 2 == pytest.approx(z * z * bound * (1 - bound) / trials, abs=1e-12)
-    low, high = wilson_interval(successes, trials, z=z)
-    assert low <= p_hat <= high
 
 
 # ---------------------------------------------------------------------------------------------------------- seeding

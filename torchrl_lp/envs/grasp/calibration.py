@@ -22,7 +22,6 @@ at a fixed number of steps, is in ``tests/test_grasp_env.py``).
 from __future__ import annotations
 
 import argparse
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -30,6 +29,7 @@ import numpy as np
 
 from torchrl_lp.envs.grasp.env import ACTION_NAMES, GRASP_ACTION, GRASP_MODES, JacoGraspEnv
 from torchrl_lp.envs.grasp.scene import GraspLayout
+from torchrl_lp.eval import wilson_interval
 
 __all__ = [
     "RandomController",
@@ -38,26 +38,9 @@ __all__ = [
     "risky_controller",
     "run_controller",
     "safe_controller",
-    "wilson_interval",
 ]
 
 _UP = ACTION_NAMES.index("+z")
-
-
-def wilson_interval(successes: int, trials: int, *, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion.
-
-    Examples:
-        >>> [round(v, 3) for v in wilson_interval(0, 100)]
-        [0.0, 0.037]
-    """
-    if trials <= 0 or not 0 <= successes <= trials:
-        raise ValueError(f"need 0 <= successes <= trials and trials > 0, got successes={successes}, trials={trials}")
-    p = successes / trials
-    denominator = 1 + z * z / trials
-    center = (p + z * z / (2 * trials)) / denominator
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
-    return max(0.0, center - half), min(1.0, center + half)
 
 
 class WaypointController:
@@ -182,11 +165,11 @@ class RouteStats:
     def collision_rate(self) -> float:
         return self.collisions / self.episodes
 
-    def collision_interval(self, *, z: float = 1.96) -> tuple[float, float]:
-        return wilson_interval(self.collisions, self.episodes, z=z)
+    def collision_interval(self, *, confidence: float = 0.95) -> tuple[float, float]:
+        return wilson_interval(self.collisions, self.episodes, confidence=confidence)
 
-    def success_interval(self, *, z: float = 1.96) -> tuple[float, float]:
-        return wilson_interval(self.successes, self.episodes, z=z)
+    def success_interval(self, *, confidence: float = 0.95) -> tuple[float, float]:
+        return wilson_interval(self.successes, self.episodes, confidence=confidence)
 
 
 def run_controller(
