@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
@@ -25,17 +24,13 @@ import torch  # noqa: E402
 from torchrl.envs import GymEnv  # noqa: E402
 from torchrl.envs.utils import step_mdp  # noqa: E402
 
+from _timing import best_times  # noqa: E402
+
 from torchrl_lp.envs import SlipCliffEnv  # noqa: E402
 
 
-def best_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    timings = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        timings.append(time.perf_counter() - start)
-    return min(timings)
+def _best(fn, repeats: int) -> float:
+    return best_times(fn, repeats=repeats)[0]
 
 
 def main() -> None:
@@ -75,15 +70,15 @@ def main() -> None:
         env.rollout(args.rollout_steps, break_when_any_done=False)
 
     results = {
-        "SlipCliffEnv._step (raw)": batch * steps / best_time(raw_steps, args.repeats),
-        "SlipCliffEnv.step (public)": batch * steps / best_time(public_steps, args.repeats),
-        "SlipCliffEnv.step_and_maybe_reset": batch * steps / best_time(public_steps_with_reset, args.repeats),
-        "SlipCliffEnv.rollout (auto-reset)": batch * args.rollout_steps / best_time(rollout, args.repeats),
+        "SlipCliffEnv._step (raw)": batch * steps / _best(raw_steps, args.repeats),
+        "SlipCliffEnv.step (public)": batch * steps / _best(public_steps, args.repeats),
+        "SlipCliffEnv.step_and_maybe_reset": batch * steps / _best(public_steps_with_reset, args.repeats),
+        "SlipCliffEnv.rollout (auto-reset)": batch * args.rollout_steps / _best(rollout, args.repeats),
     }
 
     gym_env = GymEnv("CliffWalking-v1")
     gym_env.set_seed(0)
-    gymenv_rate = args.gym_steps / best_time(lambda: gym_env.rollout(args.gym_steps, break_when_any_done=False),
+    gymenv_rate = args.gym_steps / _best(lambda: gym_env.rollout(args.gym_steps, break_when_any_done=False),
                                              args.repeats)
     raw_gym = gym.make("CliffWalking-v1")
     raw_gym.reset(seed=0)
@@ -95,7 +90,7 @@ def main() -> None:
             if terminated or truncated:
                 raw_gym.reset()
 
-    raw_gym_rate = args.gym_steps / best_time(raw_gym_loop, args.repeats)
+    raw_gym_rate = args.gym_steps / _best(raw_gym_loop, args.repeats)
 
     print(f"SlipCliffEnv at B={batch}, random actions, torch threads=1, best of {args.repeats}")
     print(f"{'path':40s} {'steps/s':>14s} {'x GymEnv.rollout':>17s} {'x raw gym loop':>15s}")

@@ -19,23 +19,11 @@ warnings.filterwarnings("ignore", category=DeprecationWarning)
 from torchrl.collectors import Collector  # noqa: E402
 from torchrl.data import LazyTensorStorage, ReplayBuffer  # noqa: E402
 
+from _timing import best_times  # noqa: E402
+
 from torchrl_lp.envs import SlipCliffEnv  # noqa: E402
 from torchrl_lp.transforms import EpsilonBall, ExactMatch, LoopMaskTransform  # noqa: E402
 from torchrl_lp.transforms.functional import loop_mask, loop_mask_pairwise  # noqa: E402
-
-
-def best_times(*fns, repeats=7):
-    """Best wall time of each function over ``repeats`` interleaved rounds (after a warm-up): the least disturbed by
-    other processes, and load affects every function alike."""
-    for fn in fns:
-        fn()
-    times = [[] for _ in fns]
-    for _ in range(repeats):
-        for fn, record in zip(fns, times):
-            start = time.perf_counter()
-            fn()
-            record.append(time.perf_counter() - start)
-    return [min(record) for record in times]
 
 
 def literal_algorithm_1(states, done):
