@@ -20,7 +20,7 @@ from torchrl_lp.analysis import (  # noqa: E402
     value_plateaus,
 )
 
-__all__ = ["cliff_references", "cliff_analysis", "compare_table", "plot_learning_curve", "plot_runs"]
+__all__ = ["algo_label", "cliff_references", "cliff_analysis", "compare_table", "plot_learning_curve", "plot_runs"]
 
 
 def cliff_references(task, gamma: float) -> dict[str, Any]:
@@ -67,8 +67,13 @@ def plot_learning_curve(history: list[dict[str, float]], path: Path, *, title: s
     return path
 
 
+def algo_label(algo: str, gamma: float) -> str:
+    """The paper's way of naming a row: ``ql_lp`` at gamma 1 -> ``QL-LP gamma=1.0``."""
+    return f"{algo.upper().replace('_', '-')} gamma={gamma}"
+
+
 def _label(run: dict[str, Any]) -> str:
-    return f"{run['algo'].upper().replace('_', '-')} gamma={run['gamma']} seed={run['seed']}"
+    return f"{algo_label(run['algo'], run['gamma'])} seed={run['seed']}"
 
 
 def compare_table(runs: list[dict[str, Any]]) -> str:

@@ -20,6 +20,7 @@ from tqdm.auto import tqdm  # noqa: E402
 from torchrl_lp.analysis import plot_value_heatmap  # noqa: E402
 from torchrl_lp.eval import wilson_interval  # noqa: E402
 from torchrl_lp.training.loop import train  # noqa: E402
+from torchrl_lp.training.report import algo_label  # noqa: E402
 
 __all__ = ["CLIFF_ROWS", "run_cliff_reproduction", "summarise", "format_table"]
 
@@ -118,7 +119,7 @@ def plot_learning_curves(results: list[dict[str, Any]], path: Path) -> Path:
         axes.fill_between(episodes, curves.min(0), curves.max(0), color="grey", alpha=0.15, lw=0)
         axes.plot(episodes, curves.mean(0), color="k", lw=1.6, label="mean over seeds")
         axes.axhline(runs[0]["optimal_success_rate"], color="k", ls="--", lw=0.8)
-        axes.set_title(f"{algo.upper().replace('_', '-')}  gamma={gamma}", fontsize=10)
+        axes.set_title(algo_label(algo, gamma), fontsize=10)
         axes.set_ylim(-0.02, 1.05)
     for axes in panels[-1]:
         axes.set_xlabel("training episodes")
@@ -143,5 +144,5 @@ def write_report(results: list[dict[str, Any]], out_dir: str | Path) -> tuple[st
         run = next((r for r in results if r["algo"] == algo and r["gamma"] == gamma and r["seed"] == 0), None)
         if run is not None:
             figures.append(plot_value_heatmap(run["layout"], torch.tensor(run["q_table"]), out_dir / f"q_values_{algo}_gamma{gamma}.png",
-                                              show_q_values=True, title=f"{algo.upper().replace('_', '-')} gamma={gamma}, seed 0"))
+                                              show_q_values=True, title=f"{algo_label(algo, gamma)}, seed 0"))
     return table, figures
