@@ -12,18 +12,20 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --upgrade pip setuptools wheel
 	# torch first and pinned: an unpinned torch makes pip fetch a multi-GB CUDA build.
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[test]"
+	$(PY) -m pip install -q -e ".[test,ray]"
 	touch $(STAMP)
 
 install: $(STAMP)
 
+# The cliff-walk comparison (6 rows x 5 seeds, 2 runs at a time): table, results.md and figures in outputs/demo/.
 demo: $(STAMP)
-	$(PY) recipes/demo.py
+	$(PY) recipes/reproduce.py --envs cliff --out outputs/demo --docs outputs/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
+	$(PY) -m pip install -q -e ".[bench]"  # Stable-Baselines3 for bench_vs_sb3.py
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:

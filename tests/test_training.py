@@ -49,6 +49,16 @@ def test_every_algorithm_trains_and_writes_its_run_directory(algo, tmp_path):
         assert (tmp_path / "q_values.png").is_file() and "value_plateau_max_spread" in saved
 
 
+def test_ppo_can_be_evaluated_with_sampled_actions(tmp_path):
+    sampled = train(config("algo=ppo", "eval.exploration=random", "train.episodes=8"), tmp_path / "sampled")
+    mode = train(config("algo=ppo", "train.episodes=8"), tmp_path / "mode")
+    assert sampled["eval_exploration"] == "random" and mode["eval_exploration"] == "deterministic"
+    # The same training (collection does not depend on the evaluation), evaluated two ways: an untrained policy's mode
+    # repeats one action per state, its samples do not, so the episodes differ.
+    assert sampled["history"][0]["loss"] == mode["history"][0]["loss"]
+    assert sampled["mean_episode_length"] != mode["mean_episode_length"]
+
+
 def test_same_seed_same_run(tmp_path):
     first = train(config("algo=mc_lp", "seed=3"), tmp_path / "a")
     second = train(config("algo=mc_lp", "seed=3"), tmp_path / "b")
@@ -92,6 +102,7 @@ def test_checkpoint_loads_with_weights_only(tmp_path):
         ("algo.lr=-0.1", r"algo.lr must be > 0, got -0.1"),
         ("train.episodes=0", r"train.episodes must be a positive integer, got 0"),
         ("eval.episodes=-3", r"eval.episodes must be a positive integer, got -3"),
+        ("eval.exploration=greedy", r"eval.exploration must be one of \['deterministic', 'random'\], got 'greedy'"),
     ],
 )
 def test_bad_config_fails_before_training(override, message, tmp_path):

@@ -3,6 +3,7 @@
 defaults:
   - env: cliff
   - algo: ql_lp
+  - collector: sync    # sync | multisync | ray (conf/collector/)
   - _self_
   - optional env_algo: ${env}_${algo}   # per-(env, algo) settings (e.g. doom_mc.yaml) override this file's
 
@@ -24,6 +25,7 @@ eval:
   num_envs: 10
   final_episodes: 1000
   final_num_envs: 100
+  exploration: deterministic  # deterministic: the greedy action / the policy's mode; random: PPO's sampled actions
 
 checkpoint:
   every: 50           # updates between checkpoints (and always at the end)

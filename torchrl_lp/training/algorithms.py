@@ -45,6 +45,9 @@ class AlgoConfig:
     clip_epsilon: float = 0.1
     gae_lambda: float = 0.95
     mask_value_target: bool = False
+    # PPO: standardise advantages per minibatch. With a {0, 1} reward and no success in the batch this blows value
+    # noise up to unit scale; unnormalised gamma-1 advantages already lie in [-1, 1].
+    normalize_advantage: bool = True
     max_grad_norm: float = 10.0
 
 
@@ -151,7 +154,7 @@ class PPOLearner(Learner):
             mask_value_target=config.mask_value_target,
             clip_epsilon=config.clip_epsilon,
             entropy_coeff=config.entropy_coeff,
-            normalize_advantage=True,
+            normalize_advantage=config.normalize_advantage,
         )
         self.loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
         self.config = config

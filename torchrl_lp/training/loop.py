@@ -14,11 +14,12 @@ from typing import Any
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from torchrl.envs.utils import ExplorationType
 from tqdm.auto import tqdm
-from torchrl.collectors import Collector
 
 from torchrl_lp.eval import evaluate_success
 from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
+from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
 from torchrl_lp.training.episodes import first_episodes
 from torchrl_lp.training.logging import make_logger
@@ -31,6 +32,7 @@ __all__ = ["algo_config", "build_task", "train", "validate_config"]
 CHECKPOINT = "checkpoint.pt"
 RESULTS = "results.json"
 BAD_VALUE_ERR = "Config error: {name} must be {rule}, got {value!r}."
+EVAL_EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -49,6 +51,9 @@ def validate_config(cfg: DictConfig) -> None:
     for name, value, ok, rule in checks:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not ok(value):
             raise ValueError(BAD_VALUE_ERR.format(name=name, rule=rule, value=value))
+    if cfg.eval.exploration not in EVAL_EXPLORATION:
+        raise ValueError(BAD_VALUE_ERR.format(name="eval.exploration", rule=f"one of {list(EVAL_EXPLORATION)}", value=cfg.eval.exploration))
+    check_collector(cfg.collector.name, num_envs=cfg.train.num_envs, num_workers=cfg.collector.num_workers)
 
 
 def algo_config(cfg: DictConfig) -> AlgoConfig:
@@ -73,16 +78,22 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
     task = build_task(cfg)
-    env, eval_env = task.make_env(cfg.train.num_envs, cfg.seed), task.eval_env(cfg.eval.num_envs, cfg.seed + 1)
+    in_process = cfg.collector.name == "sync"
+    env = task.make_env(cfg.train.num_envs if in_process else 1, cfg.seed)  # the sync collector's env; else the specs only
     learner = make_learner(task, env, algo_config(cfg))
+    if not in_process:
+        env.close()  # worker processes build their own envs
+    eval_env = task.eval_env(cfg.eval.num_envs, cfg.seed + 1)
     loop_mask = LoopMaskTransform(task.metric)
-    collector = Collector(env, learner.policy, frames_per_batch=cfg.train.num_envs * task.max_steps, total_frames=-1, reset_at_each_iter=True,
-                          auto_register_policy_transforms=False)
     iterations = math.ceil(cfg.train.episodes / cfg.train.num_envs)
     state = {"iteration": 0, "episodes": 0, "frames": 0, "wall_time_s": 0.0, "history": []}
     if cfg.resume:
         state = restore(run_dir / CHECKPOINT, learner)
+    collector = None
     try:
+        collector = make_collector(cfg.collector.name, task.make_env, learner.policy, env=env if in_process else None, num_envs=cfg.train.num_envs, max_steps=task.max_steps,
+                                   seed=cfg.seed, total_frames=iterations * cfg.train.num_envs * task.max_steps, num_workers=cfg.collector.num_workers,
+                                   ray_address=cfg.collector.ray_address, worker_cpus=cfg.collector.worker_cpus)
         started = time.perf_counter() - state["wall_time_s"]
         batches = iter(collector)
         with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:
@@ -90,6 +101,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 collector.set_seed(cfg.seed * 100_003 + iteration)  # env randomness is a function of (seed, iteration)
                 episodes = loop_mask(first_episodes(next(batches)))
                 metrics = learner.update(episodes)
+                collector.update_policy_weights_()  # worker processes / Ray actors act with the updated policy
                 row = record_iteration(cfg, task, learner, eval_env, episodes, metrics, loop_mask.last_loop_rate, state, iteration)
                 state["wall_time_s"] = row["wall_time_s"] = time.perf_counter() - started
                 for name, value in row.items():
@@ -100,7 +112,10 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 progress.set_postfix(success=row.get("eval_success", float("nan")), loops=f"{row['loop_rate']:.2f}")
                 progress.update()
     finally:
-        collector.shutdown()  # closes the training env; engine-backed envs hold processes
+        if collector is not None:
+            collector.shutdown()  # closes the training env(s) and worker processes; engine-backed envs hold processes
+        elif in_process:
+            env.close()
         eval_env.close()
     return finish(cfg, task, learner, state, run_dir)
 
@@ -113,7 +128,8 @@ def record_iteration(cfg, task: Task, learner: Learner, eval_env, episodes, metr
            "loop_rate": loop_rate, "train_success": float(episodes["next", "success"].float().sum() / cfg.train.num_envs)}
     if (iteration + 1) % cfg.eval.every == 0:
         eval_env.set_seed(cfg.seed * 100_003 + iteration + 50_000_017)
-        row["eval_success"] = evaluate_success(eval_env, learner.greedy, episodes=cfg.eval.episodes, max_steps=task.max_steps).success_rate
+        row["eval_success"] = evaluate_success(eval_env, learner.greedy, episodes=cfg.eval.episodes, max_steps=task.max_steps,
+                                             exploration_type=EVAL_EXPLORATION[cfg.eval.exploration]).success_rate
     if task.layout is not None and getattr(learner, "tabular", False):
         row["exact_success"] = cliff_analysis(task, learner.q_table(), exact_only=True)["exact_greedy_success"]
     state["history"].append(row)
@@ -136,7 +152,8 @@ def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any],
     """The final 1000-episode evaluation, results.json, and the plots."""
     final_env = task.eval_env(cfg.eval.final_num_envs, cfg.seed + 999_983)
     try:
-        final = evaluate_success(final_env, learner.greedy, episodes=cfg.eval.final_episodes, max_steps=task.max_steps)
+        final = evaluate_success(final_env, learner.greedy, episodes=cfg.eval.final_episodes, max_steps=task.max_steps,
+                                 exploration_type=EVAL_EXPLORATION[cfg.eval.exploration])
     finally:
         final_env.close()
     results = {
@@ -148,6 +165,7 @@ def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any],
         "ci_low": final.ci_low,
         "ci_high": final.ci_high,
         "eval_episodes": final.episodes,
+        "eval_exploration": cfg.eval.exploration,
         "mean_episode_length": final.mean_length,
         "risky_success_fraction": final.risky_success_fraction,
         "train_episodes": state["episodes"],

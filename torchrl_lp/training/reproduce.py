@@ -1,12 +1,21 @@
-"""The cliff-walk reproduction (``make demo``): QL at several gammas, QL-LP, MC and MC-LP over seeds, against the exact
-optimum, in one table and three figures (the paper's Fig. 6 left, Fig. 9 and Table 1's comparison)."""
+"""The paper's comparisons over seeds: hydra multiruns of ``recipes/train.py`` on the joblib launcher, then one report.
+
+:data:`COMPARISONS` lists the (algo, gamma) rows of each env (the paper's Table 1 and Fig. 6). :func:`sweep_commands`
+turns an env's rows into hydra multirun command lines (one per algorithm: its gammas x the seeds, run ``jobs`` at a
+time by ``hydra/launcher=joblib``); every run writes ``<out>/<env>/<algo>_gamma<gamma>/seed<seed>/results.json``.
+:func:`summarise` and :func:`write_results_markdown` turn those files into tables (mean success over seeds with a 95 %
+interval across seeds, the exact optimum where one is known, frames and wall time per run) and learning-curve figures
+with bands over seeds.
+"""
 
 from __future__ import annotations
 
 import json
-from concurrent.futures import ProcessPoolExecutor
+import math
+import sys
+from collections import defaultdict
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import matplotlib
 
@@ -14,135 +23,180 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from hydra import compose, initialize_config_dir  # noqa: E402
-from tqdm.auto import tqdm  # noqa: E402
 
 from torchrl_lp.analysis import plot_value_heatmap  # noqa: E402
-from torchrl_lp.eval import wilson_interval  # noqa: E402
-from torchrl_lp.training.loop import train  # noqa: E402
+from torchrl_lp.eval import mean_interval  # noqa: E402
 from torchrl_lp.training.report import algo_label  # noqa: E402
 
-__all__ = ["CLIFF_ROWS", "run_cliff_reproduction", "summarise", "format_table"]
+__all__ = ["COMPARISONS", "HEATMAP_ROWS", "format_markdown_table", "load_results", "plot_seed_bands", "summarise", "sweep_commands",
+           "write_heatmaps", "write_results_markdown"]
 
-# (algo, gamma) rows of the comparison; the heatmap rows are the paper's Fig. 9.
-CLIFF_ROWS = (("ql", 0.6), ("ql", 0.9), ("ql", 1.0), ("ql_lp", 1.0), ("mc", 1.0), ("mc_lp", 1.0))
-HEATMAP_ROWS = (("ql", 0.6), ("ql", 1.0), ("ql_lp", 1.0))
-
-
-def _run_one(config_dir: str, overrides: list[str], run_dir: str) -> dict[str, Any]:
-    with initialize_config_dir(config_dir=config_dir, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=overrides)
-    return train(cfg, run_dir)
-
-
-def run_cliff_reproduction(*, config_dir: str | Path, out_dir: str | Path, seeds: int = 5, workers: int = 2, extra_overrides: tuple[str, ...] = ()) -> list[dict[str, Any]]:
-    """Runs every (algo, gamma, seed) of :data:`CLIFF_ROWS` in ``workers`` processes; returns their results."""
-    out_dir = Path(out_dir)
-    jobs = []
-    for algo, gamma in CLIFF_ROWS:
-        for seed in range(seeds):
-            run_dir = out_dir / f"{algo}_gamma{gamma}" / f"seed{seed}"
-            run_dir.mkdir(parents=True, exist_ok=True)
-            # The curves use the exact success of the greedy policy, logged after every update, so the 10-episode
-            # Monte-Carlo evaluation runs only every 10th update here (the final 1000-episode one always runs).
-            overrides = ["env=cliff", f"algo={algo}", f"gamma={gamma}", f"seed={seed}", "progress=false", "eval.every=10", *extra_overrides]
-            jobs.append((str(Path(config_dir).resolve()), overrides, str(run_dir)))
-    results = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_run_one, *job) for job in jobs]
-        for future in tqdm(futures, desc="cliff reproduction runs"):
-            results.append(future.result())
-    return results
+COMPARISONS: dict[str, tuple[tuple[str, float], ...]] = {
+    "cliff": (("ql", 0.6), ("ql", 0.9), ("ql", 1.0), ("ql_lp", 1.0), ("mc", 1.0), ("mc_lp", 1.0)),
+    "doom": (("mc", 1.0), ("mc", 0.9), ("mc_lp", 1.0)),
+    "grasp": (("ppo", 0.7), ("ppo", 1.0), ("ppo_lp", 1.0)),
+}
+# The cliff curves plot the exact greedy success, logged after every update, so its 10-episode Monte-Carlo check runs
+# only every 10th update; the other envs keep their env_algo settings.
+SWEEP_OVERRIDES: dict[str, tuple[str, ...]] = {"cliff": ("eval.every=10",)}
+HEATMAP_ROWS = (("ql", 0.6), ("ql", 1.0), ("ql_lp", 1.0))  # the paper's Fig. 9
+UNKNOWN_ENV_ERR = "No comparison for env {env!r}; choose from {choices}."
+NO_RESULTS_ERR = "No results.json under {root}: run the sweeps first (recipes/reproduce.py without --aggregate-only)."
 
 
-def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per (algo, gamma): pooled success with its Wilson interval, per-seed extremes, exact references."""
+def sweep_commands(env: str, *, seeds: int, jobs: int, out_dir: str | Path, train_script: str | Path, launcher: str = "joblib",
+                   overrides: Iterable[str] = ()) -> list[list[str]]:
+    """The hydra multirun command lines of ``env``'s comparison, one per algorithm (its gammas x the seeds).
+
+    ``launcher="joblib"`` runs ``jobs`` runs at a time on this machine; another hydra launcher (e.g. ``submitit_slurm``)
+    gets the runs as its jobs, configured by ``overrides``.
+
+    Examples:
+        >>> cmds = sweep_commands("doom", seeds=5, jobs=2, out_dir="multirun", train_script="recipes/train.py")
+        >>> [c[5:8] for c in cmds]
+        [['env=doom', 'algo=mc', 'gamma=1.0,0.9'], ['env=doom', 'algo=mc_lp', 'gamma=1.0']]
+        >>> cmds[0][8], cmds[0][3]
+        ('seed=0,1,2,3,4', 'hydra/launcher=joblib')
+    """
+    if env not in COMPARISONS:
+        raise ValueError(UNKNOWN_ENV_ERR.format(env=env, choices=sorted(COMPARISONS)))
+    gammas_of: dict[str, list[float]] = defaultdict(list)
+    for algo, gamma in COMPARISONS[env]:
+        gammas_of[algo].append(gamma)
+    launch = ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else [f"hydra/launcher={launcher}"]
+    return [
+        [sys.executable, str(train_script), "-m", *launch, f"env={env}",
+         f"algo={algo}", "gamma=" + ",".join(str(g) for g in gammas), "seed=" + ",".join(str(s) for s in range(seeds)),
+         "progress=false", f"hydra.sweep.dir={Path(out_dir) / env}", "hydra.sweep.subdir=${algo.name}_gamma${gamma}/seed${seed}",
+         *SWEEP_OVERRIDES.get(env, ()), *overrides]
+        for algo, gammas in gammas_of.items()
+    ]
+
+
+def load_results(root: str | Path) -> list[dict[str, Any]]:
+    """Every ``results.json`` below ``root``, in path order."""
+    paths = sorted(Path(root).glob("**/results.json"))
+    if not paths:
+        raise FileNotFoundError(NO_RESULTS_ERR.format(root=root))
+    return [json.loads(p.read_text()) for p in paths]
+
+
+def summarise(results: list[dict[str, Any]], env: str) -> list[dict[str, Any]]:
+    """One row per (algo, gamma) of ``env``'s comparison that has runs: success over seeds and the run budget.
+
+    Examples:
+        >>> runs = [{"env": "doom", "algo": "mc", "gamma": 1.0, "seed": s, "success_rate": p, "train_frames": 10,
+        ...          "train_episodes": 4, "wall_time_s": 2.0, "risky_success_fraction": None} for s, p in enumerate([0.5, 0.7])]
+        >>> row = summarise(runs, "doom")[0]
+        >>> row["seeds"], round(row["success_mean"], 2), [round(v, 2) for v in row["per_seed"]]
+        (2, 0.6, [0.5, 0.7])
+    """
     rows = []
-    for algo, gamma in CLIFF_ROWS:
-        runs = [r for r in results if r["algo"] == algo and r["gamma"] == gamma]
+    for algo, gamma in COMPARISONS[env]:
+        runs = sorted((r for r in results if r["env"] == env and r["algo"] == algo and r["gamma"] == gamma), key=lambda r: r["seed"])
         if not runs:
             continue
-        successes = sum(round(r["success_rate"] * r["eval_episodes"]) for r in runs)
-        trials = sum(r["eval_episodes"] for r in runs)
-        low, high = wilson_interval(successes, trials)
+        success = [r["success_rate"] for r in runs]
+        low, high = mean_interval(success)  # Student t over seeds, clipped to [0, 1] below (NaN for one seed)
+        risky = [r["risky_success_fraction"] for r in runs if r.get("risky_success_fraction") is not None]
         rows.append({
-            "algo": algo,
-            "gamma": gamma,
-            "seeds": len(runs),
-            "success_rate": successes / trials,
-            "ci_low": low,
-            "ci_high": high,
-            "seed_min": min(r["success_rate"] for r in runs),
-            "seed_max": max(r["success_rate"] for r in runs),
-            "exact_greedy_success_mean": float(np.mean([r["exact_greedy_success"] for r in runs])),
-            "optimal_success_rate": runs[0]["optimal_success_rate"],
-            "discounted_optimal_success": runs[0]["discounted_optimal_success"],
-            "value_plateau_max_spread": float(np.mean([r["value_plateau_max_spread"] for r in runs])),
-            "risky_success_fraction": _mean_or_none([r["risky_success_fraction"] for r in runs]),
+            "algo": algo, "gamma": gamma, "seeds": len(runs), "per_seed": success,
+            "success_mean": float(np.mean(success)), "seed_ci_low": low if math.isnan(low) else max(0.0, low),
+            "seed_ci_high": high if math.isnan(high) else min(1.0, high),
+            "optimal_success_rate": runs[0].get("optimal_success_rate"),
+            "exact_greedy_success_mean": float(np.mean([r["exact_greedy_success"] for r in runs])) if "exact_greedy_success" in runs[0] else None,
+            "risky_success_fraction": float(np.mean(risky)) if risky else None,
             "train_episodes": runs[0]["train_episodes"],
-            "wall_time_s_mean": float(np.mean([r["wall_time_s"] for r in runs])),
+            "frames_per_run": float(np.mean([r["train_frames"] for r in runs])),
+            "wall_time_s_per_run": float(np.mean([r["wall_time_s"] for r in runs])),
         })
     return rows
 
 
-def _mean_or_none(values):
-    values = [v for v in values if v is not None]
-    return float(np.mean(values)) if values else None
+def _fmt(value, spec=".3f", missing="-"):
+    return missing if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, spec)
 
 
-def format_table(rows: list[dict[str, Any]]) -> str:
-    header = (f"{'algo':<7} {'gamma':>5} {'success [95% CI]':>22} {'seeds min-max':>14} {'exact greedy':>12} "
-              f"{'optimum':>7} {'disc.-opt.':>10} {'plateau spread':>14} {'via slip':>8}")
-    lines = [header, "-" * len(header)]
+def format_markdown_table(rows: list[dict[str, Any]]) -> str:
+    """A markdown table of :func:`summarise` rows."""
+    exact = any(r["exact_greedy_success_mean"] is not None for r in rows)
+    header = ["run", "seeds", "success, mean", "95 % interval across seeds", "per seed", "exact optimum"]
+    header += ["exact greedy success, mean"] if exact else []
+    header += ["successes via the risk area", "frames / run", "wall s / run"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:
-        risky = "-" if r["risky_success_fraction"] is None else f"{r['risky_success_fraction']:.2f}"
-        lines.append(
-            f"{r['algo']:<7} {r['gamma']:>5.2f} {r['success_rate']:>8.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}] "
-            f"{r['seed_min']:>6.3f}-{r['seed_max']:.3f} {r['exact_greedy_success_mean']:>12.3f} {r['optimal_success_rate']:>7.3f} "
-            f"{r['discounted_optimal_success']:>10.4f} {r['value_plateau_max_spread']:>14.3f} {risky:>8}"
-        )
+        cells = [algo_label(r["algo"], r["gamma"]), str(r["seeds"]), _fmt(r["success_mean"]),
+                 f"[{_fmt(r['seed_ci_low'])}, {_fmt(r['seed_ci_high'])}]" if r["seeds"] > 1 else "- (1 seed)",
+                 ", ".join(_fmt(v) for v in r["per_seed"]), _fmt(r["optimal_success_rate"], ".4f", "unknown")]
+        cells += [_fmt(r["exact_greedy_success_mean"])] if exact else []
+        cells += [_fmt(r["risky_success_fraction"], ".2f"), f"{r['frames_per_run']:,.0f}", f"{r['wall_time_s_per_run']:.0f}"]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def plot_learning_curves(results: list[dict[str, Any]], path: Path) -> Path:
-    """Exact greedy success vs training episodes, one panel per row of the table: every seed (thin), their mean
-    (thick) and min-max band (the paper's Fig. 6 left)."""
-    figure, panels = plt.subplots(2, 3, figsize=(11, 5.5), sharex=True, sharey=True)
-    for axes, (algo, gamma) in zip(panels.flat, CLIFF_ROWS):
-        runs = [r for r in results if r["algo"] == algo and r["gamma"] == gamma]
-        if not runs:
-            continue
-        episodes = np.array([row["episodes"] for row in runs[0]["history"]])
-        curves = np.array([[row["exact_success"] for row in r["history"]] for r in runs])
-        for curve in curves:
+def plot_seed_bands(results: list[dict[str, Any]], env: str, path: str | Path) -> Path:
+    """One panel per row of ``env``'s comparison: each seed's curve (thin), their mean (thick) and min-max band.
+
+    The curve is the exact success of the greedy policy where the env has one (the cliff), else the periodic greedy
+    evaluation (``eval_success``); the dashed line is the exact optimum where known (the paper's Fig. 6).
+    """
+    rows = [(a, g) for a, g in COMPARISONS[env] if any(r["env"] == env and r["algo"] == a and r["gamma"] == g for r in results)]
+    columns = min(3, len(rows))
+    figure, panels = plt.subplots(math.ceil(len(rows) / columns), columns, figsize=(3.7 * columns, 2.9 * math.ceil(len(rows) / columns)),
+                                  sharex=True, sharey=True, squeeze=False)
+    for axes in panels.flat[len(rows):]:
+        axes.set_visible(False)
+    for axes, (algo, gamma) in zip(panels.flat, rows):
+        runs = [r for r in results if r["env"] == env and r["algo"] == algo and r["gamma"] == gamma]
+        key = "exact_success" if "exact_success" in runs[0]["history"][0] else "eval_success"
+        curves = [[(row["episodes"], row[key]) for row in r["history"] if key in row] for r in runs]
+        length = min(len(c) for c in curves)
+        episodes = np.array([e for e, _ in curves[0][:length]])
+        values = np.array([[v for _, v in c[:length]] for c in curves])
+        for curve in values:
             axes.plot(episodes, curve, lw=0.6, alpha=0.5)
-        axes.fill_between(episodes, curves.min(0), curves.max(0), color="grey", alpha=0.15, lw=0)
-        axes.plot(episodes, curves.mean(0), color="k", lw=1.6, label="mean over seeds")
-        axes.axhline(runs[0]["optimal_success_rate"], color="k", ls="--", lw=0.8)
-        axes.set_title(algo_label(algo, gamma), fontsize=10)
+        axes.fill_between(episodes, values.min(0), values.max(0), color="grey", alpha=0.2, lw=0)
+        axes.plot(episodes, values.mean(0), color="k", lw=1.6)
+        if runs[0].get("optimal_success_rate") is not None:
+            axes.axhline(runs[0]["optimal_success_rate"], color="k", ls="--", lw=0.8)
+        axes.set_title(f"{algo_label(algo, gamma)} ({len(runs)} seeds)", fontsize=10)
         axes.set_ylim(-0.02, 1.05)
+        axes.set_ylabel("exact greedy success" if key == "exact_success" else "greedy eval success", fontsize=9)
     for axes in panels[-1]:
         axes.set_xlabel("training episodes")
-    for axes in panels[:, 0]:
-        axes.set_ylabel("exact success of greedy policy")
-    figure.suptitle(f"Slip cliff-walk: {len({r['seed'] for r in results})} seeds per panel (dashed: the optimum)")
+    figure.suptitle(f"{env}: per seed (thin), mean (thick), min-max band (grey)")
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
-    return path
+    return Path(path)
 
 
-def write_report(results: list[dict[str, Any]], out_dir: str | Path) -> tuple[str, list[Path]]:
-    """Writes ``summary.json``, ``table.txt``, the learning curves and the Fig. 9 heatmaps; returns the table."""
-    out_dir = Path(out_dir)
-    rows = summarise(results)
-    table = format_table(rows)
-    (out_dir / "summary.json").write_text(json.dumps(rows, indent=2))
-    (out_dir / "table.txt").write_text(table + "\n")
-    figures = [plot_learning_curves(results, out_dir / "learning_curves.png")]
+def write_heatmaps(results: list[dict[str, Any]], out_dir: str | Path) -> list[Path]:
+    """The cliff's greedy-value heatmaps of seed 0 for :data:`HEATMAP_ROWS` (the paper's Fig. 9)."""
+    paths = []
     for algo, gamma in HEATMAP_ROWS:
-        run = next((r for r in results if r["algo"] == algo and r["gamma"] == gamma and r["seed"] == 0), None)
+        run = next((r for r in results if r["env"] == "cliff" and r["algo"] == algo and r["gamma"] == gamma and r["seed"] == 0), None)
         if run is not None:
-            figures.append(plot_value_heatmap(run["layout"], torch.tensor(run["q_table"]), out_dir / f"q_values_{algo}_gamma{gamma}.png",
-                                              show_q_values=True, title=f"{algo_label(algo, gamma)}, seed 0"))
-    return table, figures
+            paths.append(plot_value_heatmap(run["layout"], torch.tensor(run["q_table"]), Path(out_dir) / f"q_values_{algo}_gamma{gamma}.png",
+                                            show_q_values=True, title=f"{algo_label(algo, gamma)}, seed 0"))
+    return paths
+
+
+def write_results_markdown(results: list[dict[str, Any]], path: str | Path, *, machine: str, durations: dict[str, float]) -> Path:
+    """``path`` (e.g. ``docs/results.md``): per env a table, its seed-band figure (written next to it) and notes."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lines = ["# Results", "", f"Machine: {machine}.", "",
+             "Success: each run's final evaluation (1000 episodes, greedy policy; `eval.exploration`). The interval is a Student-t 95 % interval of the mean over seeds, clipped to [0, 1]. "
+             "Frames / run: the training transitions learnt from (one whole episode per env per iteration).", ""]
+    for env in COMPARISONS:
+        rows = summarise(results, env)
+        if not rows:
+            continue
+        figure = plot_seed_bands(results, env, path.parent / f"results_{env}.png")
+        took = (f" The sweep took {durations[env] / 60:.1f} min." if env in durations else
+                " No sweep of this env is recorded for this report: its rows are earlier finished runs (see the seeds column).")
+        lines += [f"## {env}", "", f"Success over the final evaluation of each run, {rows[0]['train_episodes']} training episodes per run.{took}",
+                  "", format_markdown_table(rows), "", f"![{env} learning curves]({figure.name})", ""]
+    path.write_text("\n".join(lines))
+    return path

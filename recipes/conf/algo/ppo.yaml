@@ -7,5 +7,6 @@ clip_epsilon: 0.1
 entropy_coeff: 2.0e-4
 gae_lambda: 0.95
 mask_value_target: false
+normalize_advantage: true
 epochs: 4
 minibatch_size: 256

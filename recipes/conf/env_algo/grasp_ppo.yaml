@@ -18,3 +18,8 @@ checkpoint:
   every: 50           # every 200 episodes, ~2-3 min of training
 algo:
   minibatch_size: 32  # a batch of 4 episodes (~60-120 transitions) gives 2-4 Adam steps per epoch
+  # Raw advantages: standardising a 32-transition minibatch without a success in it blows value noise up to unit
+  # scale; with gamma 1 and a {0, 1} reward they already lie in [-1, 1]. Measured in state mode (2000 episodes, training
+  # success from random starts, first -> last 200 episodes): PPO gamma 0.7 0.07 -> 0.20 unnormalised, 13 % at best
+  # normalised.
+  normalize_advantage: false

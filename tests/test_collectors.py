@@ -1,0 +1,111 @@
+"""The training loop's collectors with worker processes: TorchRL's ``MultiSyncCollector`` and its ``RayCollector`` on a
+local Ray instance (2 workers each), on the real cliff, ViZDoom and PyBullet envs. Every batch must hold one whole
+episode per env, so that the loop masks stay exact."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from torchrl_lp.training import first_episodes, make_learner, train
+from torchrl_lp.training.collectors import check_collector, make_collector
+from torchrl_lp.training.loop import algo_config, build_task
+from torchrl_lp.transforms import LoopMaskTransform
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = str(ROOT / "recipes" / "conf")
+WORKERS = ["multisync", "ray"]
+SMALL = ["train.episodes=40", "train.num_envs=4", "eval.every=5", "eval.final_episodes=50", "eval.final_num_envs=10",
+         "progress=false", "plots=false", "collector.num_workers=2"]
+
+
+def config(*overrides):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def without_wall_time(history):
+    return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in history]
+
+
+@pytest.mark.parametrize("name", WORKERS)
+def test_worker_batches_hold_one_whole_episode_per_env_with_exact_masks(name, brute_force):
+    cfg = config("env=cliff", "algo=ql_lp")
+    task = build_task(cfg)
+    learner = make_learner(task, task.make_env(1, 0), algo_config(cfg))
+    collector = make_collector(name, task.make_env, learner.policy, num_envs=4, max_steps=task.max_steps, seed=0,
+                               total_frames=3 * 4 * task.max_steps, num_workers=2)
+    transform, seen_ids = LoopMaskTransform(task.metric), set()
+    try:
+        for batch in collector:
+            assert batch.shape == (2, 2, task.max_steps), "one row of max_steps frames per env, workers stacked"
+            episodes = transform(first_episodes(batch))
+            done = episodes["next", "done"].reshape(-1)
+            assert int(done.sum()) == 4, "exactly one finished episode per env"
+            ids = episodes["collector", "traj_ids"]
+            assert len(torch.unique_consecutive(ids)) == 4 and not seen_ids & set(ids.tolist()), "ids unique across workers and batches"
+            seen_ids |= set(ids.tolist())
+            cells = episodes["observation"].tolist()
+            assert episodes["loop_mask"].reshape(-1).tolist() == brute_force(cells, done.tolist())
+    finally:
+        collector.shutdown()
+
+
+@pytest.mark.parametrize("name", WORKERS)
+def test_ql_lp_trains_on_the_cliff_through_worker_collectors(name, tmp_path):
+    results = train(config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL), tmp_path / "a")
+    saved = json.loads((tmp_path / "a" / "results.json").read_text())
+    assert saved["train_episodes"] == 40 and len(saved["history"]) == 10 and saved["eval_episodes"] == 50
+    assert 40 <= saved["train_frames"] == saved["history"][-1]["frames"] <= 40 * 30
+    assert saved["ci_low"] <= saved["success_rate"] <= saved["ci_high"]
+    assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"])
+    assert torch.tensor(saved["q_table"]).abs().sum() > 0, "the workers' episodes reached the learner"
+    # Weights reach the workers after every update: the greedy evaluations use the same table the workers act with, and
+    # a rerun with the same seed (worker RNGs seeded from it) collects the same episodes.
+    again = train(config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL), tmp_path / "b")
+    assert without_wall_time(again["history"]) == without_wall_time(results["history"]) and again["q_table"] == results["q_table"]
+
+
+def test_mc_lp_trains_on_doom_through_multisync(tmp_path):
+    overrides = ["env=doom", "algo=mc_lp", "collector=multisync", "collector.num_workers=2", "env.kwargs.max_steps=40",
+                 "train.episodes=4", "train.num_envs=2", "eval.every=2", "eval.episodes=1", "eval.final_episodes=2", "progress=false"]
+    saved = train(config(*overrides), tmp_path)
+    assert saved["train_episodes"] == 4 and len(saved["history"]) == 2 and 4 <= saved["train_frames"] <= 4 * 40
+    assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"]) and saved["eval_episodes"] == 2
+
+
+def test_ppo_lp_trains_on_grasp_through_ray(tmp_path):
+    overrides = ["env=grasp", "algo=ppo_lp", "collector=ray", "collector.num_workers=2", "train.episodes=4", "train.num_envs=2",
+                 "eval.every=1", "eval.episodes=1", "eval.final_episodes=2", "progress=false", "plots=false"]
+    saved = train(config(*overrides), tmp_path)
+    assert saved["train_episodes"] == 4 and len(saved["history"]) == 2 and 4 <= saved["train_frames"] <= 4 * 30
+    assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"]) and saved["eval_episodes"] == 2
+
+
+@pytest.mark.parametrize(
+    "name, num_envs, num_workers, message",
+    [
+        ("bogus", 4, 2, r"Unknown collector 'bogus'; choose one of \['sync', 'multisync', 'ray'\]"),
+        ("multisync", 3, 2, r"train.num_envs=3 must be a multiple of collector.num_workers=2"),
+        ("ray", 4, 0, r"collector.num_workers must be a positive integer, got 0"),
+    ],
+)
+def test_bad_collector_settings_name_the_value(name, num_envs, num_workers, message):
+    with pytest.raises(ValueError, match=message):
+        check_collector(name, num_envs=num_envs, num_workers=num_workers)
+
+
+def test_uneven_split_fails_before_anything_starts(tmp_path):
+    with pytest.raises(ValueError, match=r"train.num_envs=3 must be a multiple of collector.num_workers=2"):
+        train(config("env=cliff", "collector=multisync", *SMALL, "train.num_envs=3"), tmp_path)
+    assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_ray_collector_without_ray_says_how_to_install_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` raise ImportError, as on a machine without it
+    task = build_task(config("env=cliff"))
+    with pytest.raises(ImportError, match=r"pip install 'torchrl-lp\[ray\]'"):
+        make_collector("ray", task.make_env, None, num_envs=2, max_steps=30, seed=0, total_frames=60, num_workers=2)
