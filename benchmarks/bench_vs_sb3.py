@@ -171,6 +171,14 @@ def time_sb3_updates(model) -> list[float]:
     return spent
 
 
+def gradient_step(optimizer: torch.optim.Optimizer, loss_module: nn.Module, value: torch.Tensor, max_grad_norm: float) -> None:
+    """One clipped Adam step, as SB3 takes it."""
+    optimizer.zero_grad()
+    value.backward()
+    nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
+    optimizer.step()
+
+
 def seed_all(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -276,11 +284,7 @@ def torchrl_dqn(cfg: DQNConfig, frames: int, seed: int, init: nn.Module, *, loop
             loss.target_value_network_params.data.copy_(loss.value_network_params.data)
         if seen > cfg.learning_starts and len(buffer) > 0:
             for _ in range(cfg.gradient_steps):
-                value = loss(buffer.sample())["loss"]
-                optimizer.zero_grad()
-                value.backward()
-                nn.utils.clip_grad_norm_(loss.parameters(), cfg.max_grad_norm)
-                optimizer.step()
+                gradient_step(optimizer, loss, loss(buffer.sample())["loss"], cfg.max_grad_norm)
         update_seconds += time.perf_counter() - update_start
     seconds = time.perf_counter() - start
     collector.shutdown()
@@ -422,11 +426,7 @@ def torchrl_ppo(cfg: PPOConfig, frames: int, seed: int, init: nn.Module, obs_mod
         for _ in range(cfg.n_epochs):
             for index in torch.randperm(batch.numel()).split(cfg.batch_size):
                 parts = loss(batch[index])
-                total = parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"]
-                optimizer.zero_grad()
-                total.backward()
-                nn.utils.clip_grad_norm_(loss.parameters(), cfg.max_grad_norm)
-                optimizer.step()
+                gradient_step(optimizer, loss, parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"], cfg.max_grad_norm)
         update_seconds += time.perf_counter() - update_start
     seconds = time.perf_counter() - start
     collector.shutdown()
