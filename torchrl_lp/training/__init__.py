@@ -1,11 +1,14 @@
 """Training: readable loops over whole episodes for QL, MC and PPO, with and without Loop Penalty.
 
-:func:`train` is what ``recipes/train.py`` calls: collect one episode per env with a TorchRL ``Collector``, attach loop
-masks with :class:`~torchrl_lp.transforms.LoopMaskTransform`, update, evaluate, log, checkpoint.
+:func:`train` is what ``recipes/train.py`` calls: collect one episode per env with a TorchRL collector
+(:func:`~torchrl_lp.training.collectors.make_collector`: in-process, worker processes or Ray), attach loop masks with
+:class:`~torchrl_lp.transforms.LoopMaskTransform`, update, evaluate, log, checkpoint. :mod:`~torchrl_lp.training.reproduce`
+runs the paper's comparisons over seeds and writes their report.
 """
 
 from torchrl_lp.training.algorithms import AlgoConfig, PPOLearner, ValueLearner, make_learner
 from torchrl_lp.training.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_lp.training.collectors import COLLECTORS, make_collector
 from torchrl_lp.training.episodes import first_episodes
 from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.loop import train, validate_config
@@ -13,6 +16,7 @@ from torchrl_lp.training.tasks import TASKS, Task, make_task
 
 __all__ = [
     "AlgoConfig",
+    "COLLECTORS",
     "EpisodeEpsilonGreedy",
     "PPOLearner",
     "TASKS",
@@ -20,6 +24,7 @@ __all__ = [
     "ValueLearner",
     "first_episodes",
     "load_checkpoint",
+    "make_collector",
     "make_learner",
     "make_task",
     "save_checkpoint",

@@ -19,8 +19,8 @@ from tqdm.auto import tqdm
 
 from torchrl_lp.eval import evaluate_success
 from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
-from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
+from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.episodes import first_episodes
 from torchrl_lp.training.logging import make_logger
 from torchrl_lp.training.report import cliff_analysis, cliff_references, plot_learning_curve
@@ -87,13 +87,16 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     loop_mask = LoopMaskTransform(task.metric)
     iterations = math.ceil(cfg.train.episodes / cfg.train.num_envs)
     state = {"iteration": 0, "episodes": 0, "frames": 0, "wall_time_s": 0.0, "history": []}
-    if cfg.resume:
-        state = restore(run_dir / CHECKPOINT, learner)
     collector = None
     try:
-        collector = make_collector(cfg.collector.name, task.make_env, learner.policy, env=env if in_process else None, num_envs=cfg.train.num_envs, max_steps=task.max_steps,
-                                   seed=cfg.seed, total_frames=iterations * cfg.train.num_envs * task.max_steps, num_workers=cfg.collector.num_workers,
-                                   ray_address=cfg.collector.ray_address, worker_cpus=cfg.collector.worker_cpus)
+        collector = make_collector(
+            cfg.collector.name, task.make_env, learner.policy, env=env if in_process else None, num_envs=cfg.train.num_envs,
+            max_steps=task.max_steps, seed=cfg.seed, total_frames=iterations * cfg.train.num_envs * task.max_steps,
+            num_workers=cfg.collector.num_workers, ray_address=cfg.collector.ray_address, worker_cpus=cfg.collector.worker_cpus,
+        )
+        if cfg.resume:  # after the collector, whose construction runs the policy once (and so draws random numbers)
+            state = restore(run_dir / CHECKPOINT, learner)
+            collector.update_policy_weights_()
         started = time.perf_counter() - state["wall_time_s"]
         batches = iter(collector)
         with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:

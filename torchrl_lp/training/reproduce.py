@@ -159,7 +159,7 @@ def plot_seed_bands(results: list[dict[str, Any]], env: str, path: str | Path) -
         axes.plot(episodes, values.mean(0), color="k", lw=1.6)
         if runs[0].get("optimal_success_rate") is not None:
             axes.axhline(runs[0]["optimal_success_rate"], color="k", ls="--", lw=0.8)
-        axes.set_title(f"{algo_label(algo, gamma)} ({len(runs)} seeds)", fontsize=10)
+        axes.set_title(f"{algo_label(algo, gamma)} ({len(runs)} seed{'s' if len(runs) != 1 else ''})", fontsize=10)
         axes.set_ylim(-0.02, 1.05)
         axes.set_ylabel("exact greedy success" if key == "exact_success" else "greedy eval success", fontsize=9)
     for axes in panels[-1]:
