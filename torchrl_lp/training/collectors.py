@@ -9,7 +9,7 @@ themselves; the loop sends them the new weights after every update (:meth:`updat
   ``ParallelEnv``);
 - ``"multisync"``: :class:`~torchrl.collectors.MultiSyncCollector`, one process per worker on this machine;
 - ``"ray"``: :class:`~torchrl.collectors.distributed.RayCollector`, one Ray actor per worker, on a local Ray instance
-  (this machine's CPUs, no dashboard, worker output not echoed; errors still raise here) or on the cluster at ``ray_address``. Needs ``pip install torchrl-lp[ray]``.
+  (this machine's CPUs, no dashboard) or on the cluster at ``ray_address``. Needs ``pip install torchrl-lp[ray]``.
 """
 
 from __future__ import annotations
