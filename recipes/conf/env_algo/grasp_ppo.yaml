@@ -8,9 +8,9 @@ train:
   # 0.55 s per episode, evaluations included (measured: 2.2 s per 4-episode update, ~2/3 of it the 4 PPO epochs of
   # conv forward+backward): ~28 min, plus ~2.5 min for the final 1000 episodes; ~40 min if the load slows it by 1.3x.
   episodes: 3000
-  # 4 episodes per PPO batch: the advantage normalisation over a single episode of ~20 steps would recentre even a
-  # successful episode's advantages around zero. A 4-worker ParallelEnv collects at the same steps/s as one in-process
-  # env here (248 vs 251 steps/s, measured), so the batch costs nothing extra per episode.
+  # 4 episodes per PPO batch: with a success rate of a few % at the start, a batch of one episode rarely holds a
+  # success, 4 do more often. A 4-worker ParallelEnv collects at the same steps/s as one in-process env here (248 vs
+  # 251 steps/s, measured), so the batch costs nothing extra per episode.
   num_envs: 4
 eval:
   every: 10           # every 10 updates = 40 training episodes, as in grasp_shared for one env
