@@ -96,7 +96,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         )
         if cfg.resume:  # after the collector, whose construction runs the policy once (and so draws random numbers)
             state = restore(run_dir / CHECKPOINT, learner)
-            collector.update_policy_weights_()
+            if not in_process:
+                collector.update_policy_weights_()
         started = time.perf_counter() - state["wall_time_s"]
         batches = iter(collector)
         with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:
@@ -104,7 +105,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 collector.set_seed(cfg.seed * 100_003 + iteration)  # env randomness is a function of (seed, iteration)
                 episodes = loop_mask(first_episodes(next(batches)))
                 metrics = learner.update(episodes)
-                collector.update_policy_weights_()  # worker processes / Ray actors act with the updated policy
+                if not in_process:  # worker processes / Ray actors act with a copy; the sync collector shares the policy
+                    collector.update_policy_weights_()
                 row = record_iteration(cfg, task, learner, eval_env, episodes, metrics, loop_mask.last_loop_rate, state, iteration)
                 state["wall_time_s"] = row["wall_time_s"] = time.perf_counter() - started
                 for name, value in row.items():
