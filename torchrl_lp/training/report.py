@@ -49,11 +49,16 @@ def cliff_analysis(task, q_table: torch.Tensor, *, exact_only: bool = False, plo
     return out
 
 
+def history_points(history: list[dict[str, float]], key: str) -> list[tuple[int, float]]:
+    """``(training episodes, value)`` of every history row that logged ``key``."""
+    return [(row["episodes"], row[key]) for row in history if key in row]
+
+
 def plot_learning_curve(history: list[dict[str, float]], path: Path, *, title: str, optimum: float | None = None) -> Path:
     """Evaluated success rate (and the exact greedy success where known) against training episodes."""
     figure, axes = plt.subplots(figsize=(6, 3.5))
     for key, label in (("eval_success", "evaluated (greedy)"), ("exact_success", "exact (greedy policy)"), ("train_success", "training episodes")):
-        points = [(row["episodes"], row[key]) for row in history if key in row]
+        points = history_points(history, key)
         if points:
             x, y = zip(*points)
             axes.plot(x, y, label=label, lw=1.2)
@@ -91,7 +96,7 @@ def plot_runs(runs: list[dict[str, Any]], path: Path, *, key: str = "eval_succes
     """The ``key`` learning curve (e.g. the periodic greedy evaluation) of several runs against training episodes."""
     figure, axes = plt.subplots(figsize=(7, 4))
     for run in runs:
-        points = [(row["episodes"], row[key]) for row in run["history"] if key in row]
+        points = history_points(run["history"], key)
         if points:
             x, y = zip(*points)
             axes.plot(x, y, lw=1.3, marker=".", label=f"{_label(run)}: final {run['success_rate']:.3f}")

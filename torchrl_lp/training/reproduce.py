@@ -26,7 +26,7 @@ import torch  # noqa: E402
 
 from torchrl_lp.analysis import plot_value_heatmap  # noqa: E402
 from torchrl_lp.eval import mean_interval  # noqa: E402
-from torchrl_lp.training.report import algo_label  # noqa: E402
+from torchrl_lp.training.report import algo_label, history_points  # noqa: E402
 
 __all__ = ["COMPARISONS", "HEATMAP_ROWS", "format_markdown_table", "load_results", "plot_seed_bands", "summarise", "sweep_commands",
            "write_heatmaps", "write_results_markdown"]
@@ -81,6 +81,11 @@ def load_results(root: str | Path) -> list[dict[str, Any]]:
     return [json.loads(p.read_text()) for p in paths]
 
 
+def _runs_of(results: list[dict[str, Any]], env: str, algo: str, gamma: float) -> list[dict[str, Any]]:
+    """The runs of one comparison row, by seed."""
+    return sorted((r for r in results if r["env"] == env and r["algo"] == algo and r["gamma"] == gamma), key=lambda r: r["seed"])
+
+
 def summarise(results: list[dict[str, Any]], env: str) -> list[dict[str, Any]]:
     """One row per (algo, gamma) of ``env``'s comparison that has runs: success over seeds and the run budget.
 
@@ -93,7 +98,7 @@ def summarise(results: list[dict[str, Any]], env: str) -> list[dict[str, Any]]:
     """
     rows = []
     for algo, gamma in COMPARISONS[env]:
-        runs = sorted((r for r in results if r["env"] == env and r["algo"] == algo and r["gamma"] == gamma), key=lambda r: r["seed"])
+        runs = _runs_of(results, env, algo, gamma)
         if not runs:
             continue
         success = [r["success_rate"] for r in runs]
@@ -140,16 +145,16 @@ def plot_seed_bands(results: list[dict[str, Any]], env: str, path: str | Path) -
     The curve is the exact success of the greedy policy where the env has one (the cliff), else the periodic greedy
     evaluation (``eval_success``); the dashed line is the exact optimum where known (the paper's Fig. 6).
     """
-    rows = [(a, g) for a, g in COMPARISONS[env] if any(r["env"] == env and r["algo"] == a and r["gamma"] == g for r in results)]
+    rows = [(algo, gamma) for algo, gamma in COMPARISONS[env] if _runs_of(results, env, algo, gamma)]
     columns = min(3, len(rows))
     figure, panels = plt.subplots(math.ceil(len(rows) / columns), columns, figsize=(3.7 * columns, 2.9 * math.ceil(len(rows) / columns)),
                                   sharex=True, sharey=True, squeeze=False)
     for axes in panels.flat[len(rows):]:
         axes.set_visible(False)
     for axes, (algo, gamma) in zip(panels.flat, rows):
-        runs = [r for r in results if r["env"] == env and r["algo"] == algo and r["gamma"] == gamma]
+        runs = _runs_of(results, env, algo, gamma)
         key = "exact_success" if "exact_success" in runs[0]["history"][0] else "eval_success"
-        curves = [[(row["episodes"], row[key]) for row in r["history"] if key in row] for r in runs]
+        curves = [history_points(r["history"], key) for r in runs]
         length = min(len(c) for c in curves)
         episodes = np.array([e for e, _ in curves[0][:length]])
         values = np.array([[v for _, v in c[:length]] for c in curves])
@@ -175,7 +180,7 @@ def write_heatmaps(results: list[dict[str, Any]], out_dir: str | Path) -> list[P
     """The cliff's greedy-value heatmaps of seed 0 for :data:`HEATMAP_ROWS` (the paper's Fig. 9)."""
     paths = []
     for algo, gamma in HEATMAP_ROWS:
-        run = next((r for r in results if r["env"] == "cliff" and r["algo"] == algo and r["gamma"] == gamma and r["seed"] == 0), None)
+        run = next((r for r in _runs_of(results, "cliff", algo, gamma) if r["seed"] == 0), None)
         if run is not None:
             paths.append(plot_value_heatmap(run["layout"], torch.tensor(run["q_table"]), Path(out_dir) / f"q_values_{algo}_gamma{gamma}.png",
                                             show_q_values=True, title=f"{algo_label(algo, gamma)}, seed 0"))
