@@ -33,6 +33,11 @@ def brute_force_loop_mask(states, done, same=lambda a, b: a == b):
     return phi
 
 
+def without_wall_time(history):
+    """A run's history without its wall-clock column: what two runs of one seed must share exactly."""
+    return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in history]
+
+
 @pytest.fixture
 def brute_force():
     return brute_force_loop_mask

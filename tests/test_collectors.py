@@ -10,6 +10,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from conftest import without_wall_time
 from torchrl_lp.training import first_episodes, make_learner, train
 from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.loop import algo_config, build_task
@@ -26,9 +27,6 @@ def config(*overrides):
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         return compose(config_name="config", overrides=list(overrides))
 
-
-def without_wall_time(history):
-    return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in history]
 
 
 @pytest.mark.parametrize("name", WORKERS)

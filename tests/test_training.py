@@ -15,6 +15,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
+from conftest import without_wall_time
 from torchrl_lp.training import EpisodeEpsilonGreedy, first_episodes, train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,9 +27,6 @@ def config(*overrides):
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         return compose(config_name="config", overrides=[*SMALL, *overrides])
 
-
-def without_wall_time(history):
-    return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in history]
 
 
 @pytest.mark.parametrize("algo", ["ql", "ql_lp", "mc", "mc_lp", "ppo", "ppo_lp"])
