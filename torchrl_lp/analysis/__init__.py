@@ -12,6 +12,7 @@ Every function that takes a learned model takes its Q-table as a ``[n_cells, 4]`
 ``observation`` (the row-major cell index).
 """
 
+from torchrl_lp.analysis.finite_mdp import FiniteMDP
 from torchrl_lp.analysis.oracle import (
     DiscountedSolution,
     OptimalSuccess,
@@ -37,6 +38,7 @@ from torchrl_lp.analysis.uniformity import (
 
 __all__ = [
     "DiscountedSolution",
+    "FiniteMDP",
     "OptimalSuccess",
     "PolicyEvaluation",
     "ValuePlateaus",
