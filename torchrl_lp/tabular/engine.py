@@ -1,0 +1,477 @@
+"""Seed-batched, exact tabular value learning on any finite MDP: QL and MC, with or without the Loop Penalty.
+
+One tensor program trains many seeds at once: float64 tables ``[seeds, T_q, S, A]`` (``T_q = max_steps`` for a
+time-aware table indexed by the step, 1 otherwise), each seed acting in its own episodes sampled from the model's
+``next_states`` / ``probs``. Every random number is a hash of ``(seed, phase, episode, step, stream)``
+(:func:`~torchrl_lp.tabular.streams.uniforms`), so a seed gives bit for bit the same run alone or in any batch. Slots
+whose episode has ended stop: their steps are neither counted nor learnt from.
+
+The rules (``update``):
+
+- ``sequential``: Algorithm 1 taken literally: at the end of each episode, one step per transition, in time order,
+  ``Q(s_t, a_t) += lr * (y_t - Q(s_t, a_t))``, where a QL target reads the table as the episode's earlier steps left it.
+- ``episode_mean``: the targets of an episode are computed from the table before it, and each (state, action) pair
+  (with the step, for a time-aware table) moves once by its mean error over the episode: the recipe path's
+  ``ValueLearner`` with ``algo.update=episode_mean``.
+
+Targets: QL ``y_t = r_t`` on a terminal transition, else ``(r_t + gamma * max_a Q(s_{t+1}, a)) * phi_t`` (a truncated
+transition bootstraps, as in TorchRL; a time-aware table has no value after the last step); MC
+``y_t = G_t * phi_t``, truncated episodes counting as failures. ``phi`` is the loop mask of
+:func:`torchrl_lp.transforms.functional.loop_mask` on the state index (1 without the Loop Penalty).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from torchrl_lp.objectives.mc import monte_carlo_returns
+from torchrl_lp.tabular.streams import uniforms
+from torchrl_lp.transforms.functional import loop_mask
+
+__all__ = [
+    "EpisodeBatch",
+    "FAMILIES",
+    "LP_VARIANTS",
+    "SampledEvaluation",
+    "TabularConfig",
+    "TrainResult",
+    "UPDATE_RULES",
+    "evaluate_sampled",
+    "exact_greedy_success",
+    "greedy_tables",
+    "loop_masks",
+    "sample_episodes",
+    "shaped_rewards",
+    "train_seeds",
+    "update_tables",
+]
+
+FAMILIES = ("ql", "mc")
+UPDATE_RULES = ("sequential", "episode_mean")
+#: ``full``: the paper's mask (every loop); ``greedy_loops``: only loops made entirely of greedy actions, so that an
+#: exploratory detour does not zero the targets of the steps it encloses.
+LP_VARIANTS = ("full", "greedy_loops")
+
+# Random streams: one uniform per (seed, phase, episode, step, stream).
+TRAIN, EVALUATION = 0, 1
+START, TIE, EXPLORE, RANDOM_ACTION, TRANSITION = range(5)
+N_STREAMS = 5
+
+CHOICE_ERR = "TabularConfig.{name} must be one of {choices}, got {value!r}."
+RANGE_ERR = "TabularConfig.{name} must be {rule}, got {value!r}."
+SEEDS_ERR = "seeds must be a non-empty 1-d tensor of distinct non-negative integers, got {seeds!r}."
+TABLE_SHAPE_ERR = "q must have shape [seeds, T_q, S, A] = [{n}, {t} or 1, {s}, {a}], got {shape}."
+
+
+@dataclass(frozen=True)
+class TabularConfig:
+    """One row of the study: the learner, its target and its exploration.
+
+    Attributes:
+        family: ``ql`` (TD(0) targets, Eq. 10) or ``mc`` (returns-to-go, Eq. 9).
+        loop_penalty: multiply targets by the loop mask phi.
+        lp_variant: ``full`` (the paper's mask) or ``greedy_loops`` (only loops made of greedy actions).
+        update: ``sequential`` (Algorithm 1) or ``episode_mean`` (each pair once per episode by its mean error).
+        gamma: discount in (0, 1].
+        lr: the table's step size.
+        epsilon: exploration probability at the first episode.
+        epsilon_final: if not None, epsilon decays linearly to this value over the training episodes.
+        time_aware: index the table by the step (a finite-horizon value; Pardo et al. 2018).
+        living_penalty: a cost subtracted from the reward of every step.
+        count_penalty: a cost subtracted from the reward of a step that re-enters a state already visited in its
+            episode (the episodic count penalty, on the same state key as the loop mask).
+        episodes: training episodes per seed.
+        envs_per_update: episodes collected per seed with one table before they are learnt from, in turn (1: Algorithm
+            1's online loop; 8: the recipe path's default ``train.num_envs``).
+
+    Examples:
+        >>> TabularConfig(family="ql", loop_penalty=True).update
+        'sequential'
+    """
+
+    family: str
+    loop_penalty: bool = False
+    lp_variant: str = "full"
+    update: str = "sequential"
+    gamma: float = 1.0
+    lr: float = 0.1
+    epsilon: float = 0.3
+    epsilon_final: float | None = None
+    time_aware: bool = False
+    living_penalty: float = 0.0
+    count_penalty: float = 0.0
+    episodes: int = 1000
+    envs_per_update: int = 1
+
+    def __post_init__(self) -> None:
+        for name, choices in (("family", FAMILIES), ("update", UPDATE_RULES), ("lp_variant", LP_VARIANTS)):
+            if getattr(self, name) not in choices:
+                raise ValueError(CHOICE_ERR.format(name=name, choices=list(choices), value=getattr(self, name)))
+        checks = [
+            ("gamma", self.gamma, lambda v: 0.0 < v <= 1.0, "in (0, 1]"),
+            ("lr", self.lr, lambda v: v > 0.0, "> 0"),
+            ("epsilon", self.epsilon, lambda v: 0.0 <= v <= 1.0, "in [0, 1]"),
+            ("living_penalty", self.living_penalty, lambda v: v >= 0.0, ">= 0"),
+            ("count_penalty", self.count_penalty, lambda v: v >= 0.0, ">= 0"),
+            ("episodes", self.episodes, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
+            ("envs_per_update", self.envs_per_update, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
+        ]
+        if self.epsilon_final is not None:
+            checks.append(("epsilon_final", self.epsilon_final, lambda v: 0.0 <= v <= 1.0, "None or in [0, 1]"))
+        for name, value, ok, rule in checks:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not ok(value):
+                raise ValueError(RANGE_ERR.format(name=name, rule=rule, value=value))
+
+    def epsilon_at(self, episode: int) -> float:
+        """Epsilon of training episode ``episode`` (0-based): constant, or linear from ``epsilon`` to ``epsilon_final``."""
+        if self.epsilon_final is None:
+            return float(self.epsilon)
+        return float(self.epsilon + (self.epsilon_final - self.epsilon) * episode / self.episodes)
+
+
+@dataclass
+class EpisodeBatch:
+    """``E`` episodes of each of ``N`` seeds, padded to the longest: tensors ``[N, E, T]`` (``T`` steps run).
+
+    Attributes:
+        states, actions, next_states: int64 ``s_t``, ``a_t``, ``s_{t+1}``.
+        success: bool, the step entered a goal state (reward 1).
+        terminated: bool, the step entered a goal or failure state.
+        valid: bool, the step was taken (False on padding after the episode's end).
+        greedy: bool, ``a_t`` was among the greedy actions of the table that acted.
+        max_steps: the model's horizon (a step ``t = max_steps - 1`` that does not terminate is truncated).
+    """
+
+    states: torch.Tensor
+    actions: torch.Tensor
+    next_states: torch.Tensor
+    success: torch.Tensor
+    terminated: torch.Tensor
+    valid: torch.Tensor
+    greedy: torch.Tensor
+    max_steps: int
+
+    @property
+    def ends(self) -> torch.Tensor:
+        """True on each episode's last step and on every padding step (each padding step is an episode of its own)."""
+        next_valid = torch.zeros_like(self.valid)
+        next_valid[..., :-1] = self.valid[..., 1:]
+        return ~(self.valid & next_valid)
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train_seeds` returns.
+
+    Attributes:
+        seeds: int64 ``[N]``.
+        q: float64 ``[N, T_q, S, A]``, the learned tables.
+        policy: int64 ``[N, T_q, S]``, their greedy actions (lowest index among ties).
+        frames: int64 ``[N]``, training steps taken (= transitions learnt from).
+        train_successes: int64 ``[N]``, successful training episodes.
+        loop_rate: float64 ``[N]``, the fraction of training steps strictly inside a loop (full mask, whatever the
+            variant learns with).
+        curve: ``(episodes, float64 [N] exact greedy success)`` every ``curve_every`` episodes.
+    """
+
+    seeds: torch.Tensor
+    q: torch.Tensor
+    policy: torch.Tensor
+    frames: torch.Tensor
+    train_successes: torch.Tensor
+    loop_rate: torch.Tensor
+    curve: list[tuple[int, torch.Tensor]] = field(default_factory=list)
+
+
+@dataclass
+class SampledEvaluation:
+    """Greedy episodes sampled per seed: ``successes`` and ``total_length`` int64 ``[N]`` over ``episodes`` each."""
+
+    episodes: int
+    successes: torch.Tensor
+    total_length: torch.Tensor
+
+
+def _check_seeds(seeds) -> torch.Tensor:
+    seeds = torch.as_tensor(seeds)
+    if seeds.ndim != 1 or seeds.numel() == 0 or seeds.dtype.is_floating_point or (seeds < 0).any() or seeds.unique().numel() != seeds.numel():
+        raise ValueError(SEEDS_ERR.format(seeds=seeds))
+    return seeds.to(torch.int64)
+
+
+def _pick(allowed: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """For each row of the bool ``allowed [..., A]``, the True entry of rank ``floor(u * count)``: uniform among them."""
+    rank = (u * allowed.sum(-1)).floor().to(torch.int64)
+    order = allowed.to(torch.int64).cumsum(-1) - 1
+    return (allowed & (order == rank.unsqueeze(-1))).to(torch.uint8).argmax(-1)
+
+
+def _categorical(probs: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """Inverse-CDF samples of the distributions ``probs [..., K]``, never landing on a zero-probability entry."""
+    last = (probs > 0).to(torch.uint8).cumsum(-1).argmax(-1)  # the last entry with positive probability
+    index = (probs.cumsum(-1) <= u.unsqueeze(-1)).sum(-1)
+    return torch.minimum(index, last)
+
+
+def _start_states(mdp, u: torch.Tensor) -> torch.Tensor:
+    return _categorical(mdp.start.expand(*u.shape, -1), u)
+
+
+def _transition(mdp, states: torch.Tensor, actions: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    slot = _categorical(mdp.probs[states, actions], u)
+    return mdp.next_states[states, actions].gather(-1, slot.unsqueeze(-1)).squeeze(-1)
+
+
+def _masked_values(mdp, q_rows: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+    return q_rows.masked_fill(~mdp.action_mask[states], -math.inf)
+
+
+def greedy_tables(mdp, q: torch.Tensor) -> torch.Tensor:
+    """The greedy policy ``[N, T_q, S]`` of tables ``[N, T_q, S, A]``: the lowest allowed action among the maxima.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
+        >>> mdp = FiniteMDP.from_cliff("S.G", p_slip=0.0, max_steps=4)
+        >>> q = torch.zeros(1, 1, 3, 4, dtype=torch.float64)
+        >>> q[0, 0, 1, 1] = q[0, 0, 1, 3] = 0.5
+        >>> greedy_tables(mdp, q).tolist()  # state 1: right and left tie, the lower index wins
+        [[[0, 1, 0]]]
+    """
+    return q.masked_fill(~mdp.action_mask, -math.inf).argmax(-1)  # argmax returns the first maximum
+
+
+def _q_rows(q: torch.Tensor, time_index: int, states: torch.Tensor) -> torch.Tensor:
+    seeds = torch.arange(q.shape[0]).view(-1, *([1] * (states.ndim - 1)))
+    return q[seeds, time_index, states]
+
+
+def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode: int, num_episodes: int, epsilon: float) -> EpisodeBatch:
+    """``num_episodes`` epsilon-greedy episodes per seed, numbered from ``first_episode``, acting on tables ``q``.
+
+    Ties between greedy actions are broken uniformly at random; an explored action is uniform over the allowed ones.
+    A time-aware table (``q.shape[1] == max_steps``) acts with row ``t`` at step ``t``.
+    """
+    n, horizon = seeds.numel(), mdp.max_steps
+    time_aware = q.shape[1] > 1
+    counters = (seeds.view(-1, 1, 1, 1), TRAIN, (first_episode + torch.arange(num_episodes)).view(1, -1, 1, 1),
+                torch.arange(horizon + 1).view(1, 1, -1, 1), torch.arange(N_STREAMS).view(1, 1, 1, -1))
+    u = uniforms(*counters)  # [N, E, max_steps + 1, streams]
+    shape = (n, num_episodes, horizon)
+    record = {name: torch.zeros(shape, dtype=torch.int64) for name in ("states", "actions", "next_states")}
+    flags = {name: torch.zeros(shape, dtype=torch.bool) for name in ("success", "terminated", "valid", "greedy")}
+    state = _start_states(mdp, u[:, :, 0, START])
+    active = torch.ones(n, num_episodes, dtype=torch.bool)
+    steps = 0
+    for t in range(horizon):
+        if not active.any():
+            break
+        values = _masked_values(mdp, _q_rows(q, t if time_aware else 0, state), state)
+        ties = values == values.max(-1, keepdim=True).values
+        greedy_action = _pick(ties, u[:, :, t, TIE])
+        random_action = _pick(mdp.action_mask[state], u[:, :, t, RANDOM_ACTION])
+        action = torch.where(u[:, :, t, EXPLORE] < epsilon, random_action, greedy_action)
+        next_state = _transition(mdp, state, action, u[:, :, t, TRANSITION])
+        success = mdp.goal[next_state]
+        terminated = success | mdp.failure[next_state]
+        record["states"][:, :, t], record["actions"][:, :, t], record["next_states"][:, :, t] = state, action, next_state
+        flags["success"][:, :, t] = success & active
+        flags["terminated"][:, :, t] = terminated & active
+        flags["valid"][:, :, t] = active
+        flags["greedy"][:, :, t] = ties.gather(-1, action.unsqueeze(-1)).squeeze(-1) & active
+        state = torch.where(active, next_state, state)
+        active = active & ~terminated
+        steps = t + 1
+    fields = {name: tensor[:, :, :steps] for name, tensor in {**record, **flags}.items()}
+    return EpisodeBatch(**fields, max_steps=horizon)
+
+
+def loop_masks(batch: EpisodeBatch, *, variant: str = "full") -> torch.Tensor:
+    """The loop mask phi ``[N, E, T]`` of every step, on the state index, from the project's functional core.
+
+    ``greedy_loops`` cuts each episode after every non-greedy action before masking, so only a loop whose every action
+    was greedy zeroes the targets inside it.
+    """
+    if variant not in LP_VARIANTS:
+        raise ValueError(CHOICE_ERR.format(name="lp_variant", choices=list(LP_VARIANTS), value=variant))
+    ends = batch.ends if variant == "full" else batch.ends | ~batch.greedy
+    return loop_mask(batch.states, ends)
+
+
+def shaped_rewards(batch: EpisodeBatch, *, living_penalty: float = 0.0, count_penalty: float = 0.0) -> torch.Tensor:
+    """Rewards ``[N, E, T]`` (float64): 1 on entering a goal, minus the living penalty on every step, minus the count
+    penalty on every step that re-enters a state already visited in its episode; 0 on padding."""
+    reward = batch.success.to(torch.float64) - living_penalty * batch.valid
+    if count_penalty:
+        horizon = batch.states.shape[-1]
+        earlier = torch.ones(horizon, horizon, dtype=torch.bool).tril()  # visit i <= t
+        seen = (batch.next_states.unsqueeze(-1) == batch.states.unsqueeze(-2)) & earlier & batch.valid.unsqueeze(-2)
+        reward = reward - count_penalty * (seen.any(-1) & batch.valid)
+    return torch.where(batch.valid, reward, 0.0)
+
+
+def _ql_targets(mdp, q, config: TabularConfig, batch: EpisodeBatch, reward, phi, t: int | None = None) -> torch.Tensor:
+    """QL targets of steps ``t`` (``[N, E]``), or of every step (``[N, E, T]``), bootstrapping from the tables ``q``."""
+    steps = slice(None) if t is None else t
+    next_state = batch.next_states[:, :, steps]
+    time_aware = q.shape[1] > 1
+    step_index = torch.arange(batch.states.shape[-1])[steps]
+    bootstraps = batch.valid[:, :, steps] & ~batch.terminated[:, :, steps]
+    if time_aware:  # no value is left after the last step
+        bootstraps = bootstraps & (step_index + 1 < mdp.max_steps)
+        next_time = (step_index + 1).clamp(max=mdp.max_steps - 1)
+    else:
+        next_time = torch.zeros_like(step_index)
+    seeds = torch.arange(q.shape[0]).view(-1, 1, *([1] * next_state[0, 0].ndim))
+    next_values = _masked_values(mdp, q[seeds, next_time, next_state], next_state).max(-1).values
+    target = reward[:, :, steps] + config.gamma * torch.where(bootstraps, next_values, 0.0)
+    if config.loop_penalty:
+        target = torch.where(batch.terminated[:, :, steps], target, target * phi[:, :, steps])
+    return target
+
+
+def _mc_targets(config: TabularConfig, batch: EpisodeBatch, reward, phi) -> torch.Tensor:
+    rows = reward.reshape(-1, reward.shape[-1], 1)
+    returns = monte_carlo_returns(rows, batch.ends.reshape(rows.shape), gamma=config.gamma).reshape(reward.shape)
+    return returns * phi if config.loop_penalty else returns
+
+
+def update_tables(mdp, q: torch.Tensor, config: TabularConfig, batch: EpisodeBatch, reward: torch.Tensor, phi: torch.Tensor) -> None:
+    """Learns in place from ``batch``'s episodes, episode ``e = 0, 1, ...`` in turn, by ``config.update``."""
+    n, num_episodes, horizon = batch.states.shape
+    time_aware = q.shape[1] > 1
+    flat = q.view(n, -1)
+    width = q.shape[-1]
+    states_per_time = q.shape[2]
+    time_index = torch.arange(horizon) if time_aware else torch.zeros(horizon, dtype=torch.int64)
+    pair = (time_index * states_per_time + batch.states) * width + batch.actions  # [N, E, T] index into flat rows
+    mc_targets = _mc_targets(config, batch, reward, phi) if config.family == "mc" else None
+    for e in range(num_episodes):
+        episode = _slice(batch, slice(e, e + 1))
+        episode_reward, episode_phi = reward[:, e : e + 1], phi[:, e : e + 1]
+        if config.update == "sequential":
+            for t in range(horizon):
+                valid = batch.valid[:, e, t]
+                if not valid.any():
+                    break
+                if mc_targets is None:
+                    target = _ql_targets(mdp, q, config, episode, episode_reward, episode_phi, t)[:, 0]
+                else:
+                    target = mc_targets[:, e, t]
+                index = pair[:, e, t : t + 1]
+                current = flat.gather(1, index).squeeze(1)
+                flat.scatter_(1, index, torch.where(valid, current + config.lr * (target - current), current).unsqueeze(1))
+        else:
+            if mc_targets is None:
+                target = _ql_targets(mdp, q, config, episode, episode_reward, episode_phi)[:, 0]
+            else:
+                target = mc_targets[:, e]
+            index = pair[:, e]
+            valid = batch.valid[:, e]
+            error = torch.where(valid, target - flat.gather(1, index), 0.0)
+            sums = torch.zeros_like(flat).scatter_add_(1, index, error)
+            counts = torch.zeros_like(flat).scatter_add_(1, index, valid.to(flat.dtype))
+            flat += config.lr * torch.where(counts > 0, sums / counts.clamp(min=1.0), 0.0)
+
+
+def _slice(batch: EpisodeBatch, episodes: slice) -> EpisodeBatch:
+    fields = {name: getattr(batch, name)[:, episodes] for name in ("states", "actions", "next_states", "success", "terminated", "valid", "greedy")}
+    return EpisodeBatch(**fields, max_steps=batch.max_steps)
+
+
+def train_seeds(mdp, config: TabularConfig, seeds, *, exact_success=None, curve_every: int = 0, progress=None) -> TrainResult:
+    """Trains one table per seed on ``mdp`` (a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`) by ``config``.
+
+    Args:
+        mdp: the finite MDP (``next_states``, ``probs``, ``goal``, ``failure``, ``start``, ``max_steps``,
+            ``action_mask``).
+        config: the row.
+        seeds: distinct non-negative integer seeds ``[N]``; seed ``k`` runs the same alone or in any batch.
+
+    Keyword Args:
+        exact_success: ``policy [N, T_q, S] -> float64 [N]``, the exact greedy success, for the learning curve.
+        curve_every: record the exact greedy success every this many episodes (0: never).
+        progress: an optional tqdm-like bar, advanced by the episodes trained.
+    """
+    seeds = _check_seeds(seeds)
+    n, num_states, num_actions = seeds.numel(), mdp.action_mask.shape[0], mdp.action_mask.shape[1]
+    q = torch.zeros(n, mdp.max_steps if config.time_aware else 1, num_states, num_actions, dtype=torch.float64)
+    frames = torch.zeros(n, dtype=torch.int64)
+    successes = torch.zeros(n, dtype=torch.int64)
+    masked = torch.zeros(n, dtype=torch.int64)
+    curve = []
+    done_episodes = 0
+    while done_episodes < config.episodes:
+        count = min(config.envs_per_update, config.episodes - done_episodes)
+        batch = sample_episodes(mdp, q, seeds, first_episode=done_episodes, num_episodes=count, epsilon=config.epsilon_at(done_episodes))
+        full_mask = loop_masks(batch)
+        phi = full_mask if config.lp_variant == "full" else loop_masks(batch, variant=config.lp_variant)
+        reward = shaped_rewards(batch, living_penalty=config.living_penalty, count_penalty=config.count_penalty)
+        update_tables(mdp, q, config, batch, reward, phi.to(torch.float64))
+        frames += batch.valid.sum((1, 2))
+        successes += batch.success.sum((1, 2))
+        masked += (batch.valid & ~full_mask).sum((1, 2))
+        previous, done_episodes = done_episodes, done_episodes + count
+        if curve_every and exact_success is not None and (done_episodes // curve_every > previous // curve_every or done_episodes == config.episodes):
+            curve.append((done_episodes, exact_success(greedy_tables(mdp, q))))
+        if progress is not None:
+            progress.update(count)
+    return TrainResult(seeds=seeds, q=q, policy=greedy_tables(mdp, q), frames=frames, train_successes=successes,
+                       loop_rate=masked.to(torch.float64) / frames.clamp(min=1), curve=curve)
+
+
+def evaluate_sampled(mdp, policy: torch.Tensor, seeds, *, episodes: int = 1000) -> SampledEvaluation:
+    """``episodes`` greedy episodes per seed of the deterministic policies ``[N, T_q, S]``, all slots at once.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
+        >>> mdp = FiniteMDP.from_cliff("S~G", p_slip=0.5, max_steps=4)  # right, right: each slip costs a step
+        >>> always_right = torch.ones(2, 1, 3, dtype=torch.int64)
+        >>> result = evaluate_sampled(mdp, always_right, [0, 1], episodes=1000)
+        >>> result.successes.tolist()  # the exact success is 1 - 0.5**3 = 0.875
+        [871, 898]
+    """
+    seeds = _check_seeds(seeds)
+    n, horizon = seeds.numel(), mdp.max_steps
+    slots = torch.arange(episodes).view(1, -1)
+    seed_counter = seeds.view(-1, 1)
+    state = _start_states(mdp, uniforms(seed_counter, EVALUATION, slots, 0, START))
+    active = torch.ones(n, episodes, dtype=torch.bool)
+    successes = torch.zeros(n, episodes, dtype=torch.bool)
+    length = torch.zeros(n, episodes, dtype=torch.int64)
+    time_aware = policy.shape[1] > 1
+    rows = torch.arange(n).view(-1, 1)
+    for t in range(horizon):
+        if not active.any():
+            break
+        action = policy[rows, t if time_aware else 0, state]
+        next_state = _transition(mdp, state, action, uniforms(seed_counter, EVALUATION, slots, t, TRANSITION))
+        successes |= active & mdp.goal[next_state]
+        length += active
+        state = torch.where(active, next_state, state)
+        active = active & ~(mdp.goal[next_state] | mdp.failure[next_state])
+    return SampledEvaluation(episodes=episodes, successes=successes.sum(-1), total_length=length.sum(-1))
+
+
+def exact_greedy_success(mdp, policy: torch.Tensor) -> torch.Tensor:
+    """The exact success probability (float64 ``[N]``) of each deterministic policy ``[N, T_q, S]`` within the step
+    limit: backward induction over the steps left, all seeds at once, on the model's own backup.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
+        >>> mdp = FiniteMDP.from_cliff("S~G", p_slip=0.5, max_steps=4)
+        >>> exact_greedy_success(mdp, torch.ones(1, 1, 3, dtype=torch.int64)).tolist()
+        [0.875]
+    """
+    values = mdp.goal.to(torch.float64).expand(policy.shape[0], -1).clone()  # after the last step: 1 in a goal only
+    live = ~(mdp.goal | mdp.failure)
+    time_aware = policy.shape[1] > 1
+    for t in reversed(range(mdp.max_steps)):
+        chosen = mdp.backup(values).gather(-1, policy[:, t if time_aware else 0].unsqueeze(-1)).squeeze(-1)
+        values = torch.where(live, chosen, values)
+    return (values * mdp.start).sum(-1)
