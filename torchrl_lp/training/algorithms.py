@@ -21,10 +21,17 @@ from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.tasks import Task, num_actions
 from torchrl_lp.transforms.functional import episode_ids
 
-__all__ = ["AlgoConfig", "Learner", "ValueLearner", "PPOLearner", "make_learner", "FAMILIES"]
+__all__ = ["AlgoConfig", "Learner", "ValueLearner", "PPOLearner", "make_learner", "FAMILIES", "UPDATE_RULES"]
 
 FAMILIES = ("ql", "mc", "ppo")
+#: How a value learner turns a batch of whole episodes into SGD steps (``algo.update``):
+#: ``sequential``: Algorithm 1 taken literally, one step per transition in time order (a QL target reads the table as
+#: the episode's earlier steps left it); ``episode_mean``: one step per episode, in which a Q-table's (state, action)
+#: pair moves once by its mean error over the episode; ``minibatch``: ``epochs`` passes of random minibatches of
+#: ``minibatch_size`` transitions over the whole batch (the neural networks' rule, and PPO's).
+UPDATE_RULES = ("sequential", "episode_mean", "minibatch")
 UNKNOWN_FAMILY_ERR = "Unknown algorithm family {family!r}; choose one of {choices}."
+UNKNOWN_UPDATE_ERR = "Unknown algo.update {update!r}; choose one of {choices}."
 
 
 @dataclass
@@ -39,7 +46,7 @@ class AlgoConfig:
     epsilon_high: float = 0.3
     epochs: int = 1
     minibatch_size: int = 0  # 0: the whole batch of episodes at once
-    per_episode: bool = False  # one update per episode, in turn (Algorithm 1), instead of minibatches over the batch
+    update: str = "minibatch"  # one of UPDATE_RULES: sequential | episode_mean | minibatch
     target_update_interval: int = 0  # QL with a neural network: hard target updates every N gradient steps (0: none)
     entropy_coeff: float = 2e-4
     clip_epsilon: float = 0.1
@@ -61,10 +68,14 @@ class Learner(nn.Module):
     def update(self, episodes: TensorDictBase) -> dict[str, float]:
         raise NotImplementedError
 
-    def minibatches(self, episodes: TensorDictBase, size: int, *, per_episode: bool = False):
-        """The transitions in a random order, ``size`` at a time (all at once for ``size == 0``), or with
-        ``per_episode`` each episode in turn, in time order (Algorithm 1's update at the end of every episode)."""
-        if per_episode:
+    def minibatches(self, episodes: TensorDictBase, size: int, *, update: str = "minibatch"):
+        """The batches of one pass of ``update`` (:data:`UPDATE_RULES`): every transition alone in time order
+        (``sequential``), every episode in turn (``episode_mean``), or the transitions in a random order, ``size`` at a
+        time (``minibatch``; all at once for ``size == 0``)."""
+        if update == "sequential":
+            yield from episodes.split(1, 0)
+            return
+        if update == "episode_mean":
             lengths = torch.unique_consecutive(episode_ids(episodes.get(("next", "done")).reshape(-1)), return_counts=True)[1]
             yield from episodes.split(lengths.tolist(), 0)
             return
@@ -78,17 +89,27 @@ class Learner(nn.Module):
 
 
 class ValueLearner(Learner):
-    """QL (Eq. 10, Algorithm 1) or MC (Eq. 9): regress ``Q(s_t, a_t)`` on the (loop-penalised) target, on whole episodes.
+    """QL (Eq. 10) or MC (Eq. 9): regress ``Q(s_t, a_t)`` on the (loop-penalised) target, on whole episodes.
 
-    A Q-table learns by SGD on ``0.5 * (y - Q)^2`` summed over the batch, with each (state, action) pair's terms
-    averaged over its occurrences: ``Q(s, a) += lr * mean(y - Q(s, a))``, the tabular update of Algorithm 1 (a pair
-    repeated in a loop moves once by its mean error, not once per visit). With ``per_episode`` (the cliff's default)
-    each collected episode is one such update, in turn, as Algorithm 1 updates at the end of every episode. A neural
-    Q-network learns by Adam on the mean squared error, with a target network for QL when ``target_update_interval > 0``.
+    ``config.update`` (:data:`UPDATE_RULES`) sets how a batch of episodes becomes SGD steps. A Q-table learns by SGD
+    on ``0.5 * (y - Q)^2`` summed over each step's transitions, each (state, action) pair's terms averaged over its
+    occurrences in the step: ``Q(s, a) += lr * mean(y - Q(s, a))``.
+
+    - ``sequential``: Algorithm 1 literally: after each episode, one step per transition in time order, so a pair
+      repeated in a loop moves once per visit and a QL target ``max_a Q(s_{t+1}, a)`` reads the table as the
+      episode's earlier transitions left it.
+    - ``episode_mean`` (the cliff configs' default): one step per episode, in turn: every pair of the episode moves once
+      by its mean error over the episode, all targets read the table as it was before the episode.
+    - ``minibatch``: random minibatches over the whole batch, ``epochs`` passes (the neural networks' rule).
+
+    A neural Q-network learns by Adam on the mean squared error, with a target network for QL when
+    ``target_update_interval > 0``.
     """
 
     def __init__(self, task: Task, env: EnvBase, config: AlgoConfig):
         super().__init__()
+        if config.update not in UPDATE_RULES:
+            raise ValueError(UNKNOWN_UPDATE_ERR.format(update=config.update, choices=list(UPDATE_RULES)))
         q_net, in_key = task.q_network(env)
         self.tabular = task.tabular
         self.num_actions = num_actions(env)
@@ -124,7 +145,7 @@ class ValueLearner(Learner):
             self.loss.write_returns_to_go(episodes)  # returns need whole episodes; minibatches then carry them
         losses = []
         for _ in range(self.config.epochs):
-            for batch in self.minibatches(episodes, self.config.minibatch_size, per_episode=self.config.per_episode):
+            for batch in self.minibatches(episodes, self.config.minibatch_size, update=self.config.update):
                 loss = self.loss(batch)["loss"]
                 if self.tabular:
                     loss = (loss.reshape(-1) * self._pair_weights(batch)).sum()

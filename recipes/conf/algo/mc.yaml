@@ -7,4 +7,4 @@ epsilon_low: 0.0
 epsilon_high: 0.5
 epochs: 1
 minibatch_size: 0
-per_episode: true   # one update per episode, in turn (Algorithm 1)
+update: episode_mean  # one SGD step per episode, each (state, action) by its mean error; Algorithm 1 literally: sequential

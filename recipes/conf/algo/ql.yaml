@@ -7,5 +7,5 @@ epsilon_low: 0.3
 epsilon_high: 0.3
 epochs: 1
 minibatch_size: 0
-per_episode: true   # one update per episode, in turn (Algorithm 1)
+update: episode_mean  # one SGD step per episode, each (state, action) by its mean error; Algorithm 1 literally: sequential
 target_update_interval: 0

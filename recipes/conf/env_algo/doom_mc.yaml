@@ -5,6 +5,6 @@ defaults:
   - _self_
 algo:
   lr: 1.0e-4          # Adam; Table 2's 0.01 (a table's SGD step) diverges here: loss 0.003 -> 79 after one update (measured)
-  per_episode: false  # random minibatches over the episode's transitions instead of one whole-episode step
+  update: minibatch   # random minibatches over the episode's transitions instead of one whole-episode step
   minibatch_size: 64  # a 30-260-step episode gives 1-5 Adam steps, each on decorrelated transitions
   epochs: 1           # each episode is learnt from once, as in Monte-Carlo control

@@ -6,7 +6,7 @@ defaults:
   - _self_
 algo:
   lr: 1.0e-4          # Adam; Table 2's 0.1 is a Q-table's SGD step
-  per_episode: false  # random minibatches over the episode's transitions
+  update: minibatch   # random minibatches over the episode's transitions
   minibatch_size: 64
   epochs: 2           # two passes per episode: without replay each transition is otherwise seen once
   target_update_interval: 50  # hard target-network copy every 50 gradient steps (~10 episodes): DQN's frozen target

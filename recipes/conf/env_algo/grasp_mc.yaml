@@ -10,6 +10,6 @@ checkpoint:
   every: 500          # every 500 episodes, ~1-2 min of training
 algo:
   lr: 1.0e-4          # Adam; Table 2's 0.01 is a Q-table's SGD step
-  per_episode: false  # random minibatches over the episode's transitions instead of one whole-episode step
+  update: minibatch   # random minibatches over the episode's transitions instead of one whole-episode step
   minibatch_size: 32  # an episode of 5-30 transitions gives 1 Adam step (the episode itself)
   epochs: 1           # each episode is learnt from once, as in Monte-Carlo control

@@ -10,7 +10,7 @@ checkpoint:
   every: 500          # every 500 episodes, ~1.5-2 min of training
 algo:
   lr: 1.0e-4          # Adam; Table 2's 0.1 is a Q-table's SGD step
-  per_episode: false  # random minibatches over the episode's transitions
+  update: minibatch   # random minibatches over the episode's transitions
   minibatch_size: 32  # an episode of 5-30 transitions gives 1 Adam step per epoch
   epochs: 2           # two passes per episode: without replay each transition is otherwise seen once
   target_update_interval: 100  # DQN's frozen target: a hard copy every 100 gradient steps (~50 episodes)
