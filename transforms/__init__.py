@@ -1,4 +1,5 @@
-"""Loop-Penalty masks for TorchRL: the functional core, similarity metrics, the transform and the success reward.
+"""Loop-Penalty masks for TorchRL: the functional core, similarity metrics, the transform, the success reward, and the
+baselines' transforms (living and revisit penalties, time-aware inputs).
 
 Installed as ``torchrl_lp.transforms`` (the top-level ``transforms/`` folder of the repository).
 
@@ -12,11 +13,15 @@ Examples:
 from . import functional
 from .loop_mask import LoopMaskTransform, metric_loop_mask
 from .reward import BinarySuccessReward
+from .shaping import LivingPenalty, RevisitPenalty
+from .time import RemainingStepsFeature, TimeIndexedState
 from .similarity import (
     EmbeddingBall,
     EpsilonBall,
     ExactMatch,
+    GreedyLoops,
     GridCell,
+    GridCellRevisits,
     KeyedMetric,
     KeyFunction,
     PairwiseMetric,
@@ -28,11 +33,17 @@ __all__ = [
     "LoopMaskTransform",
     "metric_loop_mask",
     "BinarySuccessReward",
+    "LivingPenalty",
+    "RevisitPenalty",
+    "RemainingStepsFeature",
+    "TimeIndexedState",
     "SimilarityMetric",
     "KeyedMetric",
     "PairwiseMetric",
     "ExactMatch",
     "GridCell",
+    "GridCellRevisits",
+    "GreedyLoops",
     "EpsilonBall",
     "KeyFunction",
     "EmbeddingBall",

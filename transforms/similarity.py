@@ -8,8 +8,10 @@ Two kinds:
 - :class:`PairwiseMetric` decides similarity of two states directly (an epsilon ball, a learned embedding); the mask
   then compares all pairs of steps of an episode, in chunks (:func:`~torchrl_lp.transforms.functional.loop_mask_pairwise`).
 
-Built in: :class:`ExactMatch`, :class:`GridCell` (the paper's privileged position variant), :class:`EpsilonBall`, and
-:class:`KeyFunction` / :class:`EmbeddingBall` to build a metric from any callable or ``nn.Module``. All are constructible
+Built in: :class:`ExactMatch`, :class:`GridCell` (the paper's privileged position variant), :class:`GridCellRevisits`
+(a cell counts as revisited only after the agent left it: turning in place is no loop), :class:`GreedyLoops` (only
+loops made of greedy actions), :class:`EpsilonBall`, and :class:`KeyFunction` / :class:`EmbeddingBall` to build a metric
+from any callable or ``nn.Module``. All are constructible
 from hydra configs (``_target_: torchrl_lp.transforms.GridCell``).
 """
 
@@ -24,12 +26,17 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 
+from .functional import episode_ids
+
 __all__ = [
     "SimilarityMetric",
     "KeyedMetric",
     "PairwiseMetric",
     "ExactMatch",
     "GridCell",
+    "GridCellRevisits",
+    "GreedyLoops",
+    "revisit_keys",
     "EpsilonBall",
     "KeyFunction",
     "EmbeddingBall",
@@ -172,7 +179,7 @@ class GridCell(KeyedMetric):
 
     def cells(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The integer cell coordinates ``[*batch, D]``."""
-        (value,) = self._read(tensordict)
+        value = self._read(tensordict)[0]
         position = value.to(torch.float64)
         if position.ndim == tensordict.ndim:
             position = position.unsqueeze(-1)
@@ -185,6 +192,117 @@ class GridCell(KeyedMetric):
     def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
         cells = self.cells(tensordict).reshape(tensordict.batch_size.numel(), -1)
         return _unique_row_keys(cells).reshape(tensordict.shape)
+
+
+def revisit_keys(keys: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+    """Keys under which a state recurs only when its episode left it and came back.
+
+    A state that occupies a single run of consecutive steps of its episode (the agent stayed, e.g. turned in place,
+    then left for good) gets a distinct key at every step, so the loop mask finds no loop in the run; a state entered
+    again after leaving keeps one key for all its steps, so everything between its first and last visit is a loop.
+
+    Args:
+        keys (torch.Tensor): int64 ``[*B, T]`` state keys (a :class:`KeyedMetric`'s).
+        done (torch.Tensor): bool ``[*B, T]``, True on the last step of each episode.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.transforms.functional import loop_mask
+        >>> keys, done = torch.tensor([4, 4, 4, 5, 6]), torch.tensor([False, False, False, False, True])
+        >>> loop_mask(keys, done), loop_mask(revisit_keys(keys, done), done)  # turning in place in cell 4
+        (tensor([ True, False,  True,  True,  True]), tensor([True, True, True, True, True]))
+        >>> loop_mask(revisit_keys(torch.tensor([4, 4, 5, 4, 6]), done), done)  # left cell 4 and came back
+        tensor([ True, False, False,  True,  True])
+    """
+    flat_keys, episodes = keys.reshape(-1), episode_ids(done).reshape(-1)
+    if flat_keys.numel() == 0:
+        return keys.clone()
+    run_starts = torch.ones_like(flat_keys, dtype=torch.bool)
+    run_starts[1:] = (flat_keys[1:] != flat_keys[:-1]) | (episodes[1:] != episodes[:-1])
+    groups = _unique_row_keys(torch.stack([episodes, flat_keys], dim=1))  # one group per (episode, state)
+    runs_of_group = torch.bincount(groups[run_starts], minlength=int(groups.max()) + 1)
+    steps = torch.arange(flat_keys.numel(), device=keys.device)
+    return torch.where(runs_of_group[groups] > 1, groups, -1 - steps).reshape(keys.shape)
+
+
+class GridCellRevisits(GridCell):
+    """:class:`GridCell`, but a cell is the same state again only after the agent left it and came back.
+
+    With plain :class:`GridCell`, the steps of an agent that turns in place share a cell, so every step of the turn
+    but the first and last is "inside a loop" and masked; on ViZDoom a detour's turns alone mask about a fifth of its
+    steps (``recipes/conf/env/doom.yaml``). Here a cell that the episode occupies in one run of steps is never a loop;
+    a cell entered again after leaving it is (with all the steps between, the turns there included). Reads the
+    episodes' ``done`` to tell runs and episodes apart, so call it on whole episodes (as the loop mask does).
+
+    Args:
+        key, cell_size, origin: as :class:`GridCell`.
+
+    Keyword Args:
+        done_key (NestedKey): the episode-end flag. Default ``("next", "done")``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"position": torch.tensor([[0.1], [0.2], [1.5], [2.5]]),
+        ...                  ("next", "done"): torch.tensor([[False], [False], [False], [True]])}, batch_size=[4])
+        >>> metric = GridCellRevisits("position", cell_size=1.0)
+        >>> bool((metric.keys(td)[0] != metric.keys(td)[1]))  # two steps in cell 0, never left: no loop
+        True
+    """
+
+    def __init__(self, key: NestedKey, cell_size: float | Sequence[float], *, origin: float | Sequence[float] = 0.0,
+                 done_key: NestedKey = ("next", "done")):
+        super().__init__(key, cell_size, origin=origin)
+        self.in_keys.append(as_nested_key(done_key))
+
+    def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
+        done = self._read(tensordict)[1].reshape(tensordict.shape)
+        return revisit_keys(super().keys(tensordict), done)
+
+
+class GreedyLoops(KeyedMetric):
+    """Another keyed metric restricted to loops made entirely of greedy actions (an LP variant).
+
+    Steps ``i < j`` of an episode are the same state only if ``metric`` says so and no action taken in ``i .. j - 1``
+    was exploratory (``explored_key``, written by :class:`~torchrl_lp.training.EpisodeEpsilonGreedy`). LP with every loop
+    masked charges a route for each exploratory detour taken on it, so a long route (more steps, more detours) looks
+    worse than it is; masking only the loops the greedy policy itself makes keeps the penalty on cycling and off
+    exploration.
+
+    Args:
+        metric (KeyedMetric): the underlying notion of "the same state".
+
+    Keyword Args:
+        explored_key (NestedKey): bool ``[*batch]`` or ``[*batch, 1]``, True where the action was a random one.
+            Default ``"explored"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_lp.transforms.functional import loop_mask
+        >>> td = TensorDict({"observation": torch.tensor([0, 1, 0, 2, 0]),
+        ...                  "explored": torch.tensor([False, False, True, False, False])}, batch_size=[5])
+        >>> done = torch.tensor([False, False, False, False, True])
+        >>> loop_mask(GreedyLoops(ExactMatch("observation")).keys(td), done)  # 0 -> 1 -> 0 greedy; 0 -> 2 -> 0 explored
+        tensor([ True, False,  True,  True,  True])
+    """
+
+    TYPE_ERR = "GreedyLoops wraps a KeyedMetric, got {metric}."
+
+    def __init__(self, metric: KeyedMetric, *, explored_key: NestedKey = "explored"):
+        if not isinstance(metric, KeyedMetric):
+            raise TypeError(self.TYPE_ERR.format(metric=type(metric).__name__))
+        super().__init__([*metric.in_keys, explored_key])
+        self.metric = metric
+
+    def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
+        explored = self._read(tensordict)[-1].reshape(-1).to(torch.int64)
+        segment = explored.cumsum(0) - explored  # exploratory actions before each step: equal within a greedy stretch
+        base = self.metric.keys(tensordict).reshape(-1)
+        return _unique_row_keys(torch.stack([base, segment], dim=1)).reshape(tensordict.shape)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(metric={self.metric!r}, explored_key={self.in_keys[-1]!r})"
 
 
 class _BallMetric(PairwiseMetric):

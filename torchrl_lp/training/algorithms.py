@@ -56,6 +56,12 @@ class AlgoConfig:
     # noise up to unit scale; unnormalised gamma-1 advantages already lie in [-1, 1].
     normalize_advantage: bool = True
     max_grad_norm: float = 10.0
+    # The study's baselines and LP variants (torchrl_lp.training.variants); the defaults leave every algorithm as it was.
+    time_aware: bool = False  # the remaining steps in the input: a table axis, or one more network input
+    living_penalty: float = 0.0  # a cost per step, subtracted from the reward
+    revisit_penalty: float = 0.0  # a cost per transition into a state already visited in the episode (loop metric)
+    loop_mask_actions: str = "all"  # all | greedy: LP masks only loops made entirely of greedy actions
+    epsilon_decay_episodes: int = 0  # QL/MC: epsilon falls linearly to 0 over this many training episodes (0: fixed)
 
 
 class Learner(nn.Module):
@@ -114,8 +120,10 @@ class ValueLearner(Learner):
         self.tabular = task.tabular
         self.num_actions = num_actions(env)
         self.greedy = make_q_value_actor(q_net, num_actions=self.num_actions, in_key=in_key)
-        explore = EpisodeEpsilonGreedy(self.num_actions, low=config.epsilon_low, high=config.epsilon_high)
-        self.policy = TensorDictSequential(self.greedy, explore)
+        self.explore = EpisodeEpsilonGreedy(self.num_actions, low=config.epsilon_low, high=config.epsilon_high)
+        self.policy = TensorDictSequential(self.greedy, self.explore)
+        # Training episodes learnt from so far: a buffer, so that a resumed run continues the epsilon schedule.
+        self.register_buffer("episodes_seen", torch.zeros((), dtype=torch.int64))
         loss_kwargs = dict(loop_penalty=config.loop_penalty, gamma=config.gamma, loss_function="half_l2" if self.tabular else "l2",
                            reduction="none" if self.tabular else "mean")
         if config.family == "mc":
@@ -157,6 +165,9 @@ class ValueLearner(Learner):
                 if self.target_updater is not None:
                     self.target_updater.step()
                 losses.append(loss.detach())
+        self.episodes_seen += int(episodes.get(("next", "done")).sum())
+        if self.config.epsilon_decay_episodes > 0:
+            self.explore.scale = max(0.0, 1.0 - float(self.episodes_seen) / self.config.epsilon_decay_episodes)
         return {"loss": float(torch.stack(losses).mean())}
 
 

@@ -30,6 +30,11 @@ class EpisodeEpsilonGreedy(TensorDictModuleBase):
         action_value_key (NestedKey): the Q-values the greedy action came from (for tie-breaking; optional).
             Default ``"action_value"``.
         step_count_key (NestedKey): the env's step counter (``StepCounter``). Default ``"step_count"``.
+        explored_key (NestedKey): where it writes whether each action was the random one (bool, read by
+            :class:`~torchrl_lp.transforms.GreedyLoops`). Default ``"explored"``.
+
+    Attributes:
+        scale (float): multiplies every drawn epsilon (1.0; a learner lowers it for a decaying schedule).
 
     Examples:
         >>> import torch
@@ -52,6 +57,7 @@ class EpisodeEpsilonGreedy(TensorDictModuleBase):
         action_key: NestedKey = "action",
         action_value_key: NestedKey = "action_value",
         step_count_key: NestedKey = "step_count",
+        explored_key: NestedKey = "explored",
     ):
         super().__init__()
         if not 0.0 <= low <= high <= 1.0:
@@ -59,9 +65,11 @@ class EpisodeEpsilonGreedy(TensorDictModuleBase):
         self.num_actions = num_actions
         self.low, self.high = float(low), float(high)
         self.action_key, self.action_value_key, self.step_count_key = action_key, action_value_key, step_count_key
+        self.explored_key = explored_key
         self.in_keys = [action_key, step_count_key]
-        self.out_keys = [action_key]
+        self.out_keys = [action_key, explored_key]
         self.epsilon: torch.Tensor | None = None
+        self.scale = 1.0
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if exploration_type() == ExplorationType.DETERMINISTIC:
@@ -79,6 +87,7 @@ class EpisodeEpsilonGreedy(TensorDictModuleBase):
             self.epsilon = torch.empty(action.shape)
             starts = torch.ones_like(starts)
         self.epsilon = torch.where(starts, torch.empty(action.shape).uniform_(self.low, self.high), self.epsilon)
-        explore = torch.rand(action.shape) < self.epsilon
+        explore = torch.rand(action.shape) < self.epsilon * self.scale
         random_action = torch.randint(0, self.num_actions, action.shape)
+        tensordict.set(self.explored_key, explore)
         return tensordict.set(self.action_key, torch.where(explore, random_action, action))

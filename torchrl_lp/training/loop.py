@@ -25,6 +25,7 @@ from torchrl_lp.training.episodes import first_episodes
 from torchrl_lp.training.logging import make_logger
 from torchrl_lp.training.report import cliff_analysis, cliff_references, plot_learning_curve
 from torchrl_lp.training.tasks import Task, make_task
+from torchrl_lp.training.variants import apply_variants, episode_shaping
 from torchrl_lp.transforms import LoopMaskTransform
 
 __all__ = ["algo_config", "build_task", "train", "validate_config"]
@@ -62,8 +63,9 @@ def algo_config(cfg: DictConfig) -> AlgoConfig:
 
 
 def build_task(cfg: DictConfig) -> Task:
+    """The env's task with the ``algo`` variants that change it (time-aware inputs, the greedy-loops metric)."""
     kwargs = OmegaConf.to_container(cfg.env.kwargs, resolve=True) if "kwargs" in cfg.env else {}
-    return make_task(cfg.env.name, metric=instantiate(cfg.env.metric), **kwargs)
+    return apply_variants(make_task(cfg.env.name, metric=instantiate(cfg.env.metric), **kwargs), algo_config(cfg))
 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
@@ -85,6 +87,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         env.close()  # worker processes build their own envs
     eval_env = task.eval_env(cfg.eval.num_envs, cfg.seed + 1)
     loop_mask = LoopMaskTransform(task.metric)
+    shape_rewards = episode_shaping(task, algo_config(cfg))  # living / revisit penalties; the identity by default
     iterations = math.ceil(cfg.train.episodes / cfg.train.num_envs)
     state = {"iteration": 0, "episodes": 0, "frames": 0, "wall_time_s": 0.0, "history": []}
     collector = None
@@ -103,7 +106,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:
             for iteration in range(state["iteration"], iterations):
                 collector.set_seed(cfg.seed * 100_003 + iteration)  # env randomness is a function of (seed, iteration)
-                episodes = loop_mask(first_episodes(next(batches)))
+                episodes = shape_rewards(loop_mask(first_episodes(next(batches))))
                 metrics = learner.update(episodes)
                 if not in_process:  # worker processes / Ray actors act with a copy; the sync collector shares the policy
                     collector.update_policy_weights_()

@@ -19,6 +19,7 @@ from torchrl_lp.analysis import (  # noqa: E402
     plot_value_heatmap,
     value_plateaus,
 )
+from torchrl_lp.envs.cliff_layout import parse_layout  # noqa: E402
 
 __all__ = ["algo_label", "cliff_references", "cliff_analysis", "compare_table", "plot_learning_curve", "plot_runs"]
 
@@ -34,12 +35,27 @@ def cliff_references(task, gamma: float) -> dict[str, Any]:
     }
 
 
+def table_greedy_policy(task, q_table: torch.Tensor) -> torch.Tensor:
+    """The greedy policy of a cliff Q-table: ``[n_cells]`` actions, or ``[max_steps, n_cells]`` for a time-indexed
+    table (rows ``cell * (max_steps + 1) + steps left``, :class:`~torchrl_lp.transforms.TimeIndexedState`)."""
+    n_cells = parse_layout(task.layout).n_cells
+    if q_table.shape[0] == n_cells:
+        return greedy_policy(q_table)
+    by_steps_left = q_table.reshape(n_cells, task.max_steps + 1, -1)
+    steps_left = torch.arange(task.max_steps, 0, -1)  # at time t, max_steps - t steps are left
+    return greedy_policy(by_steps_left[:, steps_left].transpose(0, 1).reshape(-1, q_table.shape[1])).reshape(task.max_steps, n_cells)
+
+
 def cliff_analysis(task, q_table: torch.Tensor, *, exact_only: bool = False, plot_path: Path | None = None) -> dict[str, Any]:
-    """Exact success of the greedy policy of ``q_table`` and, unless ``exact_only``, its uniformity measures."""
-    exact = evaluate_policy(task.layout, greedy_policy(q_table), p_slip=task.p_slip, max_steps=task.max_steps).success_rate
+    """Exact success of the greedy policy of ``q_table`` and, unless ``exact_only``, its uniformity measures (of a
+    time-blind table; a time-indexed one gets its exact success and the table only)."""
+    policy = table_greedy_policy(task, q_table)
+    exact = evaluate_policy(task.layout, policy, p_slip=task.p_slip, max_steps=task.max_steps).success_rate
     out: dict[str, Any] = {"exact_greedy_success": float(exact)}
     if exact_only:
         return out
+    if policy.ndim == 2:
+        return {**out, "q_table": q_table.tolist()}
     plateaus = value_plateaus(task.layout, q_table)
     out["value_plateau_max_spread"] = plateaus.max_spread
     out["greedy_loop_cells"] = greedy_loop_cells(task.layout, q_table, p_slip=task.p_slip).tolist()

@@ -10,3 +10,7 @@ mask_value_target: false
 normalize_advantage: true
 epochs: 4
 minibatch_size: 256
+# Baselines (torchrl_lp/training/variants.py); these defaults leave the algorithm as it is.
+time_aware: false          # the remaining steps as one more network input (an image channel or a feature)
+living_penalty: 0.0        # a cost per step
+revisit_penalty: 0.0       # a cost per transition into a state already visited in the episode (env.metric)
