@@ -23,6 +23,7 @@ from torchrl_lp.tabular import (
 )
 from torchrl_lp.training.algorithms import AlgoConfig, ValueLearner
 from torchrl_lp.training.tasks import make_task
+from torchrl_lp.training.variants import apply_variants, episode_shaping
 from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
 
 CLIFF = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=0.1, max_steps=30)
@@ -111,8 +112,8 @@ def test_time_aware_ql_does_not_bootstrap_after_the_last_step():
 
 def test_shaped_rewards_living_and_count_penalties():
     batch, _ = line_episode(0.0)
-    reward = shaped_rewards(batch, living_penalty=0.01, count_penalty=0.1)
-    # Steps 1 and 2 re-enter states 0 and 1, already visited; the goal step pays the living cost only.
+    reward = shaped_rewards(batch, living_penalty=0.01, revisit_penalty=0.1)
+    # Transitions 1 and 2 enter states 0 and 1, already visited; the goal step pays the living cost only.
     assert torch.allclose(reward[0, 0], torch.tensor([-0.01, -0.11, -0.11, 0.99], dtype=torch.float64), atol=1e-15)
 
 
@@ -125,7 +126,7 @@ def brute_force_greedy_loop_mask(states, greedy):
 def test_loop_masks_equal_brute_force(brute_force):
     q = torch.randn(3, 1, CLIFF.n_states, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(1)) * 0.01
     batch = sample_episodes(CLIFF, q, torch.tensor([0, 1, 2]), first_episode=0, num_episodes=8, epsilon=0.5)
-    full, greedy_only = loop_masks(batch), loop_masks(batch, variant="greedy_loops")
+    full, greedy_only = loop_masks(batch), loop_masks(batch, actions="greedy")
     assert (~full & batch.valid).any() and (full != greedy_only).any()  # the sample exercises both masks
     for n in range(3):
         for e in range(8):
@@ -136,47 +137,64 @@ def test_loop_masks_equal_brute_force(brute_force):
             assert greedy_only[n, e, :length].tolist() == brute_force_greedy_loop_mask(states, greedy)
 
 
-def recipe_batch(batch: EpisodeBatch, reward: torch.Tensor) -> TensorDict:
-    """The engine's episodes of seed 0 as the recipe path's flat batch of whole episodes (masked by its transform)."""
+def recipe_batch(batch: EpisodeBatch, task, config: AlgoConfig) -> TensorDict:
+    """The engine's episodes of seed 0 as the recipe path's flat batch of whole episodes, masked and shaped by the
+    recipe path's own transforms."""
     valid = batch.valid[0]
     last = batch.ends[0][valid]
     terminated = batch.terminated[0][valid]
     td = TensorDict({
-        "observation": batch.states[0][valid], "action": batch.actions[0][valid],
-        "next": {"observation": batch.next_states[0][valid], "reward": reward[0][valid].unsqueeze(-1),
+        "observation": batch.states[0][valid], "action": batch.actions[0][valid], "explored": ~batch.greedy[0][valid],
+        "next": {"observation": batch.next_states[0][valid], "reward": batch.success[0][valid].to(torch.float64).unsqueeze(-1),
                  "done": last.unsqueeze(-1), "terminated": terminated.unsqueeze(-1),
                  "truncated": (last & ~terminated).unsqueeze(-1)},
     }, batch_size=[int(valid.sum())])
-    return LoopMaskTransform(ExactMatch("observation"))(td)
+    return episode_shaping(task, config)(LoopMaskTransform(task.metric)(td))
 
 
-@pytest.mark.parametrize(("family", "loop_penalty"), [("ql", False), ("ql", True), ("mc", False), ("mc", True)])
-def test_episode_mean_matches_the_recipe_value_learner(family, loop_penalty):
-    # gamma 0.875 is exact in float32, in which TorchRL's estimators keep gamma (0.95 would differ by ~1e-9).
-    task = make_task("cliff", metric=ExactMatch("observation"))
+# Costs and gamma exact in float32, in which TorchRL's estimators keep gamma and the reward transforms their costs
+# (gamma 0.95 would differ by ~1e-9).
+@pytest.mark.parametrize(
+    ("family", "loop_penalty", "update", "variants"),
+    [
+        ("ql", False, "episode_mean", {}),
+        ("ql", True, "episode_mean", {}),
+        ("mc", False, "episode_mean", {}),
+        ("mc", True, "episode_mean", {}),
+        ("ql", True, "sequential", {}),
+        ("mc", True, "sequential", {}),
+        ("ql", True, "episode_mean", {"loop_mask_actions": "greedy"}),
+        ("ql", False, "sequential", {"living_penalty": 0.015625, "revisit_penalty": 0.0625}),
+    ],
+)
+def test_updates_match_the_recipe_value_learner(family, loop_penalty, update, variants):
+    config = AlgoConfig(family=family, loop_penalty=loop_penalty, gamma=0.875, lr=0.1, update=update, **variants)
+    task = apply_variants(make_task("cliff", metric=ExactMatch("observation")), config)
     env = task.make_env(1, 0)
-    learner = ValueLearner(task, env, AlgoConfig(family=family, loop_penalty=loop_penalty, gamma=0.875, lr=0.1, per_episode=True))
+    learner = ValueLearner(task, env, config)
     learner.double()
     start = torch.rand(CLIFF.n_states, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
     with torch.no_grad():
         next(p for p in learner.parameters()).copy_(start)
     q = start.clone().view(1, 1, CLIFF.n_states, 4)
     batch = sample_episodes(CLIFF, q, torch.tensor([0]), first_episode=0, num_episodes=8, epsilon=0.5)
-    reward = shaped_rewards(batch)
-    episodes = recipe_batch(batch, reward)
-    phi = loop_masks(batch)
+    episodes = recipe_batch(batch, task, config)
+    ours = TabularConfig(family=family, loop_penalty=loop_penalty, gamma=0.875, lr=0.1, update=update,
+                         **{k: v for k, v in variants.items()})
+    phi = loop_masks(batch, actions=ours.loop_mask_actions)
+    reward = shaped_rewards(batch, living_penalty=ours.living_penalty, revisit_penalty=ours.revisit_penalty)
     assert torch.equal(episodes["loop_mask"].squeeze(-1), phi[0][batch.valid[0]])
+    assert torch.equal(episodes["next", "reward"].squeeze(-1), reward[0][batch.valid[0]])
     learner.update(episodes)
-    update_tables(CLIFF, q, TabularConfig(family=family, loop_penalty=loop_penalty, gamma=0.875, lr=0.1, update="episode_mean"),
-                  batch, reward, phi.to(torch.float64))
+    update_tables(CLIFF, q, ours, batch, reward, phi.to(torch.float64))
     assert (learner.q_table() - q[0, 0]).abs().max().item() < 1e-12
     assert (q[0, 0] - start).abs().max().item() > 1e-3  # the episodes moved the table
     env.close()
 
 
 def test_a_seed_runs_the_same_alone_or_in_a_batch():
-    config = TabularConfig(family="ql", loop_penalty=True, lp_variant="greedy_loops", episodes=60, envs_per_update=3,
-                           count_penalty=0.05, epsilon_final=0.1)
+    config = TabularConfig(family="ql", loop_penalty=True, loop_mask_actions="greedy", episodes=60, envs_per_update=3,
+                           revisit_penalty=0.05, epsilon_decay_episodes=40)
     batched = train_seeds(CLIFF, config, [4, 9, 0], exact_success=lambda p: exact_greedy_success(CLIFF, p), curve_every=20)
     alone = train_seeds(CLIFF, config, [9], exact_success=lambda p: exact_greedy_success(CLIFF, p), curve_every=20)
     assert torch.equal(batched.q[1], alone.q[0]) and batched.frames[1] == alone.frames[0]

@@ -30,11 +30,12 @@ import torch
 from torchrl_lp.objectives.mc import monte_carlo_returns
 from torchrl_lp.tabular.streams import uniforms
 from torchrl_lp.transforms.functional import loop_mask
+from torchrl_lp.transforms.shaping import revisited_steps
 
 __all__ = [
     "EpisodeBatch",
     "FAMILIES",
-    "LP_VARIANTS",
+    "LOOP_MASK_ACTIONS",
     "SampledEvaluation",
     "TabularConfig",
     "TrainResult",
@@ -51,9 +52,9 @@ __all__ = [
 
 FAMILIES = ("ql", "mc")
 UPDATE_RULES = ("sequential", "episode_mean")
-#: ``full``: the paper's mask (every loop); ``greedy_loops``: only loops made entirely of greedy actions, so that an
-#: exploratory detour does not zero the targets of the steps it encloses.
-LP_VARIANTS = ("full", "greedy_loops")
+#: ``all``: the paper's mask (every loop); ``greedy``: only loops made entirely of greedy (not explored) actions, so that
+#: an exploratory detour does not zero the targets of the steps it encloses (the recipe path's ``loop_mask_actions``).
+LOOP_MASK_ACTIONS = ("all", "greedy")
 
 # Random streams: one uniform per (seed, phase, episode, step, stream).
 TRAIN, EVALUATION = 0, 1
@@ -73,16 +74,16 @@ class TabularConfig:
     Attributes:
         family: ``ql`` (TD(0) targets, Eq. 10) or ``mc`` (returns-to-go, Eq. 9).
         loop_penalty: multiply targets by the loop mask phi.
-        lp_variant: ``full`` (the paper's mask) or ``greedy_loops`` (only loops made of greedy actions).
+        loop_mask_actions: ``all`` (the paper's mask) or ``greedy`` (only loops made of greedy actions).
         update: ``sequential`` (Algorithm 1) or ``episode_mean`` (each pair once per episode by its mean error).
         gamma: discount in (0, 1].
         lr: the table's step size.
-        epsilon: exploration probability at the first episode.
-        epsilon_final: if not None, epsilon decays linearly to this value over the training episodes.
+        epsilon: exploration probability.
+        epsilon_decay_episodes: if > 0, epsilon falls linearly to 0 over this many training episodes.
         time_aware: index the table by the step (a finite-horizon value; Pardo et al. 2018).
         living_penalty: a cost subtracted from the reward of every step.
-        count_penalty: a cost subtracted from the reward of a step that re-enters a state already visited in its
-            episode (the episodic count penalty, on the same state key as the loop mask).
+        revisit_penalty: a cost subtracted from the reward of a transition into a state already visited in its
+            episode (the episodic count penalty, on the loop mask's state key; the last transition is never charged).
         episodes: training episodes per seed.
         envs_per_update: episodes collected per seed with one table before they are learnt from, in turn (1: Algorithm
             1's online loop; 8: the recipe path's default ``train.num_envs``).
@@ -94,20 +95,20 @@ class TabularConfig:
 
     family: str
     loop_penalty: bool = False
-    lp_variant: str = "full"
+    loop_mask_actions: str = "all"
     update: str = "sequential"
     gamma: float = 1.0
     lr: float = 0.1
     epsilon: float = 0.3
-    epsilon_final: float | None = None
+    epsilon_decay_episodes: int = 0
     time_aware: bool = False
     living_penalty: float = 0.0
-    count_penalty: float = 0.0
+    revisit_penalty: float = 0.0
     episodes: int = 1000
     envs_per_update: int = 1
 
     def __post_init__(self) -> None:
-        for name, choices in (("family", FAMILIES), ("update", UPDATE_RULES), ("lp_variant", LP_VARIANTS)):
+        for name, choices in (("family", FAMILIES), ("update", UPDATE_RULES), ("loop_mask_actions", LOOP_MASK_ACTIONS)):
             if getattr(self, name) not in choices:
                 raise ValueError(CHOICE_ERR.format(name=name, choices=list(choices), value=getattr(self, name)))
         checks = [
@@ -115,21 +116,21 @@ class TabularConfig:
             ("lr", self.lr, lambda v: v > 0.0, "> 0"),
             ("epsilon", self.epsilon, lambda v: 0.0 <= v <= 1.0, "in [0, 1]"),
             ("living_penalty", self.living_penalty, lambda v: v >= 0.0, ">= 0"),
-            ("count_penalty", self.count_penalty, lambda v: v >= 0.0, ">= 0"),
+            ("revisit_penalty", self.revisit_penalty, lambda v: v >= 0.0, ">= 0"),
+            ("epsilon_decay_episodes", self.epsilon_decay_episodes, lambda v: isinstance(v, int) and v >= 0, "an integer >= 0"),
             ("episodes", self.episodes, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
             ("envs_per_update", self.envs_per_update, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
         ]
-        if self.epsilon_final is not None:
-            checks.append(("epsilon_final", self.epsilon_final, lambda v: 0.0 <= v <= 1.0, "None or in [0, 1]"))
         for name, value, ok, rule in checks:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not ok(value):
                 raise ValueError(RANGE_ERR.format(name=name, rule=rule, value=value))
 
     def epsilon_at(self, episode: int) -> float:
-        """Epsilon of training episode ``episode`` (0-based): constant, or linear from ``epsilon`` to ``epsilon_final``."""
-        if self.epsilon_final is None:
+        """Epsilon of training episode ``episode`` (0-based): constant, or falling linearly to 0 (the recipe path's
+        schedule: the scale after the episodes learnt from so far)."""
+        if self.epsilon_decay_episodes == 0:
             return float(self.epsilon)
-        return float(self.epsilon + (self.epsilon_final - self.epsilon) * episode / self.episodes)
+        return float(self.epsilon) * max(0.0, 1.0 - episode / self.epsilon_decay_episodes)
 
 
 @dataclass
@@ -141,7 +142,7 @@ class EpisodeBatch:
         success: bool, the step entered a goal state (reward 1).
         terminated: bool, the step entered a goal or failure state.
         valid: bool, the step was taken (False on padding after the episode's end).
-        greedy: bool, ``a_t`` was among the greedy actions of the table that acted.
+        greedy: bool, ``a_t`` was the greedy choice (not an exploratory draw).
         max_steps: the model's horizon (a step ``t = max_steps - 1`` that does not terminate is truncated).
     """
 
@@ -273,7 +274,8 @@ def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode:
         ties = values == values.max(-1, keepdim=True).values
         greedy_action = _pick(ties, u[:, :, t, TIE])
         random_action = _pick(mdp.action_mask[state], u[:, :, t, RANDOM_ACTION])
-        action = torch.where(u[:, :, t, EXPLORE] < epsilon, random_action, greedy_action)
+        explore = u[:, :, t, EXPLORE] < epsilon
+        action = torch.where(explore, random_action, greedy_action)
         next_state = _transition(mdp, state, action, u[:, :, t, TRANSITION])
         success = mdp.goal[next_state]
         terminated = success | mdp.failure[next_state]
@@ -281,7 +283,7 @@ def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode:
         flags["success"][:, :, t] = success & active
         flags["terminated"][:, :, t] = terminated & active
         flags["valid"][:, :, t] = active
-        flags["greedy"][:, :, t] = ties.gather(-1, action.unsqueeze(-1)).squeeze(-1) & active
+        flags["greedy"][:, :, t] = ~explore & active
         state = torch.where(active, next_state, state)
         active = active & ~terminated
         steps = t + 1
@@ -289,27 +291,28 @@ def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode:
     return EpisodeBatch(**fields, max_steps=horizon)
 
 
-def loop_masks(batch: EpisodeBatch, *, variant: str = "full") -> torch.Tensor:
+def loop_masks(batch: EpisodeBatch, *, actions: str = "all") -> torch.Tensor:
     """The loop mask phi ``[N, E, T]`` of every step, on the state index, from the project's functional core.
 
-    ``greedy_loops`` cuts each episode after every non-greedy action before masking, so only a loop whose every action
-    was greedy zeroes the targets inside it.
+    ``actions="greedy"`` cuts each episode after every exploratory action before masking, so only a loop whose every
+    action was greedy zeroes the targets inside it.
     """
-    if variant not in LP_VARIANTS:
-        raise ValueError(CHOICE_ERR.format(name="lp_variant", choices=list(LP_VARIANTS), value=variant))
-    ends = batch.ends if variant == "full" else batch.ends | ~batch.greedy
+    if actions not in LOOP_MASK_ACTIONS:
+        raise ValueError(CHOICE_ERR.format(name="loop_mask_actions", choices=list(LOOP_MASK_ACTIONS), value=actions))
+    ends = batch.ends if actions == "all" else batch.ends | ~batch.greedy
     return loop_mask(batch.states, ends)
 
 
-def shaped_rewards(batch: EpisodeBatch, *, living_penalty: float = 0.0, count_penalty: float = 0.0) -> torch.Tensor:
-    """Rewards ``[N, E, T]`` (float64): 1 on entering a goal, minus the living penalty on every step, minus the count
-    penalty on every step that re-enters a state already visited in its episode; 0 on padding."""
+def shaped_rewards(batch: EpisodeBatch, *, living_penalty: float = 0.0, revisit_penalty: float = 0.0) -> torch.Tensor:
+    """Rewards ``[N, E, T]`` (float64): 1 on entering a goal, minus the living penalty on every step, minus the revisit
+    penalty on every transition whose next step's state already occurred in the episode (the recipe path's
+    :class:`~torchrl_lp.transforms.RevisitPenalty`); 0 on padding."""
     reward = batch.success.to(torch.float64) - living_penalty * batch.valid
-    if count_penalty:
-        horizon = batch.states.shape[-1]
-        earlier = torch.ones(horizon, horizon, dtype=torch.bool).tril()  # visit i <= t
-        seen = (batch.next_states.unsqueeze(-1) == batch.states.unsqueeze(-2)) & earlier & batch.valid.unsqueeze(-2)
-        reward = reward - count_penalty * (seen.any(-1) & batch.valid)
+    if revisit_penalty:
+        revisits = revisited_steps(batch.states, batch.ends)
+        charged = torch.zeros_like(revisits)
+        charged[..., :-1] = revisits[..., 1:] & batch.valid[..., 1:]  # an episode's first step is never a revisit
+        reward = reward - revisit_penalty * charged
     return torch.where(batch.valid, reward, 0.0)
 
 
@@ -408,8 +411,8 @@ def train_seeds(mdp, config: TabularConfig, seeds, *, exact_success=None, curve_
         count = min(config.envs_per_update, config.episodes - done_episodes)
         batch = sample_episodes(mdp, q, seeds, first_episode=done_episodes, num_episodes=count, epsilon=config.epsilon_at(done_episodes))
         full_mask = loop_masks(batch)
-        phi = full_mask if config.lp_variant == "full" else loop_masks(batch, variant=config.lp_variant)
-        reward = shaped_rewards(batch, living_penalty=config.living_penalty, count_penalty=config.count_penalty)
+        phi = full_mask if config.loop_mask_actions == "all" else loop_masks(batch, actions=config.loop_mask_actions)
+        reward = shaped_rewards(batch, living_penalty=config.living_penalty, revisit_penalty=config.revisit_penalty)
         update_tables(mdp, q, config, batch, reward, phi.to(torch.float64))
         frames += batch.valid.sum((1, 2))
         successes += batch.success.sum((1, 2))
