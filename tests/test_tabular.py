@@ -18,6 +18,7 @@ from torchrl_lp.tabular import (
     sample_episodes,
     shaped_rewards,
     train_seeds,
+    train_slots,
     uniforms,
     update_tables,
 )
@@ -244,3 +245,14 @@ def test_bad_config_and_seeds_are_refused():
         TabularConfig(family="ql", gamma=0.0)
     with pytest.raises(ValueError, match="seeds"):
         train_seeds(CLIFF, TabularConfig(family="ql", episodes=1), [1, 1])
+
+
+def test_rows_batched_together_give_each_row_its_own_run():
+    base = dict(family="ql", episodes=40, envs_per_update=2)
+    configs = [TabularConfig(**base, gamma=0.9), TabularConfig(**base, loop_penalty=True, loop_mask_actions="greedy", epsilon=0.1),
+               TabularConfig(**base, living_penalty=0.01, revisit_penalty=0.02, lr=0.2, epsilon_decay_episodes=30)]
+    together = train_slots(CLIFF, configs, [3, 3, 5])
+    for i, (config, seed) in enumerate(zip(configs, [3, 3, 5])):
+        assert torch.equal(together.q[i], train_seeds(CLIFF, config, [seed]).q[0])
+    with pytest.raises(ValueError, match="update"):
+        train_slots(CLIFF, [configs[0], TabularConfig(family="ql", episodes=40, envs_per_update=2, update="episode_mean")], [0, 1])

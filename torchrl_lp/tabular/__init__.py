@@ -1,7 +1,7 @@
 """Seed-batched exact tabular learners over any :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`.
 
 - :mod:`~torchrl_lp.tabular.engine`: :class:`TabularConfig` (QL / MC, Loop Penalty and its variants, ``sequential`` /
-  ``episode_mean`` updates, time-aware tables, living and count penalties), :func:`train_seeds`,
+  ``episode_mean`` updates, time-aware tables, living and count penalties), :func:`train_seeds` (one row) and :func:`train_slots` (several rows in one batch),
   :func:`evaluate_sampled`, :func:`exact_greedy_success`.
 - :mod:`~torchrl_lp.tabular.streams`: counter-based random numbers, so a seed runs the same alone or in a batch.
 """
@@ -18,6 +18,7 @@ from torchrl_lp.tabular.engine import (
     sample_episodes,
     shaped_rewards,
     train_seeds,
+    train_slots,
     update_tables,
 )
 from torchrl_lp.tabular.streams import mix64, uniforms
@@ -35,6 +36,7 @@ __all__ = [
     "sample_episodes",
     "shaped_rewards",
     "train_seeds",
+    "train_slots",
     "uniforms",
     "update_tables",
 ]

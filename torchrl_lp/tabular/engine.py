@@ -23,6 +23,7 @@ transition bootstraps, as in TorchRL; a time-aware table has no value after the 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import torch
@@ -47,6 +48,7 @@ __all__ = [
     "sample_episodes",
     "shaped_rewards",
     "train_seeds",
+    "train_slots",
     "update_tables",
 ]
 
@@ -64,6 +66,10 @@ N_STREAMS = 5
 CHOICE_ERR = "TabularConfig.{name} must be one of {choices}, got {value!r}."
 RANGE_ERR = "TabularConfig.{name} must be {rule}, got {value!r}."
 SEEDS_ERR = "seeds must be a non-empty 1-d tensor of distinct non-negative integers, got {seeds!r}."
+SLOTS_ERR = "train_slots needs one config per seed: {configs} configs for {seeds} seeds."
+MIXED_ERR = "configs trained in one batch must share {fields}; {name} differs: {values}."
+#: What one batch of slots must share (the shape of the program); the rest may differ slot by slot.
+STRUCTURAL_FIELDS = ("family", "update", "time_aware", "episodes", "envs_per_update")
 TABLE_SHAPE_ERR = "q must have shape [seeds, T_q, S, A] = [{n}, {t} or 1, {s}, {a}], got {shape}."
 
 
@@ -196,11 +202,49 @@ class SampledEvaluation:
     total_length: torch.Tensor
 
 
-def _check_seeds(seeds) -> torch.Tensor:
+def _check_seeds(seeds, *, distinct: bool = True) -> torch.Tensor:
     seeds = torch.as_tensor(seeds)
-    if seeds.ndim != 1 or seeds.numel() == 0 or seeds.dtype.is_floating_point or (seeds < 0).any() or seeds.unique().numel() != seeds.numel():
+    if seeds.ndim != 1 or seeds.numel() == 0 or seeds.dtype.is_floating_point or (seeds < 0).any() or (distinct and seeds.unique().numel() != seeds.numel()):
         raise ValueError(SEEDS_ERR.format(seeds=seeds))
     return seeds.to(torch.int64)
+
+
+@dataclass
+class _Slots:
+    """The per-slot settings of a batch as ``[N]`` tensors (float64 unless noted), from one config per slot."""
+
+    configs: list[TabularConfig]
+    gamma: torch.Tensor
+    lr: torch.Tensor
+    loop_penalty: torch.Tensor  # bool
+    greedy_loops: torch.Tensor  # bool
+    living_penalty: torch.Tensor
+    revisit_penalty: torch.Tensor
+
+    @classmethod
+    def of(cls, configs: TabularConfig | Sequence[TabularConfig], n: int) -> _Slots:
+        configs = [configs] * n if isinstance(configs, TabularConfig) else list(configs)
+        if len(configs) != n:
+            raise ValueError(SLOTS_ERR.format(configs=len(configs), seeds=n))
+        fields = STRUCTURAL_FIELDS + (("gamma",) if configs[0].family == "mc" else ())  # MC returns take one gamma
+        for name in fields:
+            values = sorted({getattr(c, name) for c in configs}, key=str)
+            if len(values) > 1:
+                raise ValueError(MIXED_ERR.format(fields=list(fields), name=name, values=values))
+
+        def column(name: str, dtype=torch.float64) -> torch.Tensor:
+            return torch.tensor([getattr(c, name) for c in configs], dtype=dtype)
+
+        return cls(configs=configs, gamma=column("gamma"), lr=column("lr"), loop_penalty=column("loop_penalty", torch.bool),
+                   greedy_loops=torch.tensor([c.loop_mask_actions == "greedy" for c in configs]),
+                   living_penalty=column("living_penalty"), revisit_penalty=column("revisit_penalty"))
+
+    @property
+    def first(self) -> TabularConfig:
+        return self.configs[0]
+
+    def epsilon_at(self, episode: int) -> torch.Tensor:
+        return torch.tensor([c.epsilon_at(episode) for c in self.configs], dtype=torch.float64)
 
 
 def _pick(allowed: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -250,8 +294,10 @@ def _q_rows(q: torch.Tensor, time_index: int, states: torch.Tensor) -> torch.Ten
     return q[seeds, time_index, states]
 
 
-def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode: int, num_episodes: int, epsilon: float) -> EpisodeBatch:
-    """``num_episodes`` epsilon-greedy episodes per seed, numbered from ``first_episode``, acting on tables ``q``.
+def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode: int, num_episodes: int,
+                    epsilon: float | torch.Tensor) -> EpisodeBatch:
+    """``num_episodes`` epsilon-greedy episodes per seed, numbered from ``first_episode``, acting on tables ``q``
+    (``epsilon``: one value, or one per slot ``[N]``).
 
     Ties between greedy actions are broken uniformly at random; an explored action is uniform over the allowed ones.
     A time-aware table (``q.shape[1] == max_steps``) acts with row ``t`` at step ``t``.
@@ -264,6 +310,7 @@ def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode:
     shape = (n, num_episodes, horizon)
     record = {name: torch.zeros(shape, dtype=torch.int64) for name in ("states", "actions", "next_states")}
     flags = {name: torch.zeros(shape, dtype=torch.bool) for name in ("success", "terminated", "valid", "greedy")}
+    epsilon = torch.as_tensor(epsilon, dtype=torch.float64).reshape(-1, 1)
     state = _start_states(mdp, u[:, :, 0, START])
     active = torch.ones(n, num_episodes, dtype=torch.bool)
     steps = 0
@@ -303,12 +350,14 @@ def loop_masks(batch: EpisodeBatch, *, actions: str = "all") -> torch.Tensor:
     return loop_mask(batch.states, ends)
 
 
-def shaped_rewards(batch: EpisodeBatch, *, living_penalty: float = 0.0, revisit_penalty: float = 0.0) -> torch.Tensor:
+def shaped_rewards(batch: EpisodeBatch, *, living_penalty: float | torch.Tensor = 0.0, revisit_penalty: float | torch.Tensor = 0.0) -> torch.Tensor:
     """Rewards ``[N, E, T]`` (float64): 1 on entering a goal, minus the living penalty on every step, minus the revisit
     penalty on every transition whose next step's state already occurred in the episode (the recipe path's
-    :class:`~torchrl_lp.transforms.RevisitPenalty`); 0 on padding."""
+    :class:`~torchrl_lp.transforms.RevisitPenalty`); 0 on padding. Each penalty is one value or one per slot ``[N]``."""
+    living_penalty = torch.as_tensor(living_penalty, dtype=torch.float64).reshape(-1, 1, 1)
+    revisit_penalty = torch.as_tensor(revisit_penalty, dtype=torch.float64).reshape(-1, 1, 1)
     reward = batch.success.to(torch.float64) - living_penalty * batch.valid
-    if revisit_penalty:
+    if bool((revisit_penalty > 0).any()):
         revisits = revisited_steps(batch.states, batch.ends)
         charged = torch.zeros_like(revisits)
         charged[..., :-1] = revisits[..., 1:] & batch.valid[..., 1:]  # an episode's first step is never a revisit
@@ -316,7 +365,7 @@ def shaped_rewards(batch: EpisodeBatch, *, living_penalty: float = 0.0, revisit_
     return torch.where(batch.valid, reward, 0.0)
 
 
-def _ql_targets(mdp, q, config: TabularConfig, batch: EpisodeBatch, reward, phi, t: int | None = None) -> torch.Tensor:
+def _ql_targets(mdp, q, gamma: torch.Tensor, batch: EpisodeBatch, reward, phi, t: int | None = None) -> torch.Tensor:
     """QL targets of steps ``t`` (``[N, E]``), or of every step (``[N, E, T]``), bootstrapping from the tables ``q``."""
     steps = slice(None) if t is None else t
     next_state = batch.next_states[:, :, steps]
@@ -330,28 +379,33 @@ def _ql_targets(mdp, q, config: TabularConfig, batch: EpisodeBatch, reward, phi,
         next_time = torch.zeros_like(step_index)
     seeds = torch.arange(q.shape[0]).view(-1, 1, *([1] * next_state[0, 0].ndim))
     next_values = _masked_values(mdp, q[seeds, next_time, next_state], next_state).max(-1).values
-    target = reward[:, :, steps] + config.gamma * torch.where(bootstraps, next_values, 0.0)
-    if config.loop_penalty:
-        target = torch.where(batch.terminated[:, :, steps], target, target * phi[:, :, steps])
-    return target
+    gamma = gamma.view(-1, *([1] * (next_values.ndim - 1)))
+    target = reward[:, :, steps] + gamma * torch.where(bootstraps, next_values, 0.0)
+    return torch.where(batch.terminated[:, :, steps], target, target * phi[:, :, steps])
 
 
-def _mc_targets(config: TabularConfig, batch: EpisodeBatch, reward, phi) -> torch.Tensor:
+def _mc_targets(gamma: float, batch: EpisodeBatch, reward, phi) -> torch.Tensor:
     rows = reward.reshape(-1, reward.shape[-1], 1)
-    returns = monte_carlo_returns(rows, batch.ends.reshape(rows.shape), gamma=config.gamma).reshape(reward.shape)
-    return returns * phi if config.loop_penalty else returns
+    returns = monte_carlo_returns(rows, batch.ends.reshape(rows.shape), gamma=gamma).reshape(reward.shape)
+    return returns * phi
 
 
-def update_tables(mdp, q: torch.Tensor, config: TabularConfig, batch: EpisodeBatch, reward: torch.Tensor, phi: torch.Tensor) -> None:
-    """Learns in place from ``batch``'s episodes, episode ``e = 0, 1, ...`` in turn, by ``config.update``."""
+def update_tables(mdp, q: torch.Tensor, configs: TabularConfig | Sequence[TabularConfig], batch: EpisodeBatch, reward: torch.Tensor,
+                  phi: torch.Tensor) -> None:
+    """Learns in place from ``batch``'s episodes, episode ``e = 0, 1, ...`` in turn, by the update rule of ``configs``
+    (one config, or one per slot sharing :data:`STRUCTURAL_FIELDS`); ``phi`` is used by the slots with the Loop Penalty."""
     n, num_episodes, horizon = batch.states.shape
+    slots = _Slots.of(configs, n)
+    config = slots.first
+    phi = torch.where(slots.loop_penalty.view(-1, 1, 1), phi, 1.0)
+    lr = slots.lr.view(-1, 1)
     time_aware = q.shape[1] > 1
     flat = q.view(n, -1)
     width = q.shape[-1]
     states_per_time = q.shape[2]
     time_index = torch.arange(horizon) if time_aware else torch.zeros(horizon, dtype=torch.int64)
     pair = (time_index * states_per_time + batch.states) * width + batch.actions  # [N, E, T] index into flat rows
-    mc_targets = _mc_targets(config, batch, reward, phi) if config.family == "mc" else None
+    mc_targets = _mc_targets(config.gamma, batch, reward, phi) if config.family == "mc" else None
     for e in range(num_episodes):
         episode = _slice(batch, slice(e, e + 1))
         episode_reward, episode_phi = reward[:, e : e + 1], phi[:, e : e + 1]
@@ -361,15 +415,15 @@ def update_tables(mdp, q: torch.Tensor, config: TabularConfig, batch: EpisodeBat
                 if not valid.any():
                     break
                 if mc_targets is None:
-                    target = _ql_targets(mdp, q, config, episode, episode_reward, episode_phi, t)[:, 0]
+                    target = _ql_targets(mdp, q, slots.gamma, episode, episode_reward, episode_phi, t)[:, 0]
                 else:
                     target = mc_targets[:, e, t]
                 index = pair[:, e, t : t + 1]
                 current = flat.gather(1, index).squeeze(1)
-                flat.scatter_(1, index, torch.where(valid, current + config.lr * (target - current), current).unsqueeze(1))
+                flat.scatter_(1, index, torch.where(valid, current + slots.lr * (target - current), current).unsqueeze(1))
         else:
             if mc_targets is None:
-                target = _ql_targets(mdp, q, config, episode, episode_reward, episode_phi)[:, 0]
+                target = _ql_targets(mdp, q, slots.gamma, episode, episode_reward, episode_phi)[:, 0]
             else:
                 target = mc_targets[:, e]
             index = pair[:, e]
@@ -377,7 +431,7 @@ def update_tables(mdp, q: torch.Tensor, config: TabularConfig, batch: EpisodeBat
             error = torch.where(valid, target - flat.gather(1, index), 0.0)
             sums = torch.zeros_like(flat).scatter_add_(1, index, error)
             counts = torch.zeros_like(flat).scatter_add_(1, index, valid.to(flat.dtype))
-            flat += config.lr * torch.where(counts > 0, sums / counts.clamp(min=1.0), 0.0)
+            flat += lr * torch.where(counts > 0, sums / counts.clamp(min=1.0), 0.0)
 
 
 def _slice(batch: EpisodeBatch, episodes: slice) -> EpisodeBatch:
@@ -398,8 +452,25 @@ def train_seeds(mdp, config: TabularConfig, seeds, *, exact_success=None, curve_
         exact_success: ``policy [N, T_q, S] -> float64 [N]``, the exact greedy success, for the learning curve.
         curve_every: record the exact greedy success every this many episodes (0: never).
         progress: an optional tqdm-like bar, advanced by the episodes trained.
+
+    Examples:
+        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
+        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> mdp = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=0.1, max_steps=30)
+        >>> result = train_seeds(mdp, TabularConfig(family="mc", loop_penalty=True, lr=0.1, episodes=300), [0, 1, 2])
+        >>> [round(v, 4) for v in exact_greedy_success(mdp, result.policy).tolist()]
+        [1.0, 0.9801, 0.972]
     """
     seeds = _check_seeds(seeds)
+    return train_slots(mdp, [config] * seeds.numel(), seeds, exact_success=exact_success, curve_every=curve_every, progress=progress)
+
+
+def train_slots(mdp, configs: Sequence[TabularConfig], seeds, *, exact_success=None, curve_every: int = 0, progress=None) -> TrainResult:
+    """Like :func:`train_seeds` with one (config, seed) per slot: several rows in one batch. The configs must share
+    :data:`STRUCTURAL_FIELDS` (and gamma for MC); a (config, seed) pair gives the same result in any batch."""
+    seeds = _check_seeds(seeds, distinct=False)
+    slots = _Slots.of(configs, seeds.numel())
+    config = slots.first
     n, num_states, num_actions = seeds.numel(), mdp.action_mask.shape[0], mdp.action_mask.shape[1]
     q = torch.zeros(n, mdp.max_steps if config.time_aware else 1, num_states, num_actions, dtype=torch.float64)
     frames = torch.zeros(n, dtype=torch.int64)
@@ -407,13 +478,14 @@ def train_seeds(mdp, config: TabularConfig, seeds, *, exact_success=None, curve_
     masked = torch.zeros(n, dtype=torch.int64)
     curve = []
     done_episodes = 0
+    greedy_loops = slots.greedy_loops.view(-1, 1, 1)
     while done_episodes < config.episodes:
         count = min(config.envs_per_update, config.episodes - done_episodes)
-        batch = sample_episodes(mdp, q, seeds, first_episode=done_episodes, num_episodes=count, epsilon=config.epsilon_at(done_episodes))
+        batch = sample_episodes(mdp, q, seeds, first_episode=done_episodes, num_episodes=count, epsilon=slots.epsilon_at(done_episodes))
         full_mask = loop_masks(batch)
-        phi = full_mask if config.loop_mask_actions == "all" else loop_masks(batch, actions=config.loop_mask_actions)
-        reward = shaped_rewards(batch, living_penalty=config.living_penalty, revisit_penalty=config.revisit_penalty)
-        update_tables(mdp, q, config, batch, reward, phi.to(torch.float64))
+        phi = torch.where(greedy_loops, loop_masks(batch, actions="greedy"), full_mask) if greedy_loops.any() else full_mask
+        reward = shaped_rewards(batch, living_penalty=slots.living_penalty, revisit_penalty=slots.revisit_penalty)
+        update_tables(mdp, q, slots.configs, batch, reward, phi.to(torch.float64))
         frames += batch.valid.sum((1, 2))
         successes += batch.success.sum((1, 2))
         masked += (batch.valid & ~full_mask).sum((1, 2))
@@ -438,7 +510,7 @@ def evaluate_sampled(mdp, policy: torch.Tensor, seeds, *, episodes: int = 1000) 
         >>> result.successes.tolist()  # the exact success is 1 - 0.5**3 = 0.875
         [871, 898]
     """
-    seeds = _check_seeds(seeds)
+    seeds = _check_seeds(seeds, distinct=False)
     n, horizon = seeds.numel(), mdp.max_steps
     slots = torch.arange(episodes).view(1, -1)
     seed_counter = seeds.view(-1, 1)

@@ -1,0 +1,45 @@
+"""The cliff study with the seed-batched tabular engine: ``python recipes/study_cliff.py`` (resumable).
+
+Every row of :func:`torchrl_lp.tabular.study.study_rows` at ``--seeds`` seeds, rows of one shape in one batch; each (row, seed) is
+written to ``<out>/<row>/seed<k>.json`` and skipped when that file exists, so an interrupted study continues where it
+stopped. ``--only`` keeps the rows whose name contains any of its words; ``--summary`` prints the table of what exists.
+"""
+
+import argparse
+
+import torch
+from tqdm.auto import tqdm
+
+from torchrl_lp.analysis.finite_mdp import FiniteMDP
+from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+from torchrl_lp.tabular.study import format_summary, row_name, run_rows, study_rows, summarise
+from torchrl_lp.training.report import cliff_references
+from torchrl_lp.training.tasks import make_task
+from torchrl_lp.transforms import ExactMatch
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="docs/runs/cliff")
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--budgets", type=int, nargs="+", default=[1000, 10000])
+    parser.add_argument("--sweep-epsilons", type=float, nargs="*", default=[0.05, 0.1])
+    parser.add_argument("--only", nargs="*", default=None, help="run only rows whose name contains one of these")
+    parser.add_argument("--summary", action="store_true", help="print the table of the existing files and stop")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rows = study_rows(args.budgets, args.sweep_epsilons)
+    if args.only:
+        rows = [r for r in rows if any(word in row_name(r) for word in args.only)]
+    if not args.summary:
+        task = make_task("cliff", metric=ExactMatch("observation"))
+        mdp = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=task.p_slip, max_steps=task.max_steps)
+        references = {g: cliff_references(task, g) for g in {float(r.gamma) for r in rows}}
+        for budget in sorted({r.episodes for r in rows}):  # the short rows first: they finish (and are committed) first
+            run_rows(mdp, [r for r in rows if r.episodes == budget], range(args.seeds), args.out, references=references,
+                     progress=lambda total, desc: tqdm(total=total, desc=desc))
+    print(format_summary(summarise(args.out, [row_name(r) for r in rows])))
+
+
+if __name__ == "__main__":
+    main()
