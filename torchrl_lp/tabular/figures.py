@@ -1,0 +1,177 @@
+"""Why the cliff study comes out as it does, in exact numbers and pictures.
+
+The hypothesis under test (shared/notes/study.md): LP's target estimates the probability of a *loop-free* success
+under the *exploring* policy, which charges a longer route for every exploratory detour on it.
+:func:`loop_free_success` computes that probability exactly on a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`
+(a forward pass over (state, set of visited states), merging equal pairs), :func:`route_analysis` does so for the
+cliff's two routes (the short risky one, optimal at gamma 0.6, and the long safe one, optimal at gamma 0.99) under
+epsilon-greedy exploration around each, and the plots put the learned LP values next to it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from torchrl_lp.analysis import discounted_optimal_policy, epsilon_greedy_policy, evaluate_policy, plot_value_heatmap
+from torchrl_lp.envs.cliff_layout import N_ACTIONS, parse_layout
+
+__all__ = ["ROUTES", "loop_free_success", "plot_loop_rates", "plot_route_values", "route_analysis", "time_slice_at_distance",
+           "write_q_heatmaps"]
+
+#: The cliff's two routes, each as the greedy policy that is optimal for the discounted binary return at this gamma.
+ROUTES = {"short, risky": 0.6, "long, safe": 0.99}
+TOO_MANY_STATES_ERR = "loop_free_success: more than {limit} (state, visited set) pairs at step {step}; the model is too large for it."
+
+
+def loop_free_success(mdp, action_probs: torch.Tensor, *, limit: int = 5_000_000) -> float:
+    """The exact probability that the stationary policy ``action_probs [S, A]`` enters a goal within the step limit
+    without ever entering a state it has already visited (the paper's Eq. 6 objective, ``p(tau_-1^no-loop in S_g)``).
+
+    A forward pass over the pairs (current state, visited states as a bitmask of ``S <= 62`` states), summing the
+    probability of equal pairs; a transition into a visited state ends the path (it is not loop-free).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
+        >>> mdp = FiniteMDP.from_cliff("S.G", p_slip=0.0, max_steps=10)
+        >>> right_or_left = torch.tensor([[0.0, 0.5, 0.0, 0.5]] * 3, dtype=torch.float64)
+        >>> loop_free_success(mdp, right_or_left)  # right, right; any left revisits a state (or stays in place)
+        0.25
+    """
+    n_states = mdp.next_states.shape[0]
+    if n_states > 62:
+        raise ValueError("loop_free_success tracks visited states in an int64 bitmask: at most 62 states.")
+    state = mdp.start.nonzero().squeeze(-1)
+    visited = torch.ones_like(state) << state
+    prob = mdp.start[state].clone()
+    terminal = mdp.goal | mdp.failure
+    success = torch.zeros((), dtype=torch.float64)
+    for step in range(mdp.max_steps):
+        if state.numel() == 0:
+            break
+        if state.numel() > limit:
+            raise ValueError(TOO_MANY_STATES_ERR.format(limit=limit, step=step))
+        mass = prob.view(-1, 1, 1) * action_probs[state].unsqueeze(-1) * mdp.probs[state]  # [F, A, K]
+        following = mdp.next_states[state]
+        seen = visited.view(-1, 1, 1).expand_as(following)
+        fresh = (((seen >> following) & 1) == 0) & (mass > 0)
+        success = success + mass[fresh & mdp.goal[following]].sum()
+        going_on = fresh & ~terminal[following]
+        keys = (seen | (torch.ones_like(following) << following))[going_on] * n_states + following[going_on]
+        keys, inverse = torch.unique(keys, return_inverse=True)
+        prob = torch.zeros(keys.numel(), dtype=torch.float64).scatter_add_(0, inverse, mass[going_on])
+        state, visited = keys % n_states, keys // n_states
+    return float(success)
+
+
+def route_analysis(layout, mdp, epsilons: Sequence[float], *, p_slip: float) -> dict[str, dict[str, Any]]:
+    """Per route of :data:`ROUTES`: its first action from the start, its exact greedy success, and for each epsilon
+    the exact success of epsilon-greedy exploration around it and the exact loop-free success of that exploration."""
+    grid = parse_layout(layout)
+    out = {}
+    for name, gamma in ROUTES.items():
+        policy = discounted_optimal_policy(grid, p_slip=p_slip, gamma=gamma).policy
+        one_hot = torch.nn.functional.one_hot(policy, N_ACTIONS).to(torch.float64)
+        exploring = {eps: epsilon_greedy_policy(one_hot, epsilon=float(eps)) for eps in epsilons}
+        out[name] = {
+            "gamma": gamma,
+            "first_action": int(policy[grid.start_cell]),
+            "greedy_success": evaluate_policy(grid, policy, p_slip=p_slip, max_steps=mdp.max_steps).success_rate,
+            "exploring_success": {eps: evaluate_policy(grid, p, p_slip=p_slip, max_steps=mdp.max_steps).success_rate for eps, p in exploring.items()},
+            "loop_free_success": {eps: loop_free_success(mdp, p) for eps, p in exploring.items()},
+        }
+    return out
+
+
+def _figure(width: float, height: float, columns: int = 1):
+    figure = Figure(figsize=(width, height))
+    FigureCanvasAgg(figure)
+    return figure, [figure.add_subplot(1, columns, i + 1) for i in range(columns)]
+
+
+def _save(figure: Figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    return path
+
+
+def plot_route_values(analysis: dict[str, dict[str, Any]], learned: dict[float, dict[str, tuple[float, float]]], path: str | Path) -> Path:
+    """The two routes' exact loop-free success under exploration (lines) against epsilon, their exact greedy success
+    (dashed), and the learned QL-LP values of their first actions from the start (markers: mean and min-max over seeds).
+
+    Args:
+        analysis: :func:`route_analysis`'s output.
+        learned: ``epsilon -> route name -> (mean, low, high)`` of the learned ``Q(S, first action of the route)``.
+    """
+    figure, (axes,) = _figure(6.4, 4.0)
+    for (name, route), color in zip(analysis.items(), ("tab:red", "tab:green")):
+        eps = sorted(route["loop_free_success"])
+        axes.plot(eps, [route["loop_free_success"][e] for e in eps], color=color, label=f"{name}: loop-free success, exploring (exact)")
+        axes.plot(eps, [route["exploring_success"][e] for e in eps], color=color, ls=":", lw=1, label=f"{name}: success, exploring (exact)")
+        axes.axhline(route["greedy_success"], color=color, ls="--", lw=0.8, label=f"{name}: greedy success {route['greedy_success']:.3f}")
+        points = [(e, *values[name]) for e, values in sorted(learned.items()) if name in values]
+        if points:
+            x, mean, low, high = zip(*points)
+            axes.errorbar(x, mean, yerr=[[m - lo for m, lo in zip(mean, low)], [hi - m for m, hi in zip(mean, high)]], fmt="o",
+                          color=color, capsize=3, label=f"{name}: learned QL-LP Q(S, first action)")
+    axes.set(xlabel="epsilon (exploration)", ylabel="probability / value", ylim=(0, 1.05),
+             title="LP's target vs the routes' loop-free success under exploration")
+    axes.legend(fontsize=6.5, loc="lower left")
+    return _save(figure, path)
+
+
+def plot_loop_rates(series: dict[str, list[tuple[float, float, float]]], path: str | Path) -> Path:
+    """Training loop rate and exact greedy success against epsilon, one line per row family.
+
+    Args:
+        series: ``label -> [(epsilon, mean loop rate, mean exact greedy success), ...]``.
+    """
+    figure, (loops, success) = _figure(9.0, 3.6, columns=2)
+    for label, points in series.items():
+        points = sorted(points)
+        x = [p[0] for p in points]
+        loops.plot(x, [p[1] for p in points], marker="o", label=label)
+        success.plot(x, [p[2] for p in points], marker="o", label=label)
+    loops.set(xlabel="epsilon", ylabel="fraction of training steps inside a loop", title="loop rate", ylim=(0, None))
+    success.set(xlabel="epsilon", ylabel="mean exact greedy success", title="success of the learned policy", ylim=(0, 1.02))
+    success.legend(fontsize=7)
+    return _save(figure, path)
+
+
+def time_slice_at_distance(mdp, q_time: torch.Tensor) -> torch.Tensor:
+    """A ``[S, A]`` view of a time-aware table ``[T, S, A]``: each state's row at the step it is first reachable from
+    the start (its shortest distance), the time a direct route reaches it."""
+    n_states = q_time.shape[1]
+    distance = torch.full((n_states,), q_time.shape[0] - 1, dtype=torch.int64)
+    reached = mdp.start > 0
+    distance[reached] = 0
+    possible = (mdp.probs > 0) & mdp.action_mask.unsqueeze(-1)
+    for step in range(1, q_time.shape[0]):
+        frontier = reached & ~(mdp.goal | mdp.failure)
+        targets = torch.zeros(n_states, dtype=torch.bool)
+        targets[mdp.next_states[frontier.view(-1, 1, 1) & possible]] = True
+        new = targets & ~reached
+        distance[new] = step
+        reached = reached | new
+    return q_time[distance, torch.arange(n_states)]
+
+
+def write_q_heatmaps(layout, tables: dict[str, torch.Tensor], out_dir: str | Path, *, mdp=None) -> list[Path]:
+    """One heatmap per learned table (``[S, A]``, or time-aware ``[T, S, A]`` shown at each state's shortest
+    distance), with all four action values written in each cell, as ``<out_dir>/cliff_q_<name>.png``."""
+    paths = []
+    for name, table in tables.items():
+        title = name
+        if table.ndim == 3:
+            table = time_slice_at_distance(mdp, table)
+            title += " (at t = shortest distance from S)"
+        paths.append(plot_value_heatmap(layout, table.to(torch.float64), Path(out_dir) / f"cliff_q_{name}.png", show_q_values=True, title=title))
+    return paths
