@@ -24,12 +24,13 @@ import torch
 from torchrl_lp.eval import mean_interval, wilson_interval
 from torchrl_lp.tabular.engine import STRUCTURAL_FIELDS, TabularConfig, evaluate_sampled, exact_greedy_success, train_slots
 
-__all__ = ["DEFAULT_LR", "format_summary", "load_row", "row_name", "run_rows", "study_rows", "summarise"]
+__all__ = ["DEFAULT_LR", "compact_json", "format_summary", "load_row", "row_name", "run_rows", "study_rows", "summarise"]
 
 #: The paper's Table 2: QL 0.1, MC 0.01.
 DEFAULT_LR = {"ql": 0.1, "mc": 0.01}
 RESULT_NAME = "seed{seed}.json"
-HISTORY_EVERY = 50  # exact greedy success logged every 50 training episodes (a thinned learning curve)
+HISTORY_POINTS = 50  # the learning curve (exact greedy success) is logged at most this many times, at least every 50 episodes
+Q_DECIMALS = 6  # stored Q-tables are rounded (the exact success is computed before, from the full table)
 
 
 def _number(value: float) -> str:
@@ -136,7 +137,8 @@ def run_rows(mdp, configs: Iterable[TabularConfig], seeds: Sequence[int], out_di
         bar = progress(slot_configs[0].episodes, f"{len(rows)} rows x {len(slot_seeds) // len(rows)} seeds") if progress is not None else None
         started = time.perf_counter()
         exact = lambda policy: exact_greedy_success(mdp, policy)  # noqa: E731
-        result = train_slots(mdp, slot_configs, slot_seeds, exact_success=exact, curve_every=HISTORY_EVERY, progress=bar)
+        curve_every = max(50, slot_configs[0].episodes // HISTORY_POINTS)
+        result = train_slots(mdp, slot_configs, slot_seeds, exact_success=exact, curve_every=curve_every, progress=bar)
         sampled = evaluate_sampled(mdp, result.policy, result.seeds, episodes=eval_episodes)
         final = exact(result.policy)
         wall = (time.perf_counter() - started) / len(slots)  # the batch's time, shared out per run
@@ -160,9 +162,33 @@ def run_rows(mdp, configs: Iterable[TabularConfig], seeds: Sequence[int], out_di
                 "q_table": None if config.time_aware else result.q[i, 0].tolist(),
             }
             path = Path(out_dir) / row_name(config) / RESULT_NAME.format(seed=seed)
-            _write_atomically(path, json.dumps(results, indent=1))
+            _write_atomically(path, compact_json(results))
             written.append(path)
     return written
+
+
+def compact_json(results: dict[str, Any]) -> str:
+    """A seed's file as small JSON: one key per line, tables on one line, Q-values rounded to :data:`Q_DECIMALS`, the
+    learning curve thinned to at most :data:`HISTORY_POINTS` points (the last kept).
+
+    Examples:
+        >>> print(compact_json({"row": "r", "q_table": [[0.12345678, 1.0]], "history": [{"episodes": 50, "exact_success": 0.5}]}))
+        {
+        "row": "r",
+        "q_table": [[0.123457, 1.0]],
+        "history": [{"episodes": 50, "exact_success": 0.5}]
+        }
+    """
+    results = dict(results)
+    if results.get("q_table") is not None:
+        results["q_table"] = [[round(v, Q_DECIMALS) for v in row] for row in results["q_table"]]
+    history = results.get("history") or []
+    if len(history) > HISTORY_POINTS:
+        stride = -(-len(history) // HISTORY_POINTS)
+        kept = history[stride - 1 :: stride]
+        results["history"] = kept if kept[-1] is history[-1] else [*kept, history[-1]]
+    lines = [f"{json.dumps(key)}: {json.dumps(value)}" for key, value in results.items()]
+    return "{\n" + ",\n".join(lines) + "\n}"
 
 
 def load_row(row_dir: str | Path) -> list[dict[str, Any]]:
