@@ -17,9 +17,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# The cliff-walk comparison (6 rows x 5 seeds, 2 runs at a time): table, results.md and figures in outputs/demo/.
+# The cliff study's main rows (QL gamma 0.6/0.9/1, QL-LP, time-aware QL, MC, MC-LP) x 5 seeds through the seed-batched
+# tabular engine: a table of exact greedy success per row, and figures in outputs/demo/. Resumable: delete
+# outputs/demo/runs to start over.
 demo: $(STAMP)
-	$(PY) recipes/reproduce.py --envs cliff --out outputs/demo --docs outputs/demo
+	$(PY) recipes/study_cliff.py --rows demo --seeds 5 --budgets 1000 --out outputs/demo/runs --figures outputs/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -q

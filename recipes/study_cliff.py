@@ -2,7 +2,9 @@
 
 Every row of :func:`torchrl_lp.tabular.study.study_rows` at ``--seeds`` seeds, rows of one shape in one batch; each (row, seed) is
 written to ``<out>/<row>/seed<k>.json`` and skipped when that file exists, so an interrupted study continues where it
-stopped. ``--only`` keeps the rows whose name contains any of its words; ``--summary`` prints the table of what exists.
+stopped. ``--rows search`` runs :func:`~torchrl_lp.tabular.study.search_rows` instead (beyond the issue's list), ``--rows demo``
+``make demo``'s seven rows. ``--figures DIR`` writes the figures of :func:`~torchrl_lp.tabular.figures.write_study_figures`
+and prints the hypothesis table. ``--only`` keeps the rows whose name contains any of its words; ``--summary`` prints the table of what exists.
 """
 
 import argparse
@@ -12,7 +14,8 @@ from tqdm.auto import tqdm
 
 from torchrl_lp.analysis.finite_mdp import FiniteMDP
 from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
-from torchrl_lp.tabular.study import format_summary, row_name, run_rows, study_rows, summarise
+from torchrl_lp.tabular.figures import write_study_figures
+from torchrl_lp.tabular.study import ROW_SETS, format_summary, row_name, run_rows, summarise
 from torchrl_lp.training.report import cliff_references
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
@@ -25,20 +28,27 @@ def main() -> None:
     parser.add_argument("--budgets", type=int, nargs="+", default=[1000, 10000])
     parser.add_argument("--sweep-epsilons", type=float, nargs="*", default=[0.05, 0.1])
     parser.add_argument("--only", nargs="*", default=None, help="run only rows whose name contains one of these")
+    parser.add_argument("--rows", choices=sorted(ROW_SETS), default="study", help="study: the issue's rows; search: beyond them; demo: make demo's")
+    parser.add_argument("--figures", default=None, help="also write the study's figures (per budget) into this folder")
     parser.add_argument("--summary", action="store_true", help="print the table of the existing files and stop")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    rows = study_rows(args.budgets, args.sweep_epsilons)
+    rows = ROW_SETS[args.rows](args.budgets, args.sweep_epsilons)
     if args.only:
         rows = [r for r in rows if any(word in row_name(r) for word in args.only)]
+    task = make_task("cliff", metric=ExactMatch("observation"))
+    mdp = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=task.p_slip, max_steps=task.max_steps)
     if not args.summary:
-        task = make_task("cliff", metric=ExactMatch("observation"))
-        mdp = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=task.p_slip, max_steps=task.max_steps)
         references = {g: cliff_references(task, g) for g in {float(r.gamma) for r in rows}}
         for budget in sorted({r.episodes for r in rows}):  # the short rows first: they finish (and are committed) first
             run_rows(mdp, [r for r in rows if r.episodes == budget], range(args.seeds), args.out, references=references,
                      progress=lambda total, desc: tqdm(total=total, desc=desc))
     print(format_summary(summarise(args.out, [row_name(r) for r in rows])))
+    if args.figures:
+        for budget in sorted({r.episodes for r in rows}):
+            paths, hypothesis = write_study_figures(args.out, args.figures, mdp=mdp, layout=DEFAULT_LAYOUT, p_slip=task.p_slip, episodes=budget)
+            print(f"\n{budget} episodes: LP's target and the routes' loop-free success under exploration\n{hypothesis}")
+            print("figures: " + ", ".join(str(p) for p in paths))
 
 
 if __name__ == "__main__":

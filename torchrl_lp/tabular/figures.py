@@ -22,7 +22,7 @@ from torchrl_lp.analysis import discounted_optimal_policy, epsilon_greedy_policy
 from torchrl_lp.envs.cliff_layout import N_ACTIONS, parse_layout
 
 __all__ = ["ROUTES", "loop_free_success", "plot_loop_rates", "plot_route_values", "route_analysis", "time_slice_at_distance",
-           "write_q_heatmaps"]
+           "write_q_heatmaps", "write_study_figures"]
 
 #: The cliff's two routes, each as the greedy policy that is optimal for the discounted binary return at this gamma.
 ROUTES = {"short, risky": 0.6, "long, safe": 0.99}
@@ -112,7 +112,7 @@ def plot_route_values(analysis: dict[str, dict[str, Any]], learned: dict[float, 
         learned: ``epsilon -> route name -> (mean, low, high)`` of the learned ``Q(S, first action of the route)``.
     """
     figure, (axes,) = _figure(6.4, 4.0)
-    for (name, route), color in zip(analysis.items(), ("tab:red", "tab:green")):
+    for (name, route), color, shift in zip(analysis.items(), ("tab:red", "tab:green"), (-0.004, 0.004)):
         eps = sorted(route["loop_free_success"])
         axes.plot(eps, [route["loop_free_success"][e] for e in eps], color=color, label=f"{name}: loop-free success, exploring (exact)")
         axes.plot(eps, [route["exploring_success"][e] for e in eps], color=color, ls=":", lw=1, label=f"{name}: success, exploring (exact)")
@@ -120,7 +120,7 @@ def plot_route_values(analysis: dict[str, dict[str, Any]], learned: dict[float, 
         points = [(e, *values[name]) for e, values in sorted(learned.items()) if name in values]
         if points:
             x, mean, low, high = zip(*points)
-            axes.errorbar(x, mean, yerr=[[m - lo for m, lo in zip(mean, low)], [hi - m for m, hi in zip(mean, high)]], fmt="o",
+            axes.errorbar([e + shift for e in x], mean, yerr=[[m - lo for m, lo in zip(mean, low)], [hi - m for m, hi in zip(mean, high)]], fmt="o",
                           color=color, capsize=3, label=f"{name}: learned QL-LP Q(S, first action)")
     axes.set(xlabel="epsilon (exploration)", ylabel="probability / value", ylim=(0, 1.05),
              title="LP's target vs the routes' loop-free success under exploration")
@@ -175,3 +175,62 @@ def write_q_heatmaps(layout, tables: dict[str, torch.Tensor], out_dir: str | Pat
             title += " (at t = shortest distance from S)"
         paths.append(plot_value_heatmap(layout, table.to(torch.float64), Path(out_dir) / f"cliff_q_{name}.png", show_q_values=True, title=title))
     return paths
+
+
+def _learned_first_action_values(runs: list[dict[str, Any]], start: int, action: int) -> tuple[float, float, float]:
+    values = [r["q_table"][start][action] for r in runs]
+    return sum(values) / len(values), min(values), max(values)
+
+
+def write_study_figures(runs_dir: str | Path, out_dir: str | Path, *, mdp, layout, p_slip: float, episodes: int,
+                        route_epsilons: Sequence[float] = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)) -> tuple[list[Path], str]:
+    """The study's pictures for one training budget, from the per-seed files under ``runs_dir``, and a markdown table of
+    the hypothesis test. Writes ``cliff_q_<row>.png`` (QL-LP and time-aware QL, seed 0; the time-aware table is
+    re-trained, bit-identical to the study's run), ``cliff_loop_rate_vs_epsilon_ep<episodes>.png`` (when the study has
+    several epsilons) and ``cliff_route_values_ep<episodes>.png`` into ``out_dir``."""
+    from torchrl_lp.tabular.engine import TabularConfig, train_seeds
+    from torchrl_lp.tabular.study import load_row, summarise
+
+    runs_dir, out_dir = Path(runs_dir), Path(out_dir)
+    rows = {p.name: p for p in runs_dir.iterdir() if p.is_dir() and p.name.endswith(f"_ep{episodes}")}
+
+    def row(prefix: str, epsilon: float) -> str:
+        return f"{prefix}_gamma1.0_eps{epsilon:g}_ep{episodes}"
+
+    paths = []
+    tables = {}
+    if row("ql_lp", 0.3) in rows:
+        tables[row("ql_lp", 0.3)] = torch.tensor(load_row(rows[row("ql_lp", 0.3)])[0]["q_table"])
+    if row("ql_time", 0.3) in rows:
+        first = load_row(rows[row("ql_time", 0.3)])[0]
+        tables[row("ql_time", 0.3)] = train_seeds(mdp, TabularConfig(**first["config"]), [first["seed"]]).q[0]
+    paths += write_q_heatmaps(layout, tables, out_dir, mdp=mdp)
+
+    families = {"QL-LP": "ql_lp", "QL-LP greedy loops": "ql_lp_greedy", "QL-LP epsilon decay": "ql_lp_decay",
+                "time-aware QL-LP": "ql_lp_time", "time-aware QL": "ql_time"}
+    epsilons = sorted({float(name.split("_eps")[1].split("_")[0]) for name in rows})
+    series = {}
+    for label, prefix in families.items():
+        names = [row(prefix, e) for e in epsilons if row(prefix, e) in rows]
+        summary = summarise(runs_dir, names)
+        series[label] = [(float(s["row"].split("_eps")[1].split("_")[0]), s["loop_rate"], s["exact_mean"]) for s in summary]
+    if any(len(points) > 1 for points in series.values()):
+        paths.append(plot_loop_rates(series, out_dir / f"cliff_loop_rate_vs_epsilon_ep{episodes}.png"))
+
+    analysis = route_analysis(layout, mdp, sorted({*route_epsilons, *epsilons}), p_slip=p_slip)
+    start = int(mdp.start.argmax())
+    learned, table = {}, ["| epsilon | route | loop-free success, exploring (exact) | success, exploring (exact) | learned QL-LP "
+                          "Q(S, first action), mean [min, max] | seeds whose greedy policy takes it |", "| --- | --- | --- | --- | --- | --- |"]
+    for epsilon in epsilons:
+        if row("ql_lp", epsilon) not in rows:
+            continue
+        runs = load_row(rows[row("ql_lp", epsilon)])
+        learned[epsilon] = {}
+        for name, route in analysis.items():
+            mean, low, high = _learned_first_action_values(runs, start, route["first_action"])
+            learned[epsilon][name] = (mean, low, high)
+            takes = sum(r["greedy_policy"][start] == route["first_action"] for r in runs)
+            table.append(f"| {epsilon:g} | {name} | {route['loop_free_success'][epsilon]:.3f} | {route['exploring_success'][epsilon]:.3f} | "
+                         f"{mean:.3f} [{low:.3f}, {high:.3f}] | {takes} of {len(runs)} |")
+    paths.append(plot_route_values(analysis, learned, out_dir / f"cliff_route_values_ep{episodes}.png"))
+    return paths, "\n".join(table)

@@ -24,7 +24,7 @@ import torch
 from torchrl_lp.eval import mean_interval, wilson_interval
 from torchrl_lp.tabular.engine import STRUCTURAL_FIELDS, TabularConfig, evaluate_sampled, exact_greedy_success, train_slots
 
-__all__ = ["DEFAULT_LR", "compact_json", "format_summary", "load_row", "row_name", "run_rows", "study_rows", "summarise"]
+__all__ = ["DEFAULT_LR", "ROW_SETS", "demo_rows", "compact_json", "format_summary", "load_row", "row_name", "run_rows", "search_rows", "study_rows", "summarise"]
 
 #: The paper's Table 2: QL 0.1, MC 0.01.
 DEFAULT_LR = {"ql": 0.1, "mc": 0.01}
@@ -104,6 +104,30 @@ def _write_atomically(path: Path, text: str) -> None:
 
 def _batch_key(config: TabularConfig) -> tuple:
     return tuple(getattr(config, name) for name in STRUCTURAL_FIELDS) + ((config.gamma,) if config.family == "mc" else ())
+
+
+def demo_rows(episodes: int = 1000) -> list[TabularConfig]:
+    """``make demo``'s rows: QL at gamma 0.6, 0.9 and 1, QL-LP, time-aware QL, MC and MC-LP (Algorithm 1's rule)."""
+    rows = [dict(family="ql", gamma=g) for g in (0.6, 0.9, 1.0)]
+    rows += [dict(family="ql", loop_penalty=True), dict(family="ql", time_aware=True), dict(family="mc"), dict(family="mc", loop_penalty=True)]
+    return [_config(episodes=episodes, **row) for row in rows]
+
+
+#: The row sets of ``recipes/study_cliff.py --rows``.
+ROW_SETS = {"study": study_rows, "search": lambda budgets, _epsilons: search_rows(budgets),
+            "demo": lambda budgets, _epsilons: [r for b in budgets for r in demo_rows(b)]}
+
+
+def search_rows(budgets: Sequence[int] = (1000, 10000)) -> list[TabularConfig]:
+    """Rows beyond the issue's list, in search of a method at 0.99 on every seed: Monte-Carlo (the best baseline at
+    1000 episodes) at the QL rate, time-aware, and with epsilon decaying to 0."""
+    rows = []
+    for episodes in budgets:
+        rows += [_config("mc", episodes, lr=0.1), _config("mc", episodes, loop_penalty=True, lr=0.1),
+                 _config("mc", episodes, time_aware=True), _config("mc", episodes, time_aware=True, lr=0.1),
+                 _config("mc", episodes, lr=0.1, decay=True), _config("mc", episodes, loop_penalty=True, lr=0.1, decay=True),
+                 _config("mc", episodes, time_aware=True, lr=0.1, decay=True), _config("ql", episodes, time_aware=True, decay=True)]
+    return rows
 
 
 def run_rows(mdp, configs: Iterable[TabularConfig], seeds: Sequence[int], out_dir: str | Path, *, references: dict[float, dict[str, Any]] | None = None,
