@@ -21,7 +21,7 @@ install: $(STAMP)
 # tabular engine: a table of exact greedy success per row, and figures in outputs/demo/. Resumable: delete
 # outputs/demo/runs to start over.
 demo: $(STAMP)
-	$(PY) recipes/study_cliff.py --rows demo --seeds 5 --budgets 1000 --out outputs/demo/runs --figures outputs/demo
+	$(PY) recipes/study_cliff.py --rows demo --seeds 5 --budgets 1000 --out outputs/demo/runs --figures outputs/demo --readme outputs/demo/README.md
 
 test: $(STAMP)
 	$(PY) -m pytest -q
