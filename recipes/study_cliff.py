@@ -18,8 +18,7 @@ from tqdm.auto import tqdm
 from torchrl_lp.analysis.finite_mdp import FiniteMDP
 from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
 from torchrl_lp.tabular.figures import write_study_figures
-from torchrl_lp.tabular.study import ROW_SETS, format_summary, row_name, run_rows, summarise
-from torchrl_lp.training.report import cliff_references
+from torchrl_lp.tabular.study import ROW_SETS, cliff_references, format_summary, row_name, run_rows, summarise
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
 
@@ -43,7 +42,7 @@ def main() -> None:
     task = make_task("cliff", metric=ExactMatch("observation"))
     mdp = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=task.p_slip, max_steps=task.max_steps)
     if not args.summary:
-        references = {g: cliff_references(task, g) for g in {float(r.gamma) for r in rows}}
+        references = {g: cliff_references(task.layout, p_slip=task.p_slip, max_steps=task.max_steps, gamma=g) for g in {float(r.gamma) for r in rows}}
         for budget in sorted({r.episodes for r in rows}):  # the short rows first: they finish (and are committed) first
             run_rows(mdp, [r for r in rows if r.episodes == budget], range(args.seeds), args.out, references=references,
                      progress=lambda total, desc: tqdm(total=total, desc=desc))

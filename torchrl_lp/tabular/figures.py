@@ -73,17 +73,17 @@ def loop_free_success(mdp, action_probs: torch.Tensor, *, limit: int = 5_000_000
 def route_analysis(layout, mdp, epsilons: Sequence[float], *, p_slip: float) -> dict[str, dict[str, Any]]:
     """Per route of :data:`ROUTES`: its first action from the start, its exact greedy success, and for each epsilon
     the exact success of epsilon-greedy exploration around it and the exact loop-free success of that exploration."""
-    grid = parse_layout(layout)
+    start = parse_layout(layout).start_cell
     out = {}
     for name, gamma in ROUTES.items():
-        policy = discounted_optimal_policy(grid, p_slip=p_slip, gamma=gamma).policy
+        policy = discounted_optimal_policy(layout, p_slip=p_slip, gamma=gamma).policy
         one_hot = torch.nn.functional.one_hot(policy, N_ACTIONS).to(torch.float64)
         exploring = {eps: epsilon_greedy_policy(one_hot, epsilon=float(eps)) for eps in epsilons}
         out[name] = {
             "gamma": gamma,
-            "first_action": int(policy[grid.start_cell]),
-            "greedy_success": evaluate_policy(grid, policy, p_slip=p_slip, max_steps=mdp.max_steps).success_rate,
-            "exploring_success": {eps: evaluate_policy(grid, p, p_slip=p_slip, max_steps=mdp.max_steps).success_rate for eps, p in exploring.items()},
+            "first_action": int(policy[start]),
+            "greedy_success": evaluate_policy(layout, policy, p_slip=p_slip, max_steps=mdp.max_steps).success_rate,
+            "exploring_success": {eps: evaluate_policy(layout, p, p_slip=p_slip, max_steps=mdp.max_steps).success_rate for eps, p in exploring.items()},
             "loop_free_success": {eps: loop_free_success(mdp, p) for eps, p in exploring.items()},
         }
     return out

@@ -21,10 +21,11 @@ from typing import Any
 
 import torch
 
+from torchrl_lp.analysis import discounted_optimal_policy, evaluate_policy, optimal_success_rate
 from torchrl_lp.eval import mean_interval, wilson_interval
 from torchrl_lp.tabular.engine import STRUCTURAL_FIELDS, TabularConfig, evaluate_sampled, exact_greedy_success, train_slots
 
-__all__ = ["DEFAULT_LR", "ROW_SETS", "demo_rows", "compact_json", "format_summary", "load_row", "row_name", "run_rows", "search_rows", "study_rows", "summarise"]
+__all__ = ["DEFAULT_LR", "ROW_SETS", "cliff_references", "demo_rows", "compact_json", "format_summary", "load_row", "row_name", "run_rows", "search_rows", "study_rows", "summarise"]
 
 #: The paper's Table 2: QL 0.1, MC 0.01.
 DEFAULT_LR = {"ql": 0.1, "mc": 0.01}
@@ -64,6 +65,21 @@ def row_name(config: TabularConfig) -> str:
     if config.envs_per_update != 1:
         parts.append(f"envs{config.envs_per_update}")
     return "_".join(parts) + f"_gamma{_number(config.gamma)}_eps{config.epsilon:g}_ep{config.episodes}"
+
+
+def cliff_references(layout, *, p_slip: float, max_steps: int, gamma: float) -> dict[str, Any]:
+    """The fixed keys of a cliff run's file: the layout, the exact optimum and the exact success of the policy optimal
+    for the ``gamma``-discounted binary return (the recipe path writes the same keys).
+
+    Examples:
+        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> refs = cliff_references(DEFAULT_LAYOUT, p_slip=0.1, max_steps=30, gamma=0.9)
+        >>> refs["optimal_success_rate"], round(refs["discounted_optimal_success"], 4)
+        (1.0, 0.9373)
+    """
+    discounted = discounted_optimal_policy(layout, p_slip=p_slip, gamma=gamma).policy
+    return {"layout": layout, "optimal_success_rate": optimal_success_rate(layout, p_slip=p_slip, max_steps=max_steps).success_rate,
+            "discounted_optimal_success": float(evaluate_policy(layout, discounted, p_slip=p_slip, max_steps=max_steps).success_rate)}
 
 
 def _config(family: str, episodes: int, epsilon: float = 0.3, **kwargs) -> TabularConfig:
