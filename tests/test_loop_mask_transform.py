@@ -5,7 +5,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.envs import Compose, GymEnv, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs import Compose, GymEnv, RenameTransform, SerialEnv, StepCounter, TransformedEnv
 
 from conftest import brute_force_loop_mask
 from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
@@ -81,11 +81,16 @@ def test_whole_episode_batches_keep_their_shape(traj_format):
 
 
 def test_compose_with_other_offline_transforms():
-    collector = Collector(make_env(seed=3), None, frames_per_batch=30, trajs_per_batch=3, traj_format="cat", total_frames=60)
+    collector = Collector(make_env(seed=3), None, frames_per_batch=30, trajs_per_batch=6, traj_format="cat", total_frames=60)
     batch = next(iter(collector))
     collector.shutdown()
-    out = Compose(LoopMaskTransform(ExactMatch("observation"), dtype=torch.float32))(batch)
-    assert out["loop_mask"].dtype == torch.float32 and set(out["loop_mask"].unique().tolist()) <= {0.0, 1.0}
+    composed = Compose(LoopMaskTransform(ExactMatch("observation"), dtype=torch.float32), RenameTransform(["loop_mask"], ["phi"]))
+    out = composed(batch.clone())
+    assert out["phi"].dtype == torch.float32 and "loop_mask" not in out.keys()
+    exact = out.clone().rename_key_("phi", "loop_mask")
+    exact["loop_mask"] = exact["loop_mask"].bool()
+    assert_complete_episodes_exact(exact)  # the composed mask is the brute-force one, loops included
+    assert (out["phi"] == 0).any() and (out["phi"] == 1).any()
 
 
 def test_strict_mode_raises_on_cut_episodes():
@@ -136,7 +141,7 @@ def test_held_tail_is_joined_with_its_continuation():
 def test_ended_ids_outside_the_collector_range_are_remembered_too(big):
     transform = LoopMaskTransform(ExactMatch("observation"))
     transform(_steps([1, 2], [False, True], [big, big]))
-    transform(_steps([1, 2], [False, True], [7, 7]))
+    transform(_steps([1, 2, 5], [False, True, False], [7, 7, min(big, 0) - 1]))  # an older id is still open: big may recur
     with pytest.raises(ValueError, match="continue after their episode ended"):
         transform(_steps([3], [True], [big]))
 
@@ -177,3 +182,88 @@ def test_bad_input_names_the_key_or_shape():
         LoopMaskTransform(lambda td: td)
     empty = transform(_steps([], [], []))
     assert empty["loop_mask"].shape == (0, 1)
+
+
+def test_an_env_that_never_ends_raises_at_the_pending_bound():
+    transform = LoopMaskTransform(ExactMatch("observation"), max_pending_transitions=8)
+    for start in range(0, 8, 4):  # 8 held-back transitions: at the bound, still fine
+        transform(_steps(list(range(start, start + 4)), [False] * 4, [0] * 4))
+    assert transform.pending_transitions == 8
+    with pytest.raises(RuntimeError, match=r"9 transitions of unfinished trajectories \[0\] .*max_pending_transitions=8"):
+        transform(_steps([9], [False], [0]))
+    assert transform.pending_transitions == 8, "a refused batch changed the state"
+    with pytest.raises(ValueError, match="max_pending_transitions must be a positive integer, got 0"):
+        LoopMaskTransform(ExactMatch("observation"), max_pending_transitions=0)
+
+
+def test_ended_ids_are_forgotten_once_they_cannot_recur():
+    transform = LoopMaskTransform(ExactMatch("observation"))
+    collector = Collector(make_env(seed=5), None, frames_per_batch=6, total_frames=1200)
+    episodes, largest_record, last_ended = 0, 0, None
+    for batch in collector:
+        out = transform(batch)
+        episodes += int(out["next", "done"].sum())
+        if out.batch_size.numel():
+            last_ended = out.reshape(-1)[-1:].exclude("loop_mask")
+        largest_record = max(largest_record, transform.remembered_ended_ids)
+        oldest_open = torch.cat([batch["collector", "traj_ids"].reshape(-1), transform._held["collector", "traj_ids"]]
+                                if transform._held is not None else [batch["collector", "traj_ids"].reshape(-1)]).min()
+        assert (transform._ended_ids >= oldest_open).all()
+    collector.shutdown()
+    assert episodes > 100 and largest_record < 20, (episodes, largest_record)
+    # The remembered (recent) ids still catch a reuse.
+    recent = int(last_ended["collector", "traj_ids"])
+    assert recent in transform._ended_ids.tolist()
+    with pytest.raises(ValueError, match=rf"\[{recent}\] continue after their episode ended"):
+        transform(last_ended)
+
+
+def test_padding_key_is_configurable():
+    collector = Collector(make_env(seed=6), None, frames_per_batch=6, trajs_per_batch=4, traj_format="padded", total_frames=60)
+    batch = next(iter(collector))
+    collector.shutdown()
+    expected = LoopMaskTransform(ExactMatch("observation"))(batch.clone())["loop_mask"]
+    renamed = batch.clone()
+    renamed["valid"] = renamed.pop(("collector", "mask"))
+    transform = LoopMaskTransform(ExactMatch("observation")).set_keys(padding_mask="valid", loop_mask="phi")
+    assert torch.equal(transform(renamed)["phi"], expected) and not expected.all()
+    assert torch.equal(LoopMaskTransform(ExactMatch("observation"), padding_key="valid")(renamed.clone())["loop_mask"], expected)
+    assert transform.out_keys == ["phi"]
+    with pytest.raises(ValueError, match=r"unknown key name\(s\) \['mask'\]"):
+        transform.set_keys(mask="valid")
+
+
+def _memmap_buffer(path):
+    from torchrl.data import LazyMemmapStorage, SliceSampler
+
+    transform = LoopMaskTransform(ExactMatch("observation"))
+    sampler = SliceSampler(num_slices=2, traj_key=("collector", "traj_ids"), strict_length=False)
+    return ReplayBuffer(storage=LazyMemmapStorage(1000, scratch_dir=path), sampler=sampler, transform=transform, batch_size=8), transform
+
+
+def test_checkpoint_mid_episode_masks_the_continued_episode_with_its_prefix(tmp_path):
+    collector = Collector(make_env(seed=7), None, frames_per_batch=6, total_frames=240)
+    batches = [batch for batch in collector]
+    collector.shutdown()
+    reference, _ = _memmap_buffer(tmp_path / "reference")
+    for batch in batches:
+        reference.extend(batch.clone())
+    rb, transform = _memmap_buffer(tmp_path / "first")
+    for batch in batches[:13]:
+        rb.extend(batch.clone())
+    assert transform.pending_transitions > 0, "no episode is open at the checkpoint"
+    torch.save(rb.state_dict(), tmp_path / "rb.pt")
+    restored, restored_transform = _memmap_buffer(tmp_path / "second")
+    restored.load_state_dict(torch.load(tmp_path / "rb.pt", weights_only=True))
+    assert restored_transform.pending_transitions == transform.pending_transitions
+    assert restored_transform.processed_transitions == transform.processed_transitions
+    for batch in batches[13:]:
+        restored.extend(batch.clone())
+    stored = restored[: len(restored)]
+    assert len(restored) == len(reference) and len(restored) + restored_transform.pending_transitions == 240
+    assert_complete_episodes_exact(stored)
+    assert torch.equal(stored["loop_mask"], reference[: len(reference)]["loop_mask"])
+    assert restored_transform.loop_rate == reference.transform[0].loop_rate
+    sample, info = restored.sample(return_info=True)  # TorchRL's SliceSampler on the memmap storage still works
+    assert torch.equal(sample["loop_mask"], stored["loop_mask"][info["index"]])
+    assert sample["collector", "traj_ids"].unique().numel() <= 2

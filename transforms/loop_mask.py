@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.envs import EnvBase, Transform
 
@@ -64,7 +66,17 @@ class LoopMaskTransform(Transform):
     and emits them, masked, in a later call once the episode is done (as ``MultiStepTransform`` holds frames back). With
     ``strict=True`` it raises instead. Episodes are delimited by ``done_key``; a row without ``traj_key`` must end every
     episode it holds. Padded batches (``Collector(trajs_per_batch=..., traj_format="padded")``) are read through
-    ``("collector", "mask")``; padding gets ``phi = False``.
+    ``("collector", "mask")`` (``set_keys(padding_mask=...)``); padding gets ``phi = False``.
+
+    Bounded state. At most ``max_pending_transitions`` transitions are held back: an env that never signals ``done``
+    (no time limit) raises instead of growing memory. Ended trajectory ids are remembered to catch an id that goes
+    back to an ended episode; TorchRL collectors hand out increasing ids, every env slot appearing in every batch, so
+    an id below every id of the latest batch and of the held-back tails cannot recur and is forgotten. The record
+    therefore holds only the episodes that ended while the oldest open trajectory was open.
+
+    Checkpoints. The held-back tails, the record of ended ids and the loop-rate counters are part of ``state_dict()``
+    (so of a replay buffer's ``state_dict()`` / ``dumps()``): a transform restored mid-episode masks the continued
+    episode with its prefix.
 
     Output layout. A self-contained batch (nothing held back from earlier calls, nothing left unfinished) keeps its shape
     and order, ``[N]`` or ``[B, T]``. Otherwise the output is the flat ``[N']`` batch of the transitions whose episodes
@@ -82,6 +94,8 @@ class LoopMaskTransform(Transform):
         strict (bool): raise on a batch with an unfinished episode instead of holding it back. Default False.
         dtype (torch.dtype): the dtype of phi, ``torch.bool`` (default) or a floating dtype (1.0 keeps, 0.0 masks).
         chunk_size (int): pairwise metrics compare this many steps with a whole row at once (memory bound).
+        padding_key (NestedKey): the padding mask of padded batches. Default ``("collector", "mask")``.
+        max_pending_transitions (int): the most transitions held back at once. Default ``1_000_000``.
 
     Examples:
         >>> import torch
@@ -121,8 +135,31 @@ class LoopMaskTransform(Transform):
         "LoopMaskTransform: the replay buffer sampled data without {out_key!r}. Masks are attached on extend() and never "
         "recomputed on sampled (random) transitions: add the transform before extending the buffer."
     )
+    PENDING_LIMIT_ERR = (
+        "LoopMaskTransform: {pending} transitions of unfinished trajectories {trajs} are held back, more than "
+        "max_pending_transitions={limit}. Their envs never signal {done_key!r}: give them a time limit (e.g. "
+        "StepCounter(max_steps=...)) or raise max_pending_transitions."
+    )
+    PENDING_LIMIT_VALUE_ERR = "LoopMaskTransform: max_pending_transitions must be a positive integer, got {value!r}."
+    UNKNOWN_KEY_ERR = "LoopMaskTransform.set_keys: unknown key name(s) {names}; accepted: {accepted}."
     METRIC_TYPE_ERR = "LoopMaskTransform: metric must be a KeyedMetric or a PairwiseMetric, got {metric}."
     DTYPE_ERR = "LoopMaskTransform: dtype must be torch.bool or a floating dtype, got {dtype}."
+
+    @dataclass
+    class _AcceptedKeys:
+        """The keys the transform reads and writes (``set_keys(name=key)``).
+
+        Attributes:
+            loop_mask (NestedKey): where phi is written. Defaults to ``"loop_mask"``.
+            done (NestedKey): the episode-end flag. Defaults to ``("next", "done")``.
+            traj_ids (NestedKey): the trajectory ids. Defaults to ``("collector", "traj_ids")``.
+            padding_mask (NestedKey): True on real steps of a padded batch. Defaults to ``("collector", "mask")``.
+        """
+
+        loop_mask: NestedKey = "loop_mask"
+        done: NestedKey = ("next", "done")
+        traj_ids: NestedKey = ("collector", "traj_ids")
+        padding_mask: NestedKey = ("collector", "mask")
 
     def __init__(
         self,
@@ -131,24 +168,56 @@ class LoopMaskTransform(Transform):
         out_key: NestedKey = "loop_mask",
         done_key: NestedKey = ("next", "done"),
         traj_key: NestedKey = ("collector", "traj_ids"),
+        padding_key: NestedKey = ("collector", "mask"),
         strict: bool = False,
         dtype: torch.dtype = torch.bool,
         chunk_size: int = 256,
+        max_pending_transitions: int = 1_000_000,
     ):
         if not isinstance(metric, (KeyedMetric, PairwiseMetric)):
             raise TypeError(self.METRIC_TYPE_ERR.format(metric=type(metric).__name__))
         if dtype != torch.bool and not dtype.is_floating_point:
             raise TypeError(self.DTYPE_ERR.format(dtype=dtype))
-        self.out_key = as_nested_key(out_key)
-        self.done_key = as_nested_key(done_key)
-        self.traj_key = as_nested_key(traj_key)
-        super().__init__(in_keys=[*metric.in_keys, self.done_key], out_keys=[self.out_key])
+        if isinstance(max_pending_transitions, bool) or not isinstance(max_pending_transitions, int) or max_pending_transitions < 1:
+            raise ValueError(self.PENDING_LIMIT_VALUE_ERR.format(value=max_pending_transitions))
+        super().__init__(in_keys=[], out_keys=[])
         self.metric = metric
+        self.tensor_keys = self._AcceptedKeys()
+        self.set_keys(loop_mask=out_key, done=done_key, traj_ids=traj_key, padding_mask=padding_key)
         self.strict = strict
         self.dtype = dtype
         self.chunk_size = chunk_size
+        self.max_pending_transitions = max_pending_transitions
         self._attaches_on_extend = False
         self.reset_state()
+
+    def set_keys(self, **kwargs: NestedKey) -> LoopMaskTransform:
+        """Sets the keys named in :class:`_AcceptedKeys` (``loop_mask``, ``done``, ``traj_ids``, ``padding_mask``)."""
+        accepted = [field.name for field in fields(self._AcceptedKeys)]
+        unknown = sorted(set(kwargs) - set(accepted))
+        if unknown:
+            raise ValueError(self.UNKNOWN_KEY_ERR.format(names=unknown, accepted=accepted))
+        for name, key in kwargs.items():
+            setattr(self.tensor_keys, name, as_nested_key(key))
+        self.in_keys = [*self.metric.in_keys, self.done_key]
+        self.out_keys = [self.out_key]
+        return self
+
+    @property
+    def out_key(self) -> NestedKey:
+        return self.tensor_keys.loop_mask
+
+    @property
+    def done_key(self) -> NestedKey:
+        return self.tensor_keys.done
+
+    @property
+    def traj_key(self) -> NestedKey:
+        return self.tensor_keys.traj_ids
+
+    @property
+    def padding_key(self) -> NestedKey:
+        return self.tensor_keys.padding_mask
 
     # -- where it may live -------------------------------------------------------------------------------------------
     def set_container(self, container) -> None:
@@ -200,34 +269,58 @@ class LoopMaskTransform(Transform):
     def reset_state(self) -> None:
         """Drops held-back tails, the record of ended trajectories and the loop-rate counters."""
         self._held = None
-        self._ended_flags = torch.zeros(0, dtype=torch.bool)
-        self._ended_other = torch.zeros(0, dtype=torch.int64)
+        self._ended_ids = torch.zeros(0, dtype=torch.int64)  # sorted, bounded (see "Bounded state")
         self.processed_transitions = 0
         self.masked_transitions = 0
         self.last_loop_rate = float("nan")
 
-    # -- the record of ended trajectories: a flag per id for collector ids (small, non-negative), a list otherwise --
-    _FLAGGED_IDS = 2**24
+    @property
+    def remembered_ended_ids(self) -> int:
+        """How many ended trajectory ids are remembered (bounded: see the class docstring)."""
+        return self._ended_ids.numel()
 
     def _ended_before(self, trajs: torch.Tensor) -> torch.Tensor:
-        flagged = (trajs >= 0) & (trajs < self._ended_flags.numel())
-        reused = torch.zeros_like(flagged)
-        reused[flagged] = self._ended_flags[trajs[flagged]]
-        if self._ended_other.numel():
-            reused |= torch.isin(trajs, self._ended_other)
-        return reused
+        if not self._ended_ids.numel():
+            return torch.zeros_like(trajs, dtype=torch.bool)
+        position = torch.searchsorted(self._ended_ids, trajs).clamp_max(self._ended_ids.numel() - 1)
+        return self._ended_ids[position] == trajs
 
-    def _record_ended(self, trajs: torch.Tensor) -> None:
-        flaggable = (trajs >= 0) & (trajs < self._FLAGGED_IDS)
-        if flaggable.any():
-            needed = int(trajs[flaggable].max()) + 1
-            if needed > self._ended_flags.numel():
-                grown = torch.zeros(max(needed, 2 * self._ended_flags.numel()), dtype=torch.bool)
-                grown[: self._ended_flags.numel()] = self._ended_flags
-                self._ended_flags = grown
-            self._ended_flags[trajs[flaggable]] = True
-        if not flaggable.all():
-            self._ended_other = torch.cat([self._ended_other, trajs[~flaggable]])
+    def _record_ended(self, ended: torch.Tensor, stream_trajs: torch.Tensor) -> None:
+        """Adds the ids that ended, and forgets those below every id of this stream (they cannot recur)."""
+        record = torch.cat([self._ended_ids, ended]).unique()  # sorted
+        self._ended_ids = record[record >= stream_trajs.min()] if stream_trajs.numel() else record
+
+    # -- checkpoints: nn.Module hooks, so that Compose and replay buffers carry the state along ------------------------
+    _STATE = ("ended_ids", "processed_transitions", "masked_transitions", "pending_size")
+    _PENDING = "pending."
+
+    def _save_to_state_dict(self, destination, prefix, keep_vars) -> None:
+        super()._save_to_state_dict(destination, prefix, keep_vars)
+        destination[prefix + "ended_ids"] = self._ended_ids.clone()
+        destination[prefix + "processed_transitions"] = torch.tensor(self.processed_transitions)
+        destination[prefix + "masked_transitions"] = torch.tensor(self.masked_transitions)
+        destination[prefix + "pending_size"] = torch.tensor(self.pending_transitions)
+        if self._held is not None:
+            for key, value in self._held.flatten_keys(".").items():
+                destination[prefix + self._PENDING + key] = value.clone()
+
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs) -> None:
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs)
+        mine = {*(prefix + name for name in self._STATE)}
+        pending = {key[len(prefix + self._PENDING):]: key for key in state_dict if key.startswith(prefix + self._PENDING)}
+        unexpected_keys[:] = [key for key in unexpected_keys if key not in mine and not key.startswith(prefix + self._PENDING)]
+        absent = sorted(mine - set(state_dict))
+        if absent:
+            missing_keys.extend(absent)
+            return
+        self._ended_ids = state_dict[prefix + "ended_ids"].clone()
+        self.processed_transitions = int(state_dict[prefix + "processed_transitions"])
+        self.masked_transitions = int(state_dict[prefix + "masked_transitions"])
+        size = int(state_dict[prefix + "pending_size"])
+        self._held = None
+        if size:
+            flat = TensorDict({name: state_dict[key].clone() for name, key in pending.items()}, batch_size=[size])
+            self._held = flat.unflatten_keys(".")
 
     # -- the work ----------------------------------------------------------------------------------------------------
     def _attach(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -277,7 +370,7 @@ class LoopMaskTransform(Transform):
         self._done(tensordict)  # validates the shape before anything is held
         stream = tensordict.reshape(-1)
         source_index = torch.arange(stream.batch_size.numel())
-        padding_mask = stream.get(("collector", "mask"), None)
+        padding_mask = stream.get(self.padding_key, None)
         if padding_mask is not None:
             source_index = source_index[padding_mask.reshape(-1).bool()]
             stream = stream[source_index]
@@ -301,7 +394,10 @@ class LoopMaskTransform(Transform):
         emitted_index, held_index = order[ended], order[~ended]
         states = metric_states(self.metric, stream)  # one call over every step, so keys agree across episodes
         phi = mask_from_states(self.metric, states[emitted_index], done[ended], chunk_size=self.chunk_size)
-        self._record_ended(trajs[ended & last_of_traj])
+        if held_index.numel() > self.max_pending_transitions:
+            raise RuntimeError(self.PENDING_LIMIT_ERR.format(pending=held_index.numel(), trajs=trajs[~ended].unique()[:10].tolist(),
+                                                             limit=self.max_pending_transitions, done_key=self.done_key))
+        self._record_ended(trajs[ended & last_of_traj], trajs)
         self._held = stream[held_index] if held_index.numel() else None
         if prepended or held_index.numel():
             return self._write(stream[emitted_index], phi)
