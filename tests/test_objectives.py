@@ -594,3 +594,77 @@ def test_losses_read_the_loop_mask_transform_output():
         reference = batch.clone()
         reference["loop_mask"] = brute
         torch.testing.assert_close(loss(masked)["loss"], loss(reference)["loss"])
+
+
+# ------------------------------------------------------------------------------------------------- surprises removed
+
+
+@pytest.mark.parametrize("loss_class", [DQNLPLoss, MCLPLoss])
+def test_make_value_estimator_without_gamma_keeps_the_gamma(loss_class):
+    actor, _ = q_table_actor()
+    loss = loss_class(actor, gamma=0.7)
+    loss.make_value_estimator()
+    assert float(loss.value_estimator.gamma) == pytest.approx(0.7)
+    loss.make_value_estimator(gamma=0.4)
+    loss.make_value_estimator()
+    assert float(loss.value_estimator.gamma) == pytest.approx(0.4)
+
+
+def test_td0_estimator_reads_terminated_only():
+    from torchrl_lp.objectives import LoopPenaltyTD0Estimator
+
+    td = distinct_transitions()
+    next_value = torch.full((5, 1), 0.5)
+    estimator = LoopPenaltyTD0Estimator(gamma=0.9, value_network=None)
+    with_done = estimator.value_estimate(td.clone(), next_value=next_value)
+    without_done = estimator.value_estimate(td.clone().exclude(("next", "done")), next_value=next_value)
+    torch.testing.assert_close(without_done, with_done)
+    # By hand: terminal -> r; else (r + 0.9 * 0.5) * phi (truncated steps bootstrap).
+    torch.testing.assert_close(with_done.squeeze(-1), torch.tensor([0.45, 0.0, 1.0, 0.45, 0.0]))
+    # done stands in for a missing terminated (TorchRL's convention); both missing is a clear error.
+    only_done = estimator.value_estimate(td.clone().exclude(("next", "terminated")), next_value=next_value)
+    torch.testing.assert_close(only_done.squeeze(-1), torch.tensor([0.45, 0.0, 1.0, 0.0, 0.0]))
+    with pytest.raises(KeyError, match=r"needs \('next', 'terminated'\) \(or, without it, \('next', 'done'\)\)"):
+        estimator.value_estimate(td.clone().exclude(("next", "terminated"), ("next", "done")), next_value=next_value)
+
+
+# The TorchRL hooks the LP losses override have no public equivalent. If this test fails after a TorchRL upgrade, the
+# message says which hook changed; move the LP code to wherever TorchRL now does that step.
+TORCHRL_HOOKS = [
+    (ClipPPOLoss, "_maybe_normalize_advantage", ["self", "advantage", "tensordict", "update_norm"],
+     "ClipPPOLPLoss multiplies the advantage by phi right after TorchRL's normalisation in this hook"),
+    (DQNLoss, "_forward_value_estimator_keys", ["self", "kwargs"],
+     "DQNLPLoss / MCLPLoss forward the loop_mask / return_to_go keys to their estimator in this hook"),
+    (DQNLoss, "_set_in_keys", ["self"], "the LP losses add the loop-mask key to in_keys in this hook"),
+    (ClipPPOLoss, "_set_in_keys", ["self"], "the LP losses add the loop-mask key to in_keys in this hook"),
+]
+
+
+@pytest.mark.parametrize("base, name, params, why", TORCHRL_HOOKS, ids=[f"{b.__name__}.{n}" for b, n, _, _ in TORCHRL_HOOKS])
+def test_torchrl_private_hooks_are_unchanged(base, name, params, why):
+    import inspect
+
+    import torchrl
+
+    hook = getattr(base, name, None)
+    assert hook is not None, f"TorchRL {torchrl.__version__} removed {base.__name__}.{name}; {why}."
+    found = list(inspect.signature(hook).parameters)
+    assert found == params, f"TorchRL {torchrl.__version__} changed {base.__name__}.{name}{found} (was {params}); {why}."
+
+
+def test_torchrl_clip_ppo_forward_calls_the_normalisation_hook_once():
+    import torchrl
+
+    actor, critic, data = ppo_setup(seed=2)
+    calls = []
+
+    class Spy(ClipPPOLoss):
+        def _maybe_normalize_advantage(self, advantage, tensordict, **kwargs):
+            calls.append(advantage.shape)
+            return super()._maybe_normalize_advantage(advantage, tensordict, **kwargs)
+
+    Spy(actor, critic, **PPO_KWARGS)(data)
+    assert calls == [data["loop_mask"].shape], (
+        f"TorchRL {torchrl.__version__}'s ClipPPOLoss.forward called _maybe_normalize_advantage {len(calls)} times (was "
+        "once, with the [*batch, 1] advantage): ClipPPOLPLoss would apply its loop mask wrongly or not at all."
+    )

@@ -14,6 +14,9 @@ from torchrl.objectives.value import TD0Estimator
 from torchrl_lp.objectives._common import LOOP_MASK_KEY, get_loop_mask, split_loss_function
 
 GAMMA_ERR = "gamma must lie in (0, 1], got {gamma}."
+MISSING_TERMINAL_ERR = (
+    "LoopPenaltyTD0Estimator needs {terminated!r} (or, without it, {done!r}) in the input tensordict; both are absent."
+)
 
 
 def check_gamma(gamma: float) -> float:
@@ -28,6 +31,7 @@ class LoopPenaltyTD0Estimator(TD0Estimator):
 
     ``y_t = r_t`` where ``("next", "terminated")``; ``y_t = (r_t + gamma * V(s_{t+1})) * phi_t`` otherwise, truncated
     transitions included (they bootstrap, as in TorchRL). With ``loop_penalty=False`` it is TorchRL's TD(0) estimator.
+    Only ``("next", "terminated")`` is read; ``("next", "done")`` stands in for it where it is absent.
 
     Keyword Args:
         gamma (float): discount, in (0, 1]. Defaults to 1.0 (the success rate).
@@ -68,12 +72,19 @@ class LoopPenaltyTD0Estimator(TD0Estimator):
         next_value: torch.Tensor | None = None,
         **kwargs,
     ) -> torch.Tensor:
+        done_key, terminated_key = ("next", self.tensor_keys.done), ("next", self.tensor_keys.terminated)
+        terminated = tensordict.get(terminated_key, None)
+        if terminated is None:
+            terminated = tensordict.get(done_key, None)
+            if terminated is None:
+                raise KeyError(MISSING_TERMINAL_ERR.format(terminated=terminated_key, done=done_key))
+        elif done_key not in tensordict.keys(True):
+            # TorchRL's TD(0) reads done only as a stand-in for terminated (td0_return_estimate ignores it otherwise).
+            tensordict = tensordict.clone(False).set(done_key, terminated)
         target = super().value_estimate(tensordict, target_params=target_params, next_value=next_value, **kwargs)
         if not self.loop_penalty:
             return target
         phi = get_loop_mask(tensordict, self.loop_mask_key, like=target)
-        done = tensordict.get(("next", self.tensor_keys.done))
-        terminated = tensordict.get(("next", self.tensor_keys.terminated), default=done)
         return torch.where(terminated, target, target * phi)
 
 
@@ -91,7 +102,8 @@ class DQNLPLoss(DQNLoss):
     Keyword Args:
         loop_penalty (bool): multiply the target by the loop mask (key ``loop_mask``, see ``set_keys``). Defaults to
             True; the mask must then be in the input.
-        gamma (float): discount in (0, 1]. Defaults to 1.0. ``make_value_estimator(gamma=...)`` changes it later.
+        gamma (float): discount in (0, 1]. Defaults to 1.0. ``make_value_estimator(gamma=...)`` changes it later;
+            ``make_value_estimator()`` without a gamma keeps the current one.
         loss_function (str): ``"l2"``, ``"l1"``, ``"smooth_l1"`` (TorchRL's) or ``"half_l2"``: ``0.5 * (y - Q)^2``,
             with which ``reduction="sum"`` and SGD of learning rate alpha is the tabular Q-learning update
             ``Q(s, a) += alpha * (y - Q(s, a))`` per transition. Defaults to ``"l2"``.
@@ -154,7 +166,7 @@ class DQNLPLoss(DQNLoss):
         attached as given (TorchRL's behaviour).
         """
         if value_type in (None, ValueEstimators.TD0):
-            hyperparams.setdefault("gamma", 1.0)
+            hyperparams.setdefault("gamma", self.current_gamma())
             value_type = LoopPenaltyTD0Estimator(
                 value_network=self.value_network, loop_penalty=self.loop_penalty, **hyperparams
             )
@@ -165,6 +177,11 @@ class DQNLPLoss(DQNLoss):
         # An attached estimator keeps its default keys until they are forwarded (pytorch/rl issue #2503).
         self._forward_value_estimator_keys()
         return self
+
+    def current_gamma(self) -> float:
+        """The discount of the attached value estimator (1.0 before one is attached)."""
+        gamma = getattr(getattr(self, "_value_estimator", None), "gamma", None)
+        return 1.0 if gamma is None else float(gamma)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         super()._forward_value_estimator_keys(**kwargs)

@@ -255,9 +255,11 @@ class MCLPLoss(DQNLPLoss):
         )
 
     def make_value_estimator(self, value_type=None, **hyperparams):
-        """Builds the :class:`MonteCarloReturnEstimator` (``hyperparams``: ``gamma``); ``value_type`` must be None."""
+        """Builds the :class:`MonteCarloReturnEstimator` (``hyperparams``: ``gamma``, the current one if omitted);
+        ``value_type`` must be None."""
         if value_type is not None:
             raise ValueError(f"MCLPLoss uses its Monte-Carlo estimator only, got value_type={value_type}.")
+        hyperparams.setdefault("gamma", self.current_gamma())
         return super().make_value_estimator(MonteCarloReturnEstimator(loop_penalty=self.loop_penalty, **hyperparams))
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:

@@ -82,6 +82,8 @@ class ClipPPOLPLoss(ClipPPOLoss):
         if self.loop_penalty:
             self._in_keys = sorted({*self._in_keys, self.tensor_keys.loop_mask}, key=str)
 
+    # TorchRL has no public hook between normalising the advantage and using it; this private one is guarded by
+    # tests/test_objectives.py (test_torchrl_private_hooks_are_unchanged, ..._calls_the_normalisation_hook_once).
     def _maybe_normalize_advantage(
         self, advantage: torch.Tensor, tensordict: TensorDictBase, *args, **kwargs
     ) -> torch.Tensor:
