@@ -19,7 +19,17 @@ from tqdm.auto import tqdm
 
 from torchrl_lp.eval import evaluate_success
 from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
-from torchrl_lp.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
+from torchrl_lp.training.checkpoint import (
+    RunDirLock,
+    check_writable,
+    load_checkpoint,
+    load_resumable_checkpoint,
+    previous_checkpoint,
+    rng_state,
+    save_checkpoint,
+    seed_everything,
+    set_rng_state,
+)
 from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.episodes import first_episodes
 from torchrl_lp.training.logging import make_logger
@@ -67,12 +77,22 @@ def build_task(cfg: DictConfig) -> Task:
 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
-    """Trains one (env, algo, gamma, seed) run in ``run_dir`` and returns its ``results.json`` content."""
+    """Trains one (env, algo, gamma, seed) run in ``run_dir`` and returns its ``results.json`` content.
+
+    The run holds ``run_dir``'s lock (:class:`~torchrl_lp.training.checkpoint.RunDirLock`) throughout: a second run on
+    the same directory is refused. An unwritable directory fails here, before anything is built.
+    """
     validate_config(cfg)
     run_dir = Path(run_dir)
-    if cfg.resume and not (run_dir / CHECKPOINT).is_file():
+    if cfg.resume and not (run_dir / CHECKPOINT).is_file() and not previous_checkpoint(run_dir / CHECKPOINT).is_file():
         load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
-    run_dir.mkdir(parents=True, exist_ok=True)
+    check_writable(run_dir)
+    with RunDirLock(run_dir):
+        return train_locked(cfg, run_dir)
+
+
+def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    """:func:`train`'s body, run while the run directory's lock is held."""
     logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     torch.set_num_threads(cfg.torch_threads)
@@ -146,7 +166,7 @@ def checkpoint_state(state: dict[str, Any], learner: Learner) -> dict[str, Any]:
 
 
 def restore(path: Path, learner: Learner) -> dict[str, Any]:
-    checkpoint = load_checkpoint(path)
+    checkpoint = load_resumable_checkpoint(path)
     learner.load_state_dict(checkpoint.pop("learner"))
     learner.optimizer.load_state_dict(checkpoint.pop("optimizer"))
     set_rng_state(checkpoint.pop("rng"))
