@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export RL_LOGGING_LEVEL ?= WARNING
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test mutate bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,12 +21,19 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) recipes/reproduce.py --envs cliff --out outputs/demo --docs outputs/demo
 
+# Everything, on 2 workers; a subset: $(PY) -m pytest -m "not engine and not ray and not slow".
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2
+
+# Mutation testing of transforms/ and torchrl_lp/objectives/ (config: [tool.mutmut] in pyproject.toml), niced.
+mutate: $(STAMP)
+	$(PY) -m pip install -q -e ".[dev]"
+	mkdir -p mutants/torchrl_lp && ln -sfn ../transforms mutants/torchrl_lp/transforms
+	nice -n 10 $(VENV)/bin/mutmut run --max-children 2; $(VENV)/bin/mutmut results
 
 bench: $(STAMP)
 	$(PY) -m pip install -q -e ".[bench]"  # Stable-Baselines3 for bench_vs_sb3.py
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info outputs
+	rm -rf $(VENV) build dist *.egg-info outputs mutants

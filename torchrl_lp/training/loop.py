@@ -41,6 +41,12 @@ __all__ = ["algo_config", "build_task", "train", "validate_config"]
 
 CHECKPOINT = "checkpoint.pt"
 RESULTS = "results.json"
+STOPPED_NOTE = (
+    "Training env={env} ({algo}, seed {seed}) stopped in {run_dir}. {checkpoint} Fix the cause, then rerun with "
+    "resume=true and the same hydra.run.dir."
+)
+LAST_CHECKPOINT = "Its last checkpoint, {path}, is intact."
+NO_CHECKPOINT = "It wrote no checkpoint yet: resume=true would have nothing to start from, start it again instead."
 BAD_VALUE_ERR = "Config error: {name} must be {rule}, got {value!r}."
 EVAL_EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
 
@@ -88,7 +94,13 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
     check_writable(run_dir)
     with RunDirLock(run_dir):
-        return train_locked(cfg, run_dir)
+        try:
+            return train_locked(cfg, run_dir)
+        except Exception as error:  # an engine that died, a full disk...: say which run stopped and how to go on
+            checkpoint = next((p for p in (run_dir / CHECKPOINT, previous_checkpoint(run_dir / CHECKPOINT)) if p.is_file()), None)
+            found = NO_CHECKPOINT if checkpoint is None else LAST_CHECKPOINT.format(path=checkpoint)
+            error.add_note(STOPPED_NOTE.format(env=cfg.env.name, algo=cfg.algo.name, seed=cfg.seed, run_dir=run_dir, checkpoint=found))
+            raise
 
 
 def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:

@@ -1,0 +1,118 @@
+"""Engines that die mid-training, on the real engines: the run stops within seconds with an error naming the env, the
+last checkpoint stays loadable, and ``resume=true`` finishes the run."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pybullet
+import pytest
+
+from test_training import ROOT, config
+from torchrl_lp.training import load_checkpoint, train
+
+pytestmark = pytest.mark.engine
+
+DOOM = ["env=doom", "algo=mc_lp", "env.kwargs.max_steps=30", "train.episodes=8", "eval.every=1000", "eval.episodes=1",
+        "eval.num_envs=1", "eval.final_episodes=1", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false", "plots=false"]
+STOP_WITHIN_S = 30  # generous for a loaded 2-core machine; a hang would run into the test's own deadline
+
+
+def descendants(pid: int) -> list[int]:
+    """Pids of every process below ``pid`` (children, grandchildren, ...), read from /proc."""
+    parents = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                parents[int(entry)] = int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    found, frontier = [], [pid]
+    while frontier:
+        parent = frontier.pop()
+        children = [child for child, ppid in parents.items() if ppid == parent]
+        found += children
+        frontier += children
+    return found
+
+
+def command_name(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return ""
+
+
+def wait_for(condition, timeout_s: float, what: str):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.mark.parametrize("collector", ["sync", pytest.param("multisync", marks=pytest.mark.slow)])
+def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(collector, tmp_path):
+    args = [*DOOM, f"collector={collector}", *(["collector.num_workers=2", "train.num_envs=2"] if collector == "multisync" else [])]
+    command = [sys.executable, str(ROOT / "recipes" / "train.py"), *args, f"hydra.run.dir={tmp_path}"]
+    run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        wait_for(lambda: (tmp_path / "checkpoint.pt").exists() or run.poll() is not None, 240, "the first checkpoint")
+        assert run.poll() is None, run.communicate()[1][-3000:]
+        engines = wait_for(lambda: [p for p in descendants(run.pid) if command_name(p) == "vizdoom"], 30, "the engines")
+        for pid in engines:
+            os.kill(pid, signal.SIGKILL)
+        killed = time.monotonic()
+        _, stderr = run.communicate(timeout=STOP_WITHIN_S)
+        stopped_after = time.monotonic() - killed
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    assert run.returncode != 0 and not (tmp_path / "results.json").exists()
+    assert stopped_after < STOP_WITHIN_S
+    assert "DoomTwoRoutesEnv" in stderr and "resume=true" in stderr, stderr[-3000:]
+    iteration = load_checkpoint(tmp_path / "checkpoint.pt")["iteration"]
+    assert 1 <= iteration < 8 // (2 if collector == "multisync" else 1)
+    if collector == "multisync":
+        return  # resuming is the same code path as for sync, tested there; worker processes cost a minute to start
+    resumed = subprocess.run([*command, "resume=true"], capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["train_episodes"] == 8 and results["history"][0]["iteration"] == 1
+
+
+def test_disconnected_pybullet_client_stops_the_run_naming_the_env_and_resume_finishes(tmp_path):
+    args = ["env=grasp", "algo=ql_lp", "train.episodes=12", "train.num_envs=1", "eval.every=1000", "eval.episodes=1",
+            "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false",
+            "plots=false"]
+    connected_before = {client for client in range(64) if pybullet.isConnected(physicsClientId=client)}
+    disconnected = []
+
+    def disconnect_after_the_first_checkpoint():
+        wait_for(lambda: (tmp_path / "checkpoint.pt").exists(), 240, "the first checkpoint")
+        for client in range(64):  # this run's clients: the training env's and the evaluation env's
+            if client not in connected_before and pybullet.isConnected(physicsClientId=client):
+                pybullet.disconnect(physicsClientId=client)
+                disconnected.append(time.monotonic())
+
+    saboteur = threading.Thread(target=disconnect_after_the_first_checkpoint, daemon=True)
+    saboteur.start()
+    with pytest.raises(Exception) as failure:
+        train(config(*args), tmp_path)
+    stopped = time.monotonic()
+    saboteur.join(timeout=5)
+    assert disconnected and stopped - disconnected[0] < STOP_WITHIN_S
+    message = "\n".join([str(failure.value), *getattr(failure.value, "__notes__", [])])
+    assert "grasp" in message and "resume=true" in message, message
+    iteration = load_checkpoint(tmp_path / "checkpoint.pt")["iteration"]
+    assert 1 <= iteration < 12 and not (tmp_path / "results.json").exists()
+    resumed = train(config(*args, "resume=true"), tmp_path)
+    assert resumed["train_episodes"] == 12 and len(resumed["history"]) == 12
