@@ -28,7 +28,7 @@ test: $(STAMP)
 # Mutation testing of transforms/ and torchrl_lp/objectives/ (config: [tool.mutmut] in pyproject.toml), niced.
 mutate: $(STAMP)
 	$(PY) -m pip install -q -e ".[dev]"
-	mkdir -p mutants/torchrl_lp && ln -sfn ../transforms mutants/torchrl_lp/transforms
+	test -e torchrl_lp/transforms || ln -s ../transforms torchrl_lp/transforms
 	nice -n 10 $(VENV)/bin/mutmut run --max-children 2; $(VENV)/bin/mutmut results
 
 bench: $(STAMP)
