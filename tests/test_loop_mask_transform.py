@@ -1,5 +1,7 @@
 """LoopMaskTransform with real TorchRL collectors, replay buffers and envs (gymnasium FrozenLake, slippery)."""
 
+import copy
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -197,25 +199,28 @@ def test_an_env_that_never_ends_raises_at_the_pending_bound():
 
 
 def test_ended_ids_are_forgotten_once_they_cannot_recur():
+    torch.manual_seed(0)  # the collector's random actions
     transform = LoopMaskTransform(ExactMatch("observation"))
     collector = Collector(make_env(seed=5), None, frames_per_batch=6, total_frames=1200)
-    episodes, largest_record, last_ended = 0, 0, None
+    episodes, largest_record, reuse_caught = 0, 0, False
     for batch in collector:
         out = transform(batch)
         episodes += int(out["next", "done"].sum())
-        if out.batch_size.numel():
-            last_ended = out.reshape(-1)[-1:].exclude("loop_mask")
         largest_record = max(largest_record, transform.remembered_ended_ids)
-        oldest_open = torch.cat([batch["collector", "traj_ids"].reshape(-1), transform._held["collector", "traj_ids"]]
-                                if transform._held is not None else [batch["collector", "traj_ids"].reshape(-1)]).min()
-        assert (transform._ended_ids >= oldest_open).all()
+        open_ids = [batch["collector", "traj_ids"].reshape(-1)]
+        if transform._held is not None:
+            open_ids.append(transform._held["collector", "traj_ids"])
+        assert (transform._ended_ids >= torch.cat(open_ids).min()).all()
+        if not reuse_caught and out.batch_size.numel() and transform.remembered_ended_ids:
+            # A remembered (recent) id still catches a reuse: replay the last emitted step on a copy of the transform.
+            last = out.reshape(-1)[-1:].exclude("loop_mask")
+            recent = int(last["collector", "traj_ids"])
+            assert recent in transform._ended_ids.tolist()
+            with pytest.raises(ValueError, match=rf"\[{recent}\] continue after their episode ended"):
+                copy.deepcopy(transform)(last)
+            reuse_caught = True
     collector.shutdown()
-    assert episodes > 100 and largest_record < 20, (episodes, largest_record)
-    # The remembered (recent) ids still catch a reuse.
-    recent = int(last_ended["collector", "traj_ids"])
-    assert recent in transform._ended_ids.tolist()
-    with pytest.raises(ValueError, match=rf"\[{recent}\] continue after their episode ended"):
-        transform(last_ended)
+    assert reuse_caught and episodes > 100 and largest_record < 20, (reuse_caught, episodes, largest_record)
 
 
 def test_padding_key_is_configurable():
@@ -242,6 +247,7 @@ def _memmap_buffer(path):
 
 
 def test_checkpoint_mid_episode_masks_the_continued_episode_with_its_prefix(tmp_path):
+    torch.manual_seed(0)  # the collector's random actions
     collector = Collector(make_env(seed=7), None, frames_per_batch=6, total_frames=240)
     batches = [batch for batch in collector]
     collector.shutdown()
