@@ -41,3 +41,17 @@ def without_wall_time(history):
 @pytest.fixture
 def brute_force():
     return brute_force_loop_mask
+
+
+# Markers for subsets (registered in pyproject.toml): by file or name for the engines; for Ray, the tests that start
+# a Ray collector (collector name "ray" as a parameter, or a name ending in "_through_ray").
+ENGINE_TEST_FILES = {"test_doom_env.py", "test_doom_training.py", "test_grasp_env.py", "test_grasp_training.py", "test_engine_faults.py"}
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.path.name in ENGINE_TEST_FILES or "doom" in item.name or "grasp" in item.name:
+            item.add_marker(pytest.mark.engine)
+        params = getattr(getattr(item, "callspec", None), "params", {})
+        if (params.get("name") == "ray" and "message" not in params) or item.originalname.endswith("_through_ray"):
+            item.add_marker(pytest.mark.ray)
