@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 
 import pytest
 import torch
@@ -668,3 +669,65 @@ def test_torchrl_clip_ppo_forward_calls_the_normalisation_hook_once():
         f"TorchRL {torchrl.__version__}'s ClipPPOLoss.forward called _maybe_normalize_advantage {len(calls)} times (was "
         "once, with the [*batch, 1] advantage): ClipPPOLPLoss would apply its loop mask wrongly or not at all."
     )
+
+
+# ------------------------------------------------------------- assertions that mutation testing (make mutate) asked for
+
+
+@pytest.mark.parametrize("shape, done_shape", [((1,), (1,)), ((4, 2), (4, 2)), ((4, 1), (4,))])
+def test_monte_carlo_returns_shape_error_names_both_shapes(shape, done_shape):
+    with pytest.raises(ValueError, match=rf"got {re.escape(str(shape))} and {re.escape(str(done_shape))}"):
+        monte_carlo_returns(torch.zeros(shape), torch.ones(done_shape, dtype=torch.bool))
+
+
+def test_monte_carlo_returns_incomplete_error_names_the_keys():
+    with pytest.raises(ValueError, match=r"1 episode\(s\) do not end with \('next', 'done'\) = True .*\('collector', 'traj_ids'\)"):
+        monte_carlo_returns(torch.zeros(3, 1), torch.tensor([[True], [False], [False]]))
+
+
+@pytest.mark.parametrize("gamma", [1.0, 0.5])
+def test_monte_carlo_returns_zero_padding_and_stop_at_it(gamma):
+    reward = torch.tensor([[1.0, 0.0, 1.0, 5.0, 5.0]]).unsqueeze(-1)
+    done = torch.tensor([[False, True, True, False, False]]).unsqueeze(-1)  # padding (valid False) is not done
+    valid = torch.tensor([[True, True, True, False, False]])
+    returns = monte_carlo_returns(reward, done, gamma=gamma, valid=valid).squeeze(-1)
+    torch.testing.assert_close(returns, torch.tensor([[1.0, 0.0, 1.0, 0.0, 0.0]]))
+    cut = done.clone()
+    cut[0, 2] = False  # the second episode now runs into the padding without ending
+    with pytest.raises(ValueError, match="1 episode"):
+        monte_carlo_returns(reward, cut, gamma=gamma, valid=valid)
+
+
+def test_monte_carlo_estimator_defaults_and_what_it_reads_from_the_input():
+    from torchrl_lp.objectives import MonteCarloReturnEstimator
+
+    est = MonteCarloReturnEstimator()
+    assert (est.gamma, est.loop_penalty) == (1.0, True)
+    assert (est.loop_mask_key, est.return_key, est.traj_ids_key, est.valid_key) == (
+        "loop_mask", "return_to_go", ("collector", "traj_ids"), ("collector", "mask"))
+    td = TensorDict({"next": {"reward": torch.tensor([[1.0], [0.0], [1.0]]), "done": torch.tensor([[False], [True], [True]])},
+                     "loop_mask": torch.tensor([[True], [False], [True]])}, [3])
+    torch.testing.assert_close(est.value_estimate(td.clone()).squeeze(-1), torch.tensor([1.0, 0.0, 1.0]))
+    padded = td.clone()
+    padded["collector", "mask"] = torch.tensor([True, True, False])
+    assert est.returns(padded).squeeze(-1).tolist() == [1.0, 0.0, 0.0]  # the padding mask is read
+    changing = td.clone()
+    changing["collector", "traj_ids"] = torch.tensor([0, 1, 1])  # step 0's episode ends without done
+    with pytest.raises(ValueError, match="1 episode"):
+        est.returns(changing)
+    stored = td.clone()
+    stored["return_to_go"] = torch.full((3, 1), 7.0)
+    assert est.returns(stored).squeeze(-1).tolist() == [7.0, 7.0, 7.0]
+
+
+def test_mc_lp_is_dqn_without_target_network_and_keeps_its_options():
+    generator = torch.Generator().manual_seed(12)
+    data = mc_batch(generator).reshape(-1).exclude("loop_mask")
+    data["priority_weight"] = torch.rand(data.shape, generator=generator)
+    actor, _ = q_table_actor(generator)
+    ours = MCLPLoss(copy.deepcopy(actor), loop_penalty=False, action_space="categorical")
+    base = DQNLoss(copy.deepcopy(actor), delay_value=False, action_space="categorical")
+    base.make_value_estimator(ValueEstimators.TD1, gamma=1.0)
+    torch.testing.assert_close(ours(data.clone())["loss"], base(data.clone())["loss"])  # priority weights used alike
+    assert ours.delay_value is False and ours.action_space == "categorical"
+    assert {("next", "reward"), ("next", "done"), "action", "observation"} <= set(ours.in_keys)
