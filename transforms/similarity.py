@@ -183,7 +183,8 @@ class GridCell(KeyedMetric):
         return torch.floor((position - self.origin.to(position.device)) / self.cell_size.to(position.device)).to(torch.int64)
 
     def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
-        cells = self.cells(tensordict).reshape(tensordict.batch_size.numel(), -1)
+        cells = self.cells(tensordict)
+        cells = cells.reshape(tensordict.batch_size.numel(), cells.shape[-1])  # explicit D: -1 is ambiguous on an empty batch
         return _unique_row_keys(cells).reshape(tensordict.shape)
 
 
