@@ -138,3 +138,19 @@ def test_rows_error_lists_the_unfinished_rows_and_names_both_keys():
         r".*no trajectory ids \('collector', 'traj_ids'\)"
     with pytest.raises(ValueError, match=message):
         LoopMaskTransform(ExactMatch("observation"))(rows)
+
+
+# ------------------------------------------------------------------------------------------------ functional core
+
+
+def test_pairwise_errors_name_the_shapes_and_values():
+    from torchrl_lp.transforms.functional import loop_mask_pairwise
+
+    done = torch.tensor([False, True])
+    same = lambda a, b: torch.cdist(a, b) <= 0.1  # noqa: E731
+    with pytest.raises(ValueError, match=re.escape("states' leading dims must have the shape of done (2,), got (3, 1).")):
+        loop_mask_pairwise(torch.zeros(3, 1), done, same)
+    with pytest.raises(ValueError, match=re.escape("chunk_size must be a positive integer, got 0.")):
+        loop_mask_pairwise(torch.zeros(2, 1), done, same, chunk_size=0)
+    with pytest.raises(ValueError, match=re.escape("must return a bool tensor of shape (1, 2, 1), got (1, 2, 1) with dtype torch.float32")):
+        loop_mask_pairwise(torch.zeros(2, 1), done, lambda a, b: torch.cdist(a, b))
