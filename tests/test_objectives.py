@@ -731,3 +731,14 @@ def test_mc_lp_is_dqn_without_target_network_and_keeps_its_options():
     torch.testing.assert_close(ours(data.clone())["loss"], base(data.clone())["loss"])  # priority weights used alike
     assert ours.delay_value is False and ours.action_space == "categorical"
     assert {("next", "reward"), ("next", "done"), "action", "observation"} <= set(ours.in_keys)
+
+
+def test_monte_carlo_estimator_forward_writes_returns_and_masked_target():
+    from torchrl_lp.objectives import MonteCarloReturnEstimator
+
+    td = TensorDict({"next": {"reward": torch.tensor([[0.0], [1.0], [1.0]]), "done": torch.tensor([[False], [True], [True]])},
+                     "loop_mask": torch.tensor([[False], [True], [True]])}, [3])
+    out = MonteCarloReturnEstimator(gamma=0.5)(td)
+    assert out is td
+    assert td["return_to_go"].squeeze(-1).tolist() == [0.5, 1.0, 1.0]
+    assert td["value_target"].squeeze(-1).tolist() == [0.0, 1.0, 1.0]

@@ -154,3 +154,22 @@ def test_pairwise_errors_name_the_shapes_and_values():
         loop_mask_pairwise(torch.zeros(2, 1), done, same, chunk_size=0)
     with pytest.raises(ValueError, match=re.escape("must return a bool tensor of shape (1, 2, 1), got (1, 2, 1) with dtype torch.float32")):
         loop_mask_pairwise(torch.zeros(2, 1), done, lambda a, b: torch.cdist(a, b))
+
+
+def test_reprs_and_env_entry_points():
+    assert repr(ExactMatch("obs")) == "ExactMatch(in_keys=['obs'])"
+    t = LoopMaskTransform(ExactMatch("obs"), out_key="phi", strict=True)
+    assert repr(t) == "LoopMaskTransform(metric=ExactMatch(in_keys=['obs']), out_key='phi', strict=True)"
+    td = TensorDict({"obs": torch.zeros(1)}, [1])
+    for entry in (lambda: t._call(td), lambda: t._reset(td, td)):
+        with pytest.raises(ValueError, match=re.escape(LoopMaskTransform.ENV_ERR)):
+            entry()
+
+
+def test_epsilon_ball_states_flatten_features_as_float32_and_reject_non_finite():
+    td = TensorDict({"x": torch.arange(12, dtype=torch.float64).reshape(2, 3, 2)}, [2])
+    states = EpsilonBall("x", 0.5).states(td)
+    assert states.shape == (2, 6) and states.dtype == torch.float32 and states[1, 0].item() == 6.0
+    td["x"][1, 2, 1] = float("nan")
+    with pytest.raises(ValueError, match=re.escape("EpsilonBall: entry 'x' holds NaN or inf values")):
+        EpsilonBall("x", 0.5).states(td)
