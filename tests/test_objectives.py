@@ -742,3 +742,51 @@ def test_monte_carlo_estimator_forward_writes_returns_and_masked_target():
     assert out is td
     assert td["return_to_go"].squeeze(-1).tolist() == [0.5, 1.0, 1.0]
     assert td["value_target"].squeeze(-1).tolist() == [0.0, 1.0, 1.0]
+
+
+def test_loop_mask_errors_name_the_shapes_dtype_and_values():
+    from torchrl_lp.objectives import get_loop_mask
+
+    like = torch.zeros(3, 1)
+    td = TensorDict({"m": torch.ones(3, dtype=torch.bool)}, [3])
+    with pytest.raises(ValueError, match=re.escape("'m' must have shape (3, 1) ([*batch, 1]), got (3,).")):
+        get_loop_mask(td, "m", like=like)
+    td["m"] = torch.ones(3, 1, dtype=torch.int64)
+    with pytest.raises(ValueError, match=re.escape("bool or floating point, got dtype torch.int64.")):
+        get_loop_mask(td, "m", like=like)
+    td["m"] = torch.tensor([[0.5], [-0.25], [1.5]])
+    with pytest.raises(ValueError, match=re.escape("values in [0, 1], got values from -0.25 to 1.5.")):
+        get_loop_mask(td, "m", like=like)
+    td["m"] = torch.tensor([[True], [False], [True]])
+    mask = get_loop_mask(td, "m", like=like.double())
+    assert mask.dtype == torch.float64 and mask.squeeze(-1).tolist() == [1.0, 0.0, 1.0]
+
+
+def test_td0_estimator_defaults_and_passes_options_to_torchrl():
+    from torchrl_lp.objectives import LoopPenaltyTD0Estimator
+
+    assert float(LoopPenaltyTD0Estimator(value_network=None).gamma) == 1.0
+    assert LoopPenaltyTD0Estimator(value_network=None, average_rewards=True).average_rewards is True
+    with pytest.raises(ValueError, match=r"gamma must lie in \(0, 1\], got 1.5\."):
+        LoopPenaltyTD0Estimator(gamma=1.5, value_network=None)
+
+
+@pytest.mark.parametrize("loss_class", [DQNLPLoss, MCLPLoss])
+def test_priority_weights_are_used_by_default_and_off_on_request(loss_class):
+    generator = torch.Generator().manual_seed(13)
+    data = mc_batch(generator).reshape(-1)
+    actor, _ = q_table_actor(generator)
+    kwargs = {"delay_value": False} if loss_class is DQNLPLoss else {}
+    plain = loss_class(copy.deepcopy(actor), **kwargs)(data.clone())["loss"]
+    weighted = data.clone()
+    weighted["priority_weight"] = torch.rand(data.shape, generator=generator)
+    assert not torch.allclose(loss_class(copy.deepcopy(actor), **kwargs)(weighted.clone())["loss"], plain)
+    off = loss_class(copy.deepcopy(actor), use_prioritized_weights=False, **kwargs)(weighted.clone())["loss"]
+    torch.testing.assert_close(off, plain)
+
+
+def test_other_estimators_get_their_hyperparameters_without_loop_penalty():
+    actor, _ = q_table_actor()
+    loss = DQNLPLoss(actor, loop_penalty=False)
+    loss.make_value_estimator(ValueEstimators.TD1, gamma=0.5)
+    assert float(loss.value_estimator.gamma) == 0.5

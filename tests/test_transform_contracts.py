@@ -173,3 +173,16 @@ def test_epsilon_ball_states_flatten_features_as_float32_and_reject_non_finite()
     td["x"][1, 2, 1] = float("nan")
     with pytest.raises(ValueError, match=re.escape("EpsilonBall: entry 'x' holds NaN or inf values")):
         EpsilonBall("x", 0.5).states(td)
+
+
+def test_binary_success_reward_keys_and_a_nested_success_flag():
+    t = BinarySuccessReward(success_key=("agent", "success"))
+    assert t.in_keys == [("agent", "success")] and t.out_keys == ["reward"]
+    spec = Composite(agent=Composite(success=Bounded(0, 1, shape=(1,), dtype=torch.bool)))
+    assert t.transform_observation_spec(spec) is spec
+
+
+def test_grid_cell_of_scalar_positions_in_a_two_dim_batch():
+    td = TensorDict({"position": torch.tensor([[0.5, 1.5, 2.5], [3.5, 4.5, 5.5]])}, [2, 3])
+    cells = GridCell("position", 1.0).cells(td)
+    assert cells.shape == (2, 3, 1) and cells.squeeze(-1).tolist() == [[0, 1, 2], [3, 4, 5]]

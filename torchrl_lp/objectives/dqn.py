@@ -72,15 +72,13 @@ class LoopPenaltyTD0Estimator(TD0Estimator):
         next_value: torch.Tensor | None = None,
         **kwargs,
     ) -> torch.Tensor:
+        # TorchRL's TD(0) reads done only as a stand-in for a missing terminated, and so do we.
         done_key, terminated_key = ("next", self.tensor_keys.done), ("next", self.tensor_keys.terminated)
         terminated = tensordict.get(terminated_key, None)
         if terminated is None:
             terminated = tensordict.get(done_key, None)
             if terminated is None:
                 raise KeyError(MISSING_TERMINAL_ERR.format(terminated=terminated_key, done=done_key))
-        elif done_key not in tensordict.keys(True):
-            # TorchRL's TD(0) reads done only as a stand-in for terminated (td0_return_estimate ignores it otherwise).
-            tensordict = tensordict.clone(False).set(done_key, terminated)
         target = super().value_estimate(tensordict, target_params=target_params, next_value=next_value, **kwargs)
         if not self.loop_penalty:
             return target
@@ -180,8 +178,8 @@ class DQNLPLoss(DQNLoss):
 
     def current_gamma(self) -> float:
         """The discount of the attached value estimator (1.0 before one is attached)."""
-        gamma = getattr(getattr(self, "_value_estimator", None), "gamma", None)
-        return 1.0 if gamma is None else float(gamma)
+        estimator = self._value_estimator  # not self.value_estimator: that builds one by calling make_value_estimator
+        return 1.0 if estimator is None else float(estimator.gamma)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         super()._forward_value_estimator_keys(**kwargs)
