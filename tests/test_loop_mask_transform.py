@@ -83,7 +83,8 @@ def test_whole_episode_batches_keep_their_shape(traj_format):
 
 
 def test_compose_with_other_offline_transforms():
-    collector = Collector(make_env(seed=3), None, frames_per_batch=30, trajs_per_batch=6, traj_format="cat", total_frames=60)
+    torch.manual_seed(0)  # the collector's random actions
+    collector = Collector(make_env(seed=3), None, frames_per_batch=30, trajs_per_batch=6, traj_format="cat", total_frames=-1)
     batch = next(iter(collector))
     collector.shutdown()
     composed = Compose(LoopMaskTransform(ExactMatch("observation"), dtype=torch.float32), RenameTransform(["loop_mask"], ["phi"]))
