@@ -186,3 +186,28 @@ def test_grid_cell_of_scalar_positions_in_a_two_dim_batch():
     td = TensorDict({"position": torch.tensor([[0.5, 1.5, 2.5], [3.5, 4.5, 5.5]])}, [2, 3])
     cells = GridCell("position", 1.0).cells(td)
     assert cells.shape == (2, 3, 1) and cells.squeeze(-1).tolist() == [[0, 1, 2], [3, 4, 5]]
+
+
+def test_loop_mask_constructor_errors_and_custom_done_key():
+    with pytest.raises(TypeError, match=r"KeyedMetric or a PairwiseMetric, got function\."):
+        LoopMaskTransform(lambda td: td)
+    with pytest.raises(TypeError, match=r"dtype must be torch.bool or a floating dtype, got torch.int64\."):
+        LoopMaskTransform(ExactMatch("obs"), dtype=torch.int64)
+    for bad in (True, 2.5, -1):
+        with pytest.raises(ValueError, match=rf"max_pending_transitions must be a positive integer, got {bad!r}\."):
+            LoopMaskTransform(ExactMatch("obs"), max_pending_transitions=bad)
+    with pytest.raises(ValueError, match=re.escape("accepted: ['loop_mask', 'done', 'traj_ids', 'padding_mask'].")):
+        LoopMaskTransform(ExactMatch("obs")).set_keys(nope="x")
+    td = TensorDict({"obs": torch.tensor([1, 2, 1, 3]), "end": torch.tensor([False, False, False, True])}, [4])
+    t = LoopMaskTransform(ExactMatch("obs"), done_key="end")
+    assert t.in_keys == ["obs", "end"] and t(td)["loop_mask"].squeeze(-1).tolist() == [True, False, True, True]
+
+
+def test_loop_mask_state_dict_round_trip_without_pending_and_missing_keys():
+    t = LoopMaskTransform(ExactMatch("obs"))
+    t(TensorDict({"obs": torch.tensor([1, 2, 1]), ("next", "done"): torch.tensor([[False], [False], [True]])}, [3]))
+    restored = LoopMaskTransform(ExactMatch("obs"))
+    restored.load_state_dict(t.state_dict())
+    assert restored.pending_transitions == 0 and restored.processed_transitions == 3 and restored.masked_transitions == 1
+    with pytest.raises(RuntimeError, match=r"Missing key\(s\) in state_dict: .*ended_ids"):
+        LoopMaskTransform(ExactMatch("obs")).load_state_dict({})
