@@ -14,6 +14,7 @@ logger: csv           # csv | tensorboard | wandb
 progress: true        # tqdm bar
 plots: true
 torch_threads: 1
+device: cpu           # auto | cpu | cuda | cuda:<index>: networks, losses, optimisers and training batches (envs stay on the CPU)
 
 train:
   episodes: 1000      # training episodes in total

@@ -1,15 +1,20 @@
-"""The training loop's TorchRL collectors: one process, local worker processes, or Ray actors.
+"""The training loop's collectors: one process, local worker processes, or Ray actors.
 
-Every kind yields the same thing each iteration: one ``max_steps``-frame row per env, each row starting with a reset
-(``reset_at_each_iter=True``), so that :func:`~torchrl_lp.training.episodes.first_episodes` takes one complete episode
-per env and the loop masks are exact whatever the collector. Workers split ``num_envs`` evenly and run the policy
-themselves; the loop sends them the new weights after every update (:meth:`update_policy_weights_`).
+Every kind yields the same thing each iteration: one whole episode per env, every env reset at the start of the
+iteration, as one flat batch (episode after episode, time order within each) carrying ``("collector", "traj_ids")``, so
+that the loop masks are exact whatever the collector. Each yields :attr:`frames_stepped`, the engine steps its last batch
+cost.
 
-- ``"sync"``: :class:`~torchrl.collectors.Collector` in this process (engine envs with ``num_envs > 1`` step in a
-  ``ParallelEnv``);
+- ``"sync"``: :class:`EpisodeCollector` in this process: it steps an env only while its episode runs (finished slots
+  are skipped with TorchRL's partial steps, ``"_step"``), so the frames stepped are the frames learnt;
 - ``"multisync"``: :class:`~torchrl.collectors.MultiSyncCollector`, one process per worker on this machine;
 - ``"ray"``: :class:`~torchrl.collectors.distributed.RayCollector`, one Ray actor per worker, on a local Ray instance
   (this machine's CPUs, no dashboard) or on the cluster at ``ray_address``. Needs ``pip install torchrl-lp[ray]``.
+
+The worker kinds collect ``max_steps`` frames per env (``reset_at_each_iter=True``) and keep each env's first episode
+(:func:`~torchrl_lp.training.episodes.first_episodes`; :class:`FirstEpisodes`): TorchRL's worker collectors have no
+"stop this env at its episode's end". Workers split ``num_envs`` evenly and run the policy themselves; the loop sends
+them the new weights after every update (:meth:`update_policy_weights_`).
 """
 
 from __future__ import annotations
@@ -19,10 +24,13 @@ from typing import Callable
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import BaseCollector, Collector, MultiSyncCollector
+from torchrl.collectors import BaseCollector, MultiSyncCollector
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-__all__ = ["COLLECTORS", "WorkerEnvFactory", "WorkerTrajIds", "check_collector", "make_collector"]
+from torchrl_lp.training.episodes import first_episodes
+
+__all__ = ["COLLECTORS", "DevicePolicy", "EpisodeCollector", "FirstEpisodes", "WorkerEnvFactory", "WorkerTrajIds", "check_collector", "make_collector"]
 
 COLLECTORS = ("sync", "multisync", "ray")
 UNKNOWN_COLLECTOR_ERR = "Unknown collector {name!r}; choose one of {choices}."
@@ -31,6 +39,155 @@ UNEVEN_SPLIT_ERR = "collector {name!r}: train.num_envs={num_envs} must be a mult
 RAY_MISSING_ERR = "collector 'ray' needs Ray: pip install 'torchrl-lp[ray]' (or pip install 'ray>=2.60')."
 RAY_CPUS_ERR = "collector 'ray': worker_cpus must be > 0, got {value!r}."
 TRAJ_IDS = ("collector", "traj_ids")
+UNFINISHED_ERR = (
+    "EpisodeCollector: env slots {slots} were still running after max_steps={max_steps} steps; the env must end every "
+    "episode within its step limit (a truncation)."
+)
+DONE = ("next", "done")
+
+
+class DevicePolicy:
+    """Runs ``policy`` on ``device`` for tensordicts that live on ``env_device``: moves the policy's inputs there once
+    per call and its outputs back (nothing moves when the devices agree), and counts the env slots it acted for.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictModule
+        >>> policy = DevicePolicy(TensorDictModule(lambda x: x + 1, ["x"], ["y"]), "cpu", "cpu")
+        >>> policy(TensorDict({"x": torch.zeros(3)}, [3]))["y"].tolist(), policy.frames
+        ([1.0, 1.0, 1.0], 3)
+    """
+
+    def __init__(self, policy, env_device, device):
+        self.policy, self.env_device, self.device = policy, torch.device(env_device), torch.device(device)
+        self.frames = 0
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        self.frames += max(1, td.batch_size.numel())
+        if self.device == self.env_device:
+            return self.policy(td)
+        acted = self.policy(td.select(*self.policy.in_keys, strict=False).to(self.device))
+        return td.update(acted.select(*self.policy.out_keys).to(self.env_device))
+
+
+class EpisodeCollector:
+    """Collects one whole episode per env per batch, stepping an env only while its episode runs.
+
+    Each batch resets every env, then steps the envs whose episode is still running: the policy acts for all of them
+    at once (one call per step, so its random draws do not depend on which slots are live), and a finished slot is left
+    out of the env's step with TorchRL's partial-step mask ``"_step"`` (a ``ParallelEnv`` or a batched engine env then
+    skips its engine). Every transition of the batch is learnt from: :attr:`frames_stepped` equals the batch size.
+    Reseeding with :meth:`set_seed` before a batch makes it a function of that seed and the policy alone, which is
+    what makes a resumed run continue exactly.
+
+    Args:
+        env: a batched env (``batch_size=[N]``, or ``[]`` for one) whose episodes end within ``max_steps`` steps.
+        policy: the exploring policy (run under ``ExplorationType.RANDOM``, without gradients).
+
+    Keyword Args:
+        max_steps (int): the env's step limit.
+        batches (int): batches to yield when iterated (default: without end).
+        device: where the policy runs; the policy's inputs are moved there once per step and its outputs back to the
+            env's device (the episodes stay where the env is). Default: the env's device.
+
+    Examples:
+        >>> from torchrl_lp.envs.cliff import SlipCliffEnv
+        >>> from torchrl.envs.utils import RandomPolicy
+        >>> env = SlipCliffEnv(batch_size=[4], seed=0)
+        >>> collector = EpisodeCollector(env, RandomPolicy(env.action_spec), max_steps=30, batches=1)
+        >>> episodes = next(iter(collector))
+        >>> int(episodes["next", "done"].sum()), collector.frames_stepped == episodes.batch_size.numel()
+        (4, True)
+        >>> collector.shutdown()
+    """
+
+    def __init__(self, env: EnvBase, policy, *, max_steps: int, batches: int | None = None, device=None):
+        self.env, self.max_steps, self.batches = env, max_steps, batches
+        self.policy = DevicePolicy(policy, env.device, env.device if device is None else device)
+        self.num_envs = max(1, env.batch_size.numel())
+        self.frames_stepped = 0
+        self._next_traj_id = 0
+
+    def set_seed(self, seed: int) -> None:
+        self.env.set_seed(seed)
+
+    def update_policy_weights_(self) -> None:
+        """Nothing to send: the collector acts with the learner's own policy."""
+
+    def shutdown(self) -> None:
+        self.env.close()
+
+    def __iter__(self):
+        count = 0
+        while self.batches is None or count < self.batches:
+            yield self.collect()
+            count += 1
+
+    @torch.no_grad()
+    def collect(self) -> TensorDictBase:
+        """One whole episode per env, as a flat batch (env after env, time order within each)."""
+        env, shape = self.env, self.env.batch_size
+        live = torch.ones(shape, dtype=torch.bool, device=env.device)
+        steps, stepped = [], []
+        with set_exploration_type(ExplorationType.RANDOM):
+            td = env.reset()
+            for _ in range(self.max_steps):
+                td = self.policy(td)
+                if not bool(live.all()):
+                    td.set("_step", live)
+                td = env.step(td)
+                td.pop("_step", None)
+                steps.append(td)
+                stepped.append(live)
+                live = live & ~td.get(DONE).reshape(shape)
+                if not bool(live.any()):
+                    break
+                td = step_mdp(td, exclude_action=False)
+        if bool(live.any()):
+            raise RuntimeError(UNFINISHED_ERR.format(slots=live.reshape(-1).nonzero().squeeze(-1).tolist()[:10], max_steps=self.max_steps))
+        stepped = torch.stack(stepped, -1)
+        episodes = torch.stack(steps, len(shape))[stepped]
+        slots = torch.arange(self.num_envs, device=env.device).reshape(*shape, 1).expand(stepped.shape)[stepped]
+        episodes.set(TRAJ_IDS, slots + self._next_traj_id)
+        self._next_traj_id += self.num_envs
+        self.frames_stepped = episodes.batch_size.numel()
+        return episodes
+
+
+class FirstEpisodes:
+    """Wraps a TorchRL collector of ``max_steps``-frame rows (``reset_at_each_iter=True``): yields each row's first
+    episode, flat, as :class:`EpisodeCollector` does, and counts every frame the workers stepped.
+
+    Examples:
+        >>> from torchrl.collectors import Collector
+        >>> from torchrl.envs.utils import RandomPolicy
+        >>> from torchrl_lp.envs.cliff import SlipCliffEnv
+        >>> env = SlipCliffEnv(batch_size=[4], seed=0)
+        >>> rows = Collector(env, RandomPolicy(env.action_spec), frames_per_batch=120, total_frames=120, reset_at_each_iter=True)
+        >>> collector = FirstEpisodes(rows)
+        >>> episodes = next(iter(collector))
+        >>> int(episodes["next", "done"].sum()), collector.frames_stepped
+        (4, 120)
+        >>> collector.shutdown()
+    """
+
+    def __init__(self, collector: BaseCollector):
+        self.collector = collector
+        self.frames_stepped = 0
+
+    def set_seed(self, seed: int) -> None:
+        self.collector.set_seed(seed)
+
+    def update_policy_weights_(self) -> None:
+        self.collector.update_policy_weights_()
+
+    def shutdown(self) -> None:
+        self.collector.shutdown()
+
+    def __iter__(self):
+        for batch in self.collector:
+            self.frames_stepped = batch.batch_size.numel()
+            yield first_episodes(batch)
 
 
 class WorkerEnvFactory:
@@ -106,8 +263,9 @@ def make_collector(
     num_workers: int = 1,
     ray_address: str | None = None,
     worker_cpus: float | None = None,
-) -> BaseCollector:
-    """A collector whose every batch holds one whole episode per env (see the module docstring).
+    device=None,
+) -> EpisodeCollector | FirstEpisodes:
+    """A collector whose every batch holds one whole episode per env, flat (see the module docstring).
 
     Args:
         name: ``"sync"``, ``"multisync"`` or ``"ray"``.
@@ -119,11 +277,12 @@ def make_collector(
         num_envs: envs in all (one episode each per batch); split evenly over ``num_workers``.
         max_steps: the env's step limit: one row of this many frames holds an episode.
         seed: the run's seed (the envs' seeds; the loop also reseeds them every iteration with ``set_seed``).
-        total_frames: frames to collect in all.
+        total_frames: frames to collect in all (at most ``num_envs * max_steps`` per batch).
         num_workers: ``"multisync"`` / ``"ray"``: worker processes or actors (ignored by ``"sync"``).
         ray_address: ``"ray"``: an existing cluster's address; ``None`` starts a local Ray instance.
         worker_cpus: ``"ray"``: CPUs each actor asks for. Defaults to 1 on a cluster and, locally, to this machine's
             CPUs shared among the workers (at most 1), so that any number of workers can be scheduled.
+        device: ``"sync"``: where the policy runs (see :class:`EpisodeCollector`); workers act on their own CPU.
 
     Examples:
         >>> from torchrl_lp.envs.cliff import SlipCliffEnv
@@ -132,18 +291,19 @@ def make_collector(
         ...     return SlipCliffEnv(batch_size=[num_envs], seed=seed)
         >>> collector = make_collector("sync", make_env, RandomPolicy(make_env(4, 0).action_spec), num_envs=4,
         ...                            max_steps=30, seed=0, total_frames=120)
-        >>> next(iter(collector)).shape
-        torch.Size([4, 30])
+        >>> int(next(iter(collector))["next", "done"].sum())
+        4
         >>> collector.shutdown()
     """
     check_collector(name, num_envs=num_envs, num_workers=num_workers)
     frames_per_batch = num_envs * max_steps
-    common = dict(frames_per_batch=frames_per_batch, total_frames=total_frames, reset_at_each_iter=True)
     if name == "sync":
-        return Collector(env if env is not None else make_env(num_envs, seed), policy, auto_register_policy_transforms=False, **common)
+        return EpisodeCollector(env if env is not None else make_env(num_envs, seed), policy, max_steps=max_steps,
+                                batches=-(-total_frames // frames_per_batch), device=device)
+    common = dict(frames_per_batch=frames_per_batch, total_frames=total_frames, reset_at_each_iter=True)
     factories = [WorkerEnvFactory(make_env, num_envs=num_envs // num_workers, seed=seed, worker=w) for w in range(num_workers)]
     if name == "multisync":
-        return MultiSyncCollector(factories, policy, **common)
+        return FirstEpisodes(MultiSyncCollector(factories, policy, **common))
     try:
         from torchrl.collectors.distributed import RayCollector
         import ray  # noqa: F401  (RayCollector imports lazily; fail here, clearly)
@@ -166,4 +326,4 @@ def make_collector(
         postproc=WorkerTrajIds(num_workers),
     )
     collector.update_policy_weights_()  # the actors start from the policy's current weights
-    return collector
+    return FirstEpisodes(collector)

@@ -20,19 +20,41 @@ from tqdm.auto import tqdm
 from torchrl_lp.eval import evaluate_success
 from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
 from torchrl_lp.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
-from torchrl_lp.training.collectors import check_collector, make_collector
-from torchrl_lp.training.episodes import first_episodes
+from torchrl_lp.training.collectors import DevicePolicy, check_collector, make_collector
 from torchrl_lp.training.logging import make_logger
 from torchrl_lp.training.report import cliff_analysis, cliff_references, plot_learning_curve
 from torchrl_lp.training.tasks import Task, make_task
 from torchrl_lp.transforms import LoopMaskTransform
 
-__all__ = ["algo_config", "build_task", "train", "validate_config"]
+__all__ = ["algo_config", "build_task", "resolve_device", "train", "validate_config"]
 
 CHECKPOINT = "checkpoint.pt"
 RESULTS = "results.json"
 BAD_VALUE_ERR = "Config error: {name} must be {rule}, got {value!r}."
 EVAL_EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
+DEVICE_ERR = "Config error: device must be 'auto', 'cpu', 'cuda' or 'cuda:<index>', got {value!r}."
+NO_CUDA_ERR = "Config error: device={value!r}, but torch sees {count} CUDA device(s) on this machine; use device=cpu or device=auto."
+
+
+def resolve_device(name: str) -> torch.device:
+    """The torch device of the ``device`` config key: ``auto`` (CUDA when there is one, else the CPU), ``cpu``,
+    ``cuda`` or ``cuda:<index>``; a device this machine does not have is refused with a clear error.
+
+    Examples:
+        >>> resolve_device("cpu")
+        device(type='cpu')
+    """
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError):
+        raise ValueError(DEVICE_ERR.format(value=name)) from None
+    if device.type not in ("cpu", "cuda") or (device.type == "cpu" and device.index is not None):
+        raise ValueError(DEVICE_ERR.format(value=name))
+    if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
+        raise ValueError(NO_CUDA_ERR.format(value=name, count=torch.cuda.device_count()))
+    return device
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -54,6 +76,7 @@ def validate_config(cfg: DictConfig) -> None:
     if cfg.eval.exploration not in EVAL_EXPLORATION:
         raise ValueError(BAD_VALUE_ERR.format(name="eval.exploration", rule=f"one of {list(EVAL_EXPLORATION)}", value=cfg.eval.exploration))
     check_collector(cfg.collector.name, num_envs=cfg.train.num_envs, num_workers=cfg.collector.num_workers)
+    resolve_device(cfg.device)
 
 
 def algo_config(cfg: DictConfig) -> AlgoConfig:
@@ -77,22 +100,24 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
+    device = resolve_device(cfg.device)
     task = build_task(cfg)
     in_process = cfg.collector.name == "sync"
     env = task.make_env(cfg.train.num_envs if in_process else 1, cfg.seed)  # the sync collector's env; else the specs only
-    learner = make_learner(task, env, algo_config(cfg))
+    learner = make_learner(task, env, algo_config(cfg)).to(device)  # in place: the optimiser keeps the same parameters
     if not in_process:
         env.close()  # worker processes build their own envs
     eval_env = task.eval_env(cfg.eval.num_envs, cfg.seed + 1)
     loop_mask = LoopMaskTransform(task.metric)
     iterations = math.ceil(cfg.train.episodes / cfg.train.num_envs)
-    state = {"iteration": 0, "episodes": 0, "frames": 0, "wall_time_s": 0.0, "history": []}
+    state = {"iteration": 0, "episodes": 0, "frames": 0, "env_frames": 0, "eval_frames": 0, "wall_time_s": 0.0, "history": []}
     collector = None
     try:
         collector = make_collector(
             cfg.collector.name, task.make_env, learner.policy, env=env if in_process else None, num_envs=cfg.train.num_envs,
             max_steps=task.max_steps, seed=cfg.seed, total_frames=iterations * cfg.train.num_envs * task.max_steps,
             num_workers=cfg.collector.num_workers, ray_address=cfg.collector.ray_address, worker_cpus=cfg.collector.worker_cpus,
+            device=device,
         )
         if cfg.resume:  # after the collector, whose construction runs the policy once (and so draws random numbers)
             state = restore(run_dir / CHECKPOINT, learner)
@@ -103,8 +128,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:
             for iteration in range(state["iteration"], iterations):
                 collector.set_seed(cfg.seed * 100_003 + iteration)  # env randomness is a function of (seed, iteration)
-                episodes = loop_mask(first_episodes(next(batches)))
-                metrics = learner.update(episodes)
+                episodes = loop_mask(next(batches))
+                state["env_frames"] += collector.frames_stepped
+                metrics = learner.update(episodes.to(device))
                 if not in_process:  # worker processes / Ray actors act with a copy; the sync collector shares the policy
                     collector.update_policy_weights_()
                 row = record_iteration(cfg, task, learner, eval_env, episodes, metrics, loop_mask.last_loop_rate, state, iteration)
@@ -133,12 +159,19 @@ def record_iteration(cfg, task: Task, learner: Learner, eval_env, episodes, metr
            "loop_rate": loop_rate, "train_success": float(episodes["next", "success"].float().sum() / cfg.train.num_envs)}
     if (iteration + 1) % cfg.eval.every == 0:
         eval_env.set_seed(cfg.seed * 100_003 + iteration + 50_000_017)
-        row["eval_success"] = evaluate_success(eval_env, learner.greedy, episodes=cfg.eval.episodes, max_steps=task.max_steps,
-                                             exploration_type=EVAL_EXPLORATION[cfg.eval.exploration]).success_rate
+        row["eval_success"] = evaluate(cfg, task, learner, eval_env, cfg.eval.episodes, state).success_rate
     if task.layout is not None and getattr(learner, "tabular", False):
         row["exact_success"] = cliff_analysis(task, learner.q_table(), exact_only=True)["exact_greedy_success"]
     state["history"].append(row)
     return row
+
+
+def evaluate(cfg, task: Task, learner: Learner, env, episodes: int, state: dict[str, Any]):
+    """:func:`evaluate_success` of the greedy policy; adds the engine steps it took to ``state["eval_frames"]``."""
+    policy = DevicePolicy(learner.greedy, env.device, next(learner.parameters()).device)
+    result = evaluate_success(env, policy, episodes=episodes, max_steps=task.max_steps, exploration_type=EVAL_EXPLORATION[cfg.eval.exploration])
+    state["eval_frames"] += policy.frames
+    return result
 
 
 def checkpoint_state(state: dict[str, Any], learner: Learner) -> dict[str, Any]:
@@ -157,8 +190,7 @@ def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any],
     """The final 1000-episode evaluation, results.json, and the plots."""
     final_env = task.eval_env(cfg.eval.final_num_envs, cfg.seed + 999_983)
     try:
-        final = evaluate_success(final_env, learner.greedy, episodes=cfg.eval.final_episodes, max_steps=task.max_steps,
-                                 exploration_type=EVAL_EXPLORATION[cfg.eval.exploration])
+        final = evaluate(cfg, task, learner, final_env, cfg.eval.final_episodes, state)
     finally:
         final_env.close()
     results = {
@@ -175,6 +207,8 @@ def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any],
         "risky_success_fraction": final.risky_success_fraction,
         "train_episodes": state["episodes"],
         "train_frames": state["frames"],
+        "env_frames": state["env_frames"],
+        "eval_frames": state["eval_frames"],
         "wall_time_s": state["wall_time_s"],
         "history": state["history"],
     }
