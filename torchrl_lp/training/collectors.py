@@ -59,7 +59,7 @@ class DevicePolicy:
     """
 
     def __init__(self, policy, env_device, device):
-        self.policy, self.env_device, self.device = policy, torch.device(env_device), torch.device(device)
+        self.policy, self.env_device, self.device = policy, torch.device(env_device or "cpu"), torch.device(device or "cpu")
         self.frames = 0
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
@@ -107,6 +107,7 @@ class EpisodeCollector:
         self.num_envs = max(1, env.batch_size.numel())
         self.frames_stepped = 0
         self._next_traj_id = 0
+        self._step_keys = [*env.action_keys, *env.full_state_spec.keys(True, True)]
 
     def set_seed(self, seed: int) -> None:
         self.env.set_seed(seed)
@@ -133,10 +134,12 @@ class EpisodeCollector:
             td = env.reset()
             for _ in range(self.max_steps):
                 td = self.policy(td)
+                # A step reads the action and the env's state, nothing else: stepping only those keeps the partial step's
+                # placeholders for skipped slots (a ParallelEnv copies them from its input) to the base env's own keys.
+                step_input = td.select(*self._step_keys)
                 if not bool(live.all()):
-                    td.set("_step", live)
-                td = env.step(td)
-                td.pop("_step", None)
+                    step_input.set("_step", live)
+                td.set("next", env.step(step_input).get("next"))
                 steps.append(td)
                 stepped.append(live)
                 live = live & ~td.get(DONE).reshape(shape)

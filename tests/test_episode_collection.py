@@ -1,0 +1,123 @@
+"""Whole-episode collection (``EpisodeCollector``): each env is stepped only while its episode runs, every stepped frame
+is learnt from, and runs on the cliff, ViZDoom and PyBullet envs stay deterministic and resume exactly after SIGKILL."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.envs import GymEnv, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs.utils import RandomPolicy
+
+import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
+from conftest import brute_force_loop_mask, without_wall_time
+from torchrl_lp.envs.cliff import SlipCliffEnv
+from torchrl_lp.training import train
+from torchrl_lp.training.collectors import EpisodeCollector
+from torchrl_lp.training.loop import resolve_device
+from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = str(ROOT / "recipes" / "conf")
+# Small runs of each env: many short iterations, so that a SIGKILL after the first checkpoint lands mid-run.
+RUNS = {
+    "cliff": ["env=cliff", "algo=ql_lp", "seed=1", "train.episodes=600", "train.num_envs=4", "eval.every=1", "checkpoint.every=10",
+              "eval.final_episodes=100", "eval.final_num_envs=10"],
+    "doom": ["env=doom", "algo=mc_lp", "env.kwargs.max_steps=20", "train.episodes=8", "train.num_envs=2", "eval.every=2", "eval.episodes=1",
+             "eval.final_episodes=2", "checkpoint.every=1"],
+    "grasp": ["env=grasp", "algo=ppo_lp", "train.episodes=8", "train.num_envs=2", "eval.every=2", "eval.episodes=1", "eval.num_envs=1",
+              "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1"],
+}
+
+
+def config(*overrides):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=[*overrides, "progress=false", "plots=false"])
+
+
+def test_finished_envs_are_not_stepped_and_every_stepped_frame_is_learnt():
+    # Four real gymnasium cliff engines in one SerialEnv: each counts the actions it really took, after its episode too.
+    env = SerialEnv(4, lambda: TransformedEnv(GymEnv("torchrl_lp/SlipCliff-v0", categorical_action_encoding=True), StepCounter()))
+    torch.manual_seed(0)
+    collector = EpisodeCollector(env, RandomPolicy(env.action_spec), max_steps=30)
+    try:
+        for seed in range(3):
+            collector.set_seed(seed)
+            episodes = collector.collect()
+            ids = episodes["collector", "traj_ids"]
+            lengths = torch.unique_consecutive(ids, return_counts=True)[1]
+            engine_steps = [sub.base_env._env.unwrapped._step_count for sub in env._envs]
+            assert lengths.tolist() == engine_steps, "an env was stepped after its episode ended"
+            assert collector.frames_stepped == episodes.batch_size.numel() == sum(engine_steps)
+            done = episodes["next", "done"].reshape(-1)
+            assert done.tolist() == [bool(i == len(ids) - 1 or ids[i + 1] != ids[i]) for i in range(len(ids))], "one whole episode per env"
+            assert (episodes["step_count"].reshape(-1) == torch.cat([torch.arange(n) for n in lengths])).all(), "each starts at a reset"
+            assert ids.unique().tolist() == list(range(4 * seed, 4 * seed + 4)), "trajectory ids never repeat across batches"
+    finally:
+        collector.shutdown()
+
+
+def test_collected_episodes_get_exact_loop_masks(brute_force):
+    env = SlipCliffEnv(batch_size=[6], seed=0)
+    collector = EpisodeCollector(env, RandomPolicy(env.action_spec), max_steps=30)
+    transform = LoopMaskTransform(ExactMatch("observation"))
+    for _ in range(2):
+        episodes = transform(collector.collect())
+        done = episodes["next", "done"].reshape(-1).tolist()
+        assert episodes["loop_mask"].reshape(-1).tolist() == brute_force(episodes["observation"].tolist(), done)
+    collector.shutdown()
+
+
+def test_unfinished_episodes_are_refused():
+    env = SlipCliffEnv(batch_size=[2], seed=0, max_steps=30)
+    with pytest.raises(RuntimeError, match=r"env slots \[[0-9, ]+\] were still running after max_steps=2 steps"):
+        EpisodeCollector(env, RandomPolicy(env.action_spec), max_steps=2).collect()
+
+
+@pytest.mark.parametrize("value, message", [
+    ("cuda:7" if not torch.cuda.is_available() else "cuda:999", r"device='cuda:\d+', but torch sees \d+ CUDA device\(s\)"),
+    ("tpu", r"device must be 'auto', 'cpu', 'cuda' or 'cuda:<index>', got 'tpu'"),
+    ("cpu:1", r"got 'cpu:1'"),
+])
+def test_a_device_this_machine_lacks_is_refused_before_any_engine_starts(value, message, tmp_path):
+    with pytest.raises(ValueError, match=message):
+        train(config("env=doom", f"device={value}"), tmp_path)
+    assert not (tmp_path / "config.yaml").exists(), "refused after the run started"
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def test_results_count_env_train_and_eval_frames(tmp_path):
+    results = train(config(*RUNS["grasp"], "train.episodes=4", "eval.every=100", "eval.final_episodes=3"), tmp_path)
+    assert results["env_frames"] == results["train_frames"] == results["history"][-1]["frames"] >= 4
+    # No evaluation during training; the final one runs 3 episodes on one engine, each step of each counted.
+    assert results["eval_frames"] == round(3 * results["mean_episode_length"]) >= 3
+
+
+# The resumed run is a second process with the same seed: matching the reference also shows that a seed fixes the run.
+@pytest.mark.parametrize("env", ["cliff", "doom", "grasp"])
+def test_sigkill_then_resume_gives_the_uninterrupted_result(env, tmp_path):
+    args = [*RUNS[env], "progress=false", "plots=false"]
+    reference = train(config(*RUNS[env]), tmp_path / "reference")
+    run_dir = tmp_path / "killed"
+    command = [sys.executable, str(ROOT / "recipes" / "train.py"), *args, f"hydra.run.dir={run_dir}"]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not (run_dir / "checkpoint.pt").exists() and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.02)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "results.json").exists(), "the run was not killed mid-way"
+    resumed = subprocess.run([*command, "resume=true"], capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    result = json.loads((run_dir / "results.json").read_text())
+    assert without_wall_time(result["history"]) == without_wall_time(reference["history"])
+    assert result["success_rate"] == reference["success_rate"]
+    assert (result["env_frames"], result["eval_frames"]) == (reference["env_frames"], reference["eval_frames"])
+    if env == "cliff":
+        assert result["q_table"] == reference["q_table"]
