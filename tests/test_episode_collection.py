@@ -14,13 +14,15 @@ import torch
 from hydra import compose, initialize_config_dir
 from torchrl.envs import GymEnv, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
+from torchrl.objectives.value import GAE
 
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
 from conftest import brute_force_loop_mask, without_wall_time
 from torchrl_lp.envs.cliff import SlipCliffEnv
-from torchrl_lp.training import train
+from torchrl_lp.objectives import ClipPPOLPLoss
+from torchrl_lp.training import make_learner, train
 from torchrl_lp.training.collectors import EpisodeCollector
-from torchrl_lp.training.loop import resolve_device
+from torchrl_lp.training.loop import algo_config, build_task, resolve_device
 from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -121,3 +123,29 @@ def test_sigkill_then_resume_gives_the_uninterrupted_result(env, tmp_path):
     assert (result["env_frames"], result["eval_frames"]) == (reference["env_frames"], reference["eval_frames"])
     if env == "cliff":
         assert result["q_table"] == reference["q_table"]
+
+
+def test_ppo_update_shares_values_and_the_torso_without_changing_the_math():
+    cfg = config("env=cliff", "algo=ppo_lp", "algo.mask_value_target=true")
+    task = build_task(cfg)
+    env = task.make_env(4, 0)
+    learner = make_learner(task, env, algo_config(cfg))
+    episodes = LoopMaskTransform(task.metric)(EpisodeCollector(env, learner.policy, max_steps=task.max_steps).collect())
+    key = learner.in_key
+    reference = episodes.select(key, *[("next", k) for k in (key, "reward", "done", "terminated")])
+    learner.write_advantages(episodes, values_from_rollout=True)
+    # TorchRL's own GAE, running the full critic over every state and every next state.
+    GAE(gamma=cfg.gamma, lmbda=cfg.algo.gae_lambda, value_network=learner.critic)(reference)
+    for key in ("advantage", "value_target"):
+        torch.testing.assert_close(episodes[key], reference[key], rtol=0, atol=1e-6)
+    # The heads' loss on a torso output computed once = ClipPPOLPLoss on the full actor and critic (torso run twice).
+    full = ClipPPOLPLoss(learner.greedy, learner.critic, loop_penalty=True, mask_value_target=True, clip_epsilon=cfg.algo.clip_epsilon,
+                         entropy_coeff=cfg.algo.entropy_coeff, normalize_advantage=cfg.algo.normalize_advantage)
+    grads = []
+    for parts in (learner.loss(learner.torso(episodes.clone())), full(episodes.clone())):
+        learner.optimizer.zero_grad()
+        (parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"]).backward()
+        grads.append(torch.cat([p.grad.reshape(-1) for p in learner.trained]))
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-5, atol=1e-7)
+    assert grads[0].abs().sum() > 0
+    env.close()

@@ -20,6 +20,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Categorical, OneHot
 from torchrl.modules import MLP, ActorValueOperator, ProbabilisticActor, QValueActor, ValueOperator
+from torchrl.modules.tensordict_module import SafeProbabilisticTensorDictSequential
 from torchrl.modules.distributions import OneHotCategorical
 from torch.distributions import Categorical as CategoricalDistribution
 
@@ -216,6 +217,43 @@ class PPOMLPNet(nn.Module):
         return self.policy_head(hidden), self.value_head(hidden)
 
 
+class _DirectWrite:
+    """Writes a module's plain-tensor outputs straight into the tensordict.
+
+    tensordict 0.14's ``TensorDictModule`` passes every output through ``TensorDict.from_any``, which (for a tensor,
+    returned unchanged) first looks pandas up with ``importlib.util.find_spec``: a file-system search on every call
+    where pandas is not installed, ~0.1 ms per module output and so per env step. Anything but plain tensors takes
+    the library's own path.
+    """
+
+    def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
+        if tensordict_out is not None or self.inplace is not True or not all(type(t) is torch.Tensor for t in tensors):
+            return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)
+        out_keys = self.out_keys_source if out_keys is None else out_keys
+        if len(out_keys) != len(tensors):
+            return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)  # raises its error
+        for key, tensor in zip(out_keys, tensors):
+            if key != "_":
+                tensordict.set(key, tensor)
+        return tensordict
+
+
+class DirectTensorDictModule(_DirectWrite, TensorDictModule):
+    """A :class:`~tensordict.nn.TensorDictModule` without tensordict 0.14's per-output ``from_any`` cost (same
+    results; see ``_DirectWrite``).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> module = DirectTensorDictModule(nn.Linear(2, 1), in_keys=["x"], out_keys=["y"])
+        >>> module(TensorDict({"x": torch.zeros(3, 2)}, [3]))["y"].shape
+        torch.Size([3, 1])
+    """
+
+
+class _DirectValueOperator(_DirectWrite, ValueOperator):
+    """TorchRL's ``ValueOperator`` without the per-output ``from_any`` cost."""
+
+
 class _Torso(nn.Module):
     """Exposes a PPO net's ``torso`` method as a module, so that a ``TensorDictModule`` can call it."""
 
@@ -250,7 +288,8 @@ def make_q_value_actor(
         tensor([0])
     """
     spec = _action_spec(num_actions, action_space)
-    return QValueActor(q_network, in_keys=[in_key], spec=spec, action_space=action_space)
+    module = DirectTensorDictModule(q_network, in_keys=[in_key], out_keys=["action_value"])
+    return QValueActor(module, spec=spec, action_space=action_space)
 
 
 def make_ppo_actor_critic(
@@ -273,14 +312,36 @@ def make_ppo_actor_critic(
     spec = _action_spec(num_actions, action_space)
     distribution = CategoricalDistribution if action_space == "categorical" else OneHotCategorical
     operator = ActorValueOperator(
-        TensorDictModule(_Torso(net), in_keys=[in_key], out_keys=["hidden"]),
+        DirectTensorDictModule(_Torso(net), in_keys=[in_key], out_keys=["hidden"]),
         ProbabilisticActor(
-            TensorDictModule(net.policy_head, in_keys=["hidden"], out_keys=["logits"]),
+            DirectTensorDictModule(net.policy_head, in_keys=["hidden"], out_keys=["logits"]),
             in_keys=["logits"],
             spec=spec,
             distribution_class=distribution,
             return_log_prob=True,
         ),
-        ValueOperator(net.value_head, in_keys=["hidden"]),
+        _DirectValueOperator(net.value_head, in_keys=["hidden"]),
     )
     return operator.get_policy_operator(), operator.get_value_operator()
+
+
+def split_ppo_actor_critic(
+    actor: ProbabilisticActor, critic: ValueOperator
+) -> tuple[TensorDictModule, SafeProbabilisticTensorDictSequential, ValueOperator]:
+    """The shared torso and the two heads of a :func:`make_ppo_actor_critic` pair (the same modules, not copies).
+
+    A loss built on the heads reads the torso output ``"hidden"``: compute it once per minibatch with the torso, and
+    the policy and value terms share that one forward (and backward) pass, where ``ClipPPOLoss`` on the full pair runs
+    the torso twice.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> actor, critic = make_ppo_actor_critic(PPOMLPNet(in_features=4, num_actions=2), num_actions=2,
+        ...                                       in_key="observation")
+        >>> torso, actor_head, critic_head = split_ppo_actor_critic(actor, critic)
+        >>> td = critic_head(torso(TensorDict({"observation": torch.zeros(3, 4)}, [3])))
+        >>> torch.equal(td["state_value"], critic(TensorDict({"observation": torch.zeros(3, 4)}, [3]))["state_value"])
+        True
+    """
+    torso, *head = actor.module
+    return torso, SafeProbabilisticTensorDictSequential(*head), critic.module[1]

@@ -13,9 +13,10 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.envs import EnvBase
-from torchrl.objectives import HardUpdate, ValueEstimators
+from torchrl.objectives import HardUpdate
+from torchrl.objectives.value import GAE
 
-from torchrl_lp.models import QTable, make_ppo_actor_critic, make_q_value_actor
+from torchrl_lp.models import QTable, make_ppo_actor_critic, make_q_value_actor, split_ppo_actor_critic
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss, MCLPLoss
 from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.tasks import Task, num_actions
@@ -140,37 +141,62 @@ class ValueLearner(Learner):
 
 
 class PPOLearner(Learner):
-    """PPO / PPO-LP (Eq. 11): GAE over whole episodes, then clipped-surrogate epochs over minibatches."""
+    """PPO / PPO-LP (Eq. 11): GAE over whole episodes, then clipped-surrogate epochs over minibatches.
+
+    TorchRL's ``ClipPPOLoss`` and ``GAE``, fed so that nothing is computed twice: the exploring policy also writes the
+    critic's ``state_value`` (one head on the torso it ran anyway), which the first epoch's GAE takes as it is (the
+    weights have not changed since collection); a next state's value is the following step's value within an episode
+    (GAE's own pass over ``("next", ...)`` would recompute them), only an episode's last next state needs the critic;
+    and the loss works on the heads, from a torso output computed once per minibatch for both.
+    """
 
     def __init__(self, task: Task, env: EnvBase, config: AlgoConfig):
         super().__init__()
         net, in_key = task.ppo_network(env)
-        self.policy, self.critic = make_ppo_actor_critic(net, num_actions=num_actions(env), in_key=in_key)
-        self.greedy = self.policy  # evaluation runs it under ExplorationType.DETERMINISTIC: the mode of the policy
+        actor, self.critic = make_ppo_actor_critic(net, num_actions=num_actions(env), in_key=in_key)
+        self.torso, actor_head, critic_head = split_ppo_actor_critic(actor, self.critic)
+        self.policy = TensorDictSequential(actor, critic_head)  # also writes the value the first GAE pass reuses
+        self.greedy = actor  # evaluation runs it under ExplorationType.DETERMINISTIC: the mode of the policy
+        self.in_key = in_key
         self.loss = ClipPPOLPLoss(
-            self.policy,
-            self.critic,
+            actor_head,
+            critic_head,
             loop_penalty=config.loop_penalty,
             mask_value_target=config.mask_value_target,
             clip_epsilon=config.clip_epsilon,
             entropy_coeff=config.entropy_coeff,
             normalize_advantage=config.normalize_advantage,
         )
-        self.loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
+        self.advantage = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)  # reads the values we set
         self.config = config
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.lr)
+        self.trained = list(net.parameters())  # the torso's and both heads' (the loss holds the heads' own tensors)
+        self.optimizer = torch.optim.Adam(self.trained, lr=config.lr)
+
+    @torch.no_grad()
+    def write_advantages(self, episodes: TensorDictBase, *, values_from_rollout: bool) -> None:
+        """GAE's ``advantage`` and ``value_target`` over a flat batch of whole episodes, with the current critic (or,
+        with ``values_from_rollout``, the ``state_value`` the exploring policy wrote)."""
+        value = episodes.get("state_value", None) if values_from_rollout else None
+        if value is None:
+            value = self.critic(episodes.select(self.in_key)).get("state_value")
+        last = episodes.get(("next", "done")).reshape(-1).nonzero().squeeze(-1)
+        next_value = torch.empty_like(value)
+        next_value[:-1] = value[1:]  # s_{t+1} is the next step's state inside an episode
+        next_value[last] = self.critic(episodes.get("next")[last].select(self.in_key)).get("state_value")
+        episodes.set("state_value", value)
+        episodes.set(("next", "state_value"), next_value)
+        self.advantage(episodes)
 
     def update(self, episodes: TensorDictBase) -> dict[str, float]:
         totals = []
-        for _ in range(self.config.epochs):
-            with torch.no_grad():
-                self.loss.value_estimator(episodes, params=self.loss.critic_network_params, target_params=self.loss.target_critic_network_params)
+        for epoch in range(self.config.epochs):
+            self.write_advantages(episodes, values_from_rollout=epoch == 0)
             for batch in self.minibatches(episodes, self.config.minibatch_size):
-                parts = self.loss(batch)
+                parts = self.loss(self.torso(batch))
                 total = parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"]
                 self.optimizer.zero_grad()
                 total.backward()
-                nn.utils.clip_grad_norm_(self.loss.parameters(), self.config.max_grad_norm)
+                nn.utils.clip_grad_norm_(self.trained, self.config.max_grad_norm)
                 self.optimizer.step()
                 totals.append(total.detach())
         return {"loss": float(torch.stack(totals).mean())}
