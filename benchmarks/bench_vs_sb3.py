@@ -38,12 +38,14 @@ Same algorithm, step for step:
   GAE once per rollout; ``n_epochs`` passes over shuffled minibatches of ``batch_size`` (the last one smaller); loss =
   clipped surrogate + ``vf_coef`` * MSE(value, GAE target) - ``ent_coef`` * entropy; gradient norm clipped; Adam.
   LP only: the transitions of the episode still running at a rollout's end are trained on in the next rollout, with
-  their recorded (older) log-probabilities. Differences that remain: SB3 takes the values for GAE from the rollout
-  (one forward pass per step), TorchRL's GAE recomputes them for the batch (states and next states); TorchRL's
-  ``ClipPPOLoss`` runs the shared torso twice per minibatch (actor, then critic), SB3 once.
+  their recorded (older) log-probabilities and values. As SB3, GAE takes the values from the rollout (the policy writes
+  them; :func:`~torchrl_lp.training.algorithms.write_gae` runs the critic only on the next state where a rollout or
+  episode ends), and the loss runs the shared torso once per minibatch (``split_ppo_actor_critic``: the heads' loss on
+  the torso's output), as ``PPOLearner`` does.
 
-Run: ``python benchmarks/bench_vs_sb3.py [--seed 0] [--cliff-frames 20000] [--grasp-frames 3072]
-[--grasp-obs pixels|state] [--eval-episodes 20] [--tasks cliff grasp]``. Needs Stable-Baselines3
+Run: ``python benchmarks/bench_vs_sb3.py [--quick] [--seed 0] [--cliff-frames 20000] [--grasp-frames 3072]
+[--grasp-obs pixels|state] [--eval-episodes 20] [--tasks cliff grasp]``. The last line printed is
+``min_ratio_vs_sb3=<the smallest torchrl-lp / SB3 frames/s ratio of the run>``. Needs Stable-Baselines3
 (``pip install 'torchrl-lp[bench]'``). At the defaults it took 4 minutes on the project's 2-core CPU machine under
 load (cliff ~1.5 min, grasp ~2.5 min). The default grasp budget (3072 frames, at least 102 episodes per run) measures
 speed: the ``grasp_ppo`` recipe trains for 3000 episodes (~28 min of torchrl-lp training by its own note), so
@@ -84,7 +86,7 @@ from torchrl.collectors import Collector  # noqa: E402
 from torchrl.data import LazyTensorStorage, ReplayBuffer  # noqa: E402
 from torchrl.envs import GymEnv  # noqa: E402
 from torchrl.modules import EGreedyModule  # noqa: E402
-from torchrl.objectives import ValueEstimators  # noqa: E402
+from torchrl.objectives.value import GAE  # noqa: E402
 from tensordict.nn import TensorDictSequential  # noqa: E402
 
 import torchrl_lp.envs  # noqa: E402,F401  (registers the gymnasium ids)
@@ -92,12 +94,16 @@ from torchrl_lp.analysis import evaluate_policy, greedy_policy  # noqa: E402
 from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, N_ACTIONS  # noqa: E402
 from torchrl_lp.envs.grasp import ACTION_NAMES, make_grasp_env  # noqa: E402
 from torchrl_lp.eval import evaluate_success, wilson_interval  # noqa: E402
-from torchrl_lp.models import MLPQNet, PPOConvNet, PPOMLPNet, make_ppo_actor_critic, make_q_value_actor  # noqa: E402
+from torchrl_lp.models import MLPQNet, PPOConvNet, PPOMLPNet, make_ppo_actor_critic, make_q_value_actor, split_ppo_actor_critic  # noqa: E402
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss  # noqa: E402
+from torchrl_lp.training.algorithms import write_gae  # noqa: E402
 from torchrl_lp.transforms import ExactMatch, GridCell, LoopMaskTransform  # noqa: E402
 
 CLIFF_ID, GRASP_ID = "torchrl_lp/SlipCliff-v0", "torchrl_lp/JacoGrasp-v0"
 P_SLIP, MAX_STEPS = 0.1, 30  # both envs' defaults (the cliff's p_slip, both step limits)
+# --quick: budgets small enough for a check of the whole script in under 2 minutes on a quiet 2-core machine (the
+# frames/s figures are noisier than at the defaults).
+QUICK = {"cliff_frames": 4_000, "grasp_frames": 512, "eval_episodes": 4}
 GRASP_METRIC = dict(key="ee_pose", cell_size=0.1, origin=[0.40, -0.25, 0.18])  # recipes/conf/env/grasp.yaml
 
 
@@ -404,13 +410,15 @@ def torchrl_ppo(cfg: PPOConfig, frames: int, seed: int, init: nn.Module, obs_mod
                          max_steps=MAX_STEPS)
     net = copy.deepcopy(init)
     actor, critic = make_ppo_actor_critic(net, num_actions=len(ACTION_NAMES), in_key=obs_key(obs_mode))
-    loss = ClipPPOLPLoss(actor, critic, loop_penalty=loop_penalty, mask_value_target=loop_penalty,
+    torso, actor_head, critic_head = split_ppo_actor_critic(actor, critic)  # PPOLearner's wiring: one torso pass
+    loss = ClipPPOLPLoss(actor_head, critic_head, loop_penalty=loop_penalty, mask_value_target=loop_penalty,
                          clip_epsilon=cfg.clip_range, entropy_coeff=cfg.ent_coef, critic_coeff=cfg.vf_coef,
                          loss_critic_type="l2", normalize_advantage=cfg.normalize_advantage)
-    loss.make_value_estimator(ValueEstimators.GAE, gamma=cfg.gamma, lmbda=cfg.gae_lambda)
-    optimizer = torch.optim.Adam(loss.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
+    estimator = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=None)
+    optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
     mask = LoopMaskTransform(GridCell(**GRASP_METRIC)) if loop_penalty else None
-    collector = Collector(env, actor, frames_per_batch=cfg.n_steps, total_frames=frames)
+    # The rollout writes the values too (SB3's rollout buffer keeps them), for GAE.
+    collector = Collector(env, TensorDictSequential(actor, critic_head), frames_per_batch=cfg.n_steps, total_frames=frames)
 
     start = time.perf_counter()
     seen, update_seconds = 0, 0.0
@@ -421,12 +429,11 @@ def torchrl_ppo(cfg: PPOConfig, frames: int, seed: int, init: nn.Module, obs_mod
             batch = mask(batch)  # whole episodes only: a running episode's tail waits for the next rollout
             if batch.numel() == 0:
                 continue
-        with torch.no_grad():  # GAE once per rollout, as SB3
-            loss.value_estimator(batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
+        write_gae(batch, critic, estimator, in_key=obs_key(obs_mode), value=batch.get("state_value"))  # once per rollout, as SB3
         for _ in range(cfg.n_epochs):
             for index in torch.randperm(batch.numel()).split(cfg.batch_size):
-                parts = loss(batch[index])
-                gradient_step(optimizer, loss, parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"], cfg.max_grad_norm)
+                parts = loss(torso(batch[index]))
+                gradient_step(optimizer, net, parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"], cfg.max_grad_norm)
         update_seconds += time.perf_counter() - update_start
     seconds = time.perf_counter() - start
     collector.shutdown()
@@ -459,7 +466,7 @@ def print_rows(rows: list[RunResult], success_label: str) -> None:
           "collected batch: buffer/mask, GAE, gradient steps; the rest is collection)")
 
 
-def bench_cliff(frames: int, seed: int) -> None:
+def bench_cliff(frames: int, seed: int) -> list[RunResult]:
     cfg = DQNConfig()
     frames = math.ceil(frames / cfg.train_freq) * cfg.train_freq
     print(f"== DQN on {CLIFF_ID} (p_slip {P_SLIP}, {MAX_STEPS} steps), {frames} frames per run, seed {seed} ==")
@@ -472,9 +479,10 @@ def bench_cliff(frames: int, seed: int) -> None:
     rows.append(torchrl_dqn(cfg, frames, seed, init, loop_penalty=False))
     rows.append(torchrl_dqn(cfg, frames, seed, init, loop_penalty=True))
     print_rows(rows, "exact greedy success (optimum 1.000; the risky route alone 0.656)")
+    return rows
 
 
-def bench_grasp(frames: int, seed: int, obs_mode: str, eval_episodes: int) -> None:
+def bench_grasp(frames: int, seed: int, obs_mode: str, eval_episodes: int) -> list[RunResult]:
     cfg = PPOConfig()
     frames = math.ceil(frames / cfg.n_steps) * cfg.n_steps
     print(f"== PPO on {GRASP_ID} (obs_mode {obs_mode}, training from random starts), {frames} frames per run, "
@@ -488,6 +496,12 @@ def bench_grasp(frames: int, seed: int, obs_mode: str, eval_episodes: int) -> No
     rows.append(torchrl_ppo(cfg, frames, seed, init, obs_mode, eval_episodes, loop_penalty=False))
     rows.append(torchrl_ppo(cfg, frames, seed, init, obs_mode, eval_episodes, loop_penalty=True))
     print_rows(rows, f"greedy success over {eval_episodes} episodes")
+    return rows
+
+
+def ratios_vs_sb3(rows: list[RunResult]) -> list[float]:
+    """Each torchrl-lp run's frames/s over the SB3 run of its task (``rows[0]``)."""
+    return [row.fps / rows[0].fps for row in rows[1:]]
 
 
 def main() -> None:
@@ -500,18 +514,24 @@ def main() -> None:
                         help="the grasp policy's input: the 64x64 camera image (the paper's) or the 7-vector state")
     parser.add_argument("--eval-episodes", type=int, default=20, help="greedy evaluation episodes per grasp run")
     parser.add_argument("--tasks", nargs="+", choices=("cliff", "grasp"), default=["cliff", "grasp"])
+    parser.add_argument("--quick", action="store_true", help=f"a check that runs in under 2 minutes: {QUICK}")
     args = parser.parse_args()
+    if args.quick:
+        for name, value in QUICK.items():
+            setattr(args, name, value)
     torch.set_num_threads(1)
     started = time.perf_counter()
     print(f"stable-baselines3 {stable_baselines3.__version__}, torch {torch.__version__}, torch threads 1")
     print(f"load average at start (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())} on "
           f"{os.cpu_count()} cores")
+    ratios = []
     if "cliff" in args.tasks:
-        bench_cliff(args.cliff_frames, args.seed)
+        ratios += ratios_vs_sb3(bench_cliff(args.cliff_frames, args.seed))
     if "grasp" in args.tasks:
-        bench_grasp(args.grasp_frames, args.seed, args.grasp_obs, args.eval_episodes)
+        ratios += ratios_vs_sb3(bench_grasp(args.grasp_frames, args.seed, args.grasp_obs, args.eval_episodes))
     print(f"load average at end: {', '.join(f'{x:.2f}' for x in os.getloadavg())}; total "
           f"{time.perf_counter() - started:.0f} s")
+    print(f"min_ratio_vs_sb3={min(ratios):.3f}")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.tasks import Task, num_actions
 from torchrl_lp.transforms.functional import episode_ids
 
-__all__ = ["AlgoConfig", "Learner", "ValueLearner", "PPOLearner", "make_learner", "FAMILIES"]
+__all__ = ["AlgoConfig", "Learner", "ValueLearner", "PPOLearner", "make_learner", "write_gae", "FAMILIES"]
 
 FAMILIES = ("ql", "mc", "ppo")
 UNKNOWN_FAMILY_ERR = "Unknown algorithm family {family!r}; choose one of {choices}."
@@ -172,20 +172,11 @@ class PPOLearner(Learner):
         self.trained = list(net.parameters())  # the torso's and both heads' (the loss holds the heads' own tensors)
         self.optimizer = torch.optim.Adam(self.trained, lr=config.lr)
 
-    @torch.no_grad()
     def write_advantages(self, episodes: TensorDictBase, *, values_from_rollout: bool) -> None:
         """GAE's ``advantage`` and ``value_target`` over a flat batch of whole episodes, with the current critic (or,
         with ``values_from_rollout``, the ``state_value`` the exploring policy wrote)."""
         value = episodes.get("state_value", None) if values_from_rollout else None
-        if value is None:
-            value = self.critic(episodes.select(self.in_key)).get("state_value")
-        last = episodes.get(("next", "done")).reshape(-1).nonzero().squeeze(-1)
-        next_value = torch.empty_like(value)
-        next_value[:-1] = value[1:]  # s_{t+1} is the next step's state inside an episode
-        next_value[last] = self.critic(episodes.get("next")[last].select(self.in_key)).get("state_value")
-        episodes.set("state_value", value)
-        episodes.set(("next", "state_value"), next_value)
-        self.advantage(episodes)
+        write_gae(episodes, self.critic, self.advantage, in_key=self.in_key, value=value)
 
     def update(self, episodes: TensorDictBase) -> dict[str, float]:
         totals = []
@@ -200,6 +191,46 @@ class PPOLearner(Learner):
                 self.optimizer.step()
                 totals.append(total.detach())
         return {"loss": float(torch.stack(totals).mean())}
+
+
+@torch.no_grad()
+def write_gae(batch: TensorDictBase, critic, estimator: GAE, *, in_key, value: torch.Tensor | None = None) -> TensorDictBase:
+    """Writes GAE's ``advantage`` and ``value_target`` into a flat batch of consecutive transitions: whole episodes one
+    after the other, the last of which may be cut at the batch's end (one env's rollout).
+
+    ``critic`` runs on the states (unless their ``value`` is given, e.g. from the rollout) and on the next state of
+    each episode's last transition only: inside an episode, a next state's value is the following transition's value.
+    TorchRL's ``GAE`` with a value network would run the critic over every state and every next state.
+
+    Args:
+        batch: ``[N]`` transitions with ``in_key``, ``("next", in_key)``, ``("next", "reward" / "done" / "terminated")``.
+        critic: writes ``"state_value"`` from ``in_key``.
+        estimator: a ``GAE(..., value_network=None)``: it reads the values written here.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.modules import ValueOperator
+        >>> critic = ValueOperator(nn.Linear(1, 1), in_keys=["x"])
+        >>> nn.init.ones_(critic.module.weight), nn.init.zeros_(critic.module.bias)  # doctest: +ELLIPSIS
+        (...)
+        >>> flags = torch.tensor([[False], [True], [False]])  # an episode of 2 steps, then one cut after 1 step
+        >>> batch = TensorDict({"x": torch.tensor([[0.0], [1.0], [0.0]]), ("next", "x"): torch.tensor([[1.0], [2.0], [5.0]]),
+        ...                     ("next", "reward"): torch.tensor([[0.0], [1.0], [0.0]]), ("next", "done"): flags,
+        ...                     ("next", "terminated"): flags}, [3])
+        >>> write_gae(batch, critic, GAE(gamma=1.0, lmbda=1.0, value_network=None), in_key="x")["advantage"].squeeze(-1)
+        tensor([1., 0., 5.])
+    """
+    if value is None:
+        value = critic(batch.select(in_key)).get("state_value")
+    ends = batch.get(("next", "done")).reshape(-1).clone()
+    ends[-1] = True
+    ends = ends.nonzero().squeeze(-1)
+    next_value = torch.empty_like(value)
+    next_value[:-1] = value[1:]
+    next_value[ends] = critic(batch.get("next")[ends].select(in_key)).get("state_value")
+    batch.set("state_value", value)
+    batch.set(("next", "state_value"), next_value)
+    return estimator(batch)
 
 
 def make_learner(task: Task, env: EnvBase, config: AlgoConfig) -> Learner:
