@@ -1,7 +1,7 @@
 """Training speed on the default slip cliff (issue 4, "Benchmarks"), measured in this run:
 
-1. Loop-Penalty overhead per training iteration, for QL, MC and PPO: the loop of ``torchrl_lp.training.train`` (collector
-   with ``reset_at_each_iter=True`` -> ``first_episodes`` -> ``LoopMaskTransform`` -> ``learner.update``) with LP on,
+1. Loop-Penalty overhead per training iteration, for QL, MC and PPO: the loop of ``torchrl_lp.training.train``
+   (``EpisodeCollector``: one whole episode per env -> ``LoopMaskTransform`` -> ``learner.update``) with LP on,
    against the same loop of the plain algorithm (LP off, no mask computed), run side by side with the order alternating
    every iteration so that machine load hits both alike. Target: at most 5 % per iteration.
    Because the two runs learn differently, their episodes (and so their update sizes) differ. The script therefore also
@@ -34,10 +34,10 @@ warnings.filterwarnings("ignore", message="The env passed to Collector is missin
 import torch  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
-from torchrl.collectors import Collector  # noqa: E402
 
-from torchrl_lp.training import first_episodes, make_learner, train  # noqa: E402
+from torchrl_lp.training import make_learner, train  # noqa: E402
 from torchrl_lp.training.checkpoint import seed_everything  # noqa: E402
+from torchrl_lp.training.collectors import EpisodeCollector  # noqa: E402
 from torchrl_lp.training.loop import algo_config, build_task  # noqa: E402
 from torchrl_lp.transforms import LoopMaskTransform  # noqa: E402
 
@@ -65,8 +65,7 @@ class TimedRun:
         self.learner = make_learner(self.task, env, config)
         # The plain algorithm needs no mask (train() still computes one, for its loop_rate log).
         self.loop_mask = LoopMaskTransform(self.task.metric) if config.loop_penalty else None
-        self.collector = Collector(env, self.learner.policy, frames_per_batch=cfg.train.num_envs * self.task.max_steps,
-                                   total_frames=-1, reset_at_each_iter=True)
+        self.collector = EpisodeCollector(env, self.learner.policy, max_steps=self.task.max_steps)
         self.batches = iter(self.collector)
 
     def twin(self, cfg: DictConfig):
@@ -79,7 +78,7 @@ class TimedRun:
         and the twin's update are not part of ``iteration``)."""
         start = time.perf_counter()
         self.collector.set_seed(self.seed * 100_003 + index)
-        episodes = first_episodes(next(self.batches))
+        episodes = next(self.batches)
         collected = time.perf_counter()
         timings = {"collect": collected - start, "transitions": float(episodes.batch_size.numel())}
         twin_first = index % 2 == 1  # alternate which of the pair runs first on the batch
