@@ -1,26 +1,33 @@
-"""Exact analysis of the slip cliff-walk: success oracles, uniformity (Theorem 2) tools and figures.
+"""Exact analysis of finite MDPs with a success objective (the slip cliff-walk, gymnasium's toy-text envs, your own
+table): success oracles, uniformity (Theorem 2) tools and the cliff's figures.
 
+- :mod:`~torchrl_lp.analysis.finite_mdp`: :class:`FiniteMDP` (``from_cliff``, ``from_gymnasium``, ``from_table``),
+  :func:`as_finite_mdp`.
 - :mod:`~torchrl_lp.analysis.oracle`: :func:`optimal_success_rate` (finite-horizon DP), :func:`evaluate_policy` (any
-  tabular policy, exact), :func:`discounted_optimal_policy` (value iteration on the discounted binary return),
-  :func:`greedy_policy`, :func:`epsilon_greedy_policy`.
+  tabular or callable policy, exact), :func:`greedy_success` (a Q-table's greedy policy), :func:`discounted_optimal_policy`
+  (value iteration on the discounted binary return), :func:`discounted_greedy_success`, :func:`greedy_policy`,
+  :func:`epsilon_greedy_policy`.
 - :mod:`~torchrl_lp.analysis.uniformity`: :func:`policy_transition_matrix`, :func:`communicating_classes`,
   :func:`closed_classes`, :func:`looping_classes`, :func:`bellman_nullspace`, :func:`greedy_loop_cells`,
   :func:`value_plateaus`.
-- :mod:`~torchrl_lp.analysis.plots`: :func:`plot_value_heatmap`, :func:`plot_trajectories`.
+- :mod:`~torchrl_lp.analysis.plots`: :func:`plot_value_heatmap`, :func:`plot_trajectories` (cliff layouts).
 
-Every function that takes a learned model takes its Q-table as a ``[n_cells, 4]`` tensor indexed by the env's
-``observation`` (the row-major cell index).
+Every function takes a :class:`FiniteMDP`, or a cliff layout with its ``p_slip`` (and ``max_steps``) for the model of
+:meth:`FiniteMDP.from_cliff`. A learned model is passed as its Q-table, a ``[n_states, n_actions]`` tensor indexed by
+the env's ``observation`` (on the cliff: ``[n_cells, 4]``, the row-major cell index).
 """
 
-from torchrl_lp.analysis.finite_mdp import FiniteMDP
+from torchrl_lp.analysis.finite_mdp import FiniteMDP, as_finite_mdp
 from torchrl_lp.analysis.oracle import (
     DiscountedSolution,
     OptimalSuccess,
     PolicyEvaluation,
+    discounted_greedy_success,
     discounted_optimal_policy,
     epsilon_greedy_policy,
     evaluate_policy,
     greedy_policy,
+    greedy_success,
     optimal_success_rate,
     policy_distribution,
 )
@@ -42,14 +49,17 @@ __all__ = [
     "OptimalSuccess",
     "PolicyEvaluation",
     "ValuePlateaus",
+    "as_finite_mdp",
     "bellman_nullspace",
     "closed_classes",
     "communicating_classes",
+    "discounted_greedy_success",
     "discounted_optimal_policy",
     "epsilon_greedy_policy",
     "evaluate_policy",
     "greedy_loop_cells",
     "greedy_policy",
+    "greedy_success",
     "looping_classes",
     "optimal_success_rate",
     "plot_trajectories",

@@ -17,7 +17,7 @@ import torch
 
 from torchrl_lp.envs.cliff_layout import CliffLayout, parse_layout, validate_max_steps, validate_p_slip
 
-__all__ = ["FiniteMDP"]
+__all__ = ["FiniteMDP", "ModelLike", "as_finite_mdp"]
 
 _PROB_ATOL = 1e-9
 
@@ -58,6 +58,10 @@ _ERR_NO_START = "{} has no initial_state_distrib: pass start= (a state index or 
 _ERR_MIXED_ENTRY = (
     "state {} is entered both by transitions that end the episode and by ones that do not (e.g. from state {}, "
     "action {}): success must be a property of the state entered; pass goal_states= to choose the goal states."
+)
+_ERR_MODEL_ARGS = (
+    "p_slip and max_steps describe a cliff layout; a FiniteMDP carries its own dynamics and step limit, so pass neither "
+    "(got p_slip={!r}, max_steps={!r})."
 )
 _ERR_MIXED_OUTCOME = (
     "state {} is entered by successful and unsuccessful terminating transitions (rewards {}); pass goal_states= to "
@@ -471,3 +475,37 @@ def _start_distribution(start: Any, n_states: int) -> torch.Tensor:
         return start.to(torch.float64)
     raise ValueError(_ERR_START_ARG.format(n_states, n_states, start))
 
+
+ModelLike = FiniteMDP | str | Sequence[str] | CliffLayout
+
+# The step limit of a cliff model built for an analysis that does not depend on it (discounted values, chains).
+_ANY_STEP_LIMIT = 1
+
+
+def as_finite_mdp(
+    model: ModelLike, *, p_slip: float | None = None, max_steps: int | None = None, horizon_free: bool = False
+) -> FiniteMDP:
+    """The model an analysis runs on: a :class:`FiniteMDP` as is, or the slip cliff of a layout.
+
+    Args:
+        model: a :class:`FiniteMDP`, or a cliff layout (ASCII map or :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`).
+
+    Keyword Args:
+        p_slip: the cliff's slip probability (layouts only).
+        max_steps: the cliff's step limit (layouts only; ignored where ``horizon_free``).
+        horizon_free: the caller's analysis does not depend on the step limit.
+
+    Raises:
+        ValueError: ``p_slip``/``max_steps`` given with a :class:`FiniteMDP`, or a bad layout, ``p_slip`` or
+            ``max_steps``.
+
+    Examples:
+        >>> from torchrl_lp.analysis import as_finite_mdp
+        >>> as_finite_mdp("S~G", p_slip=0.1, max_steps=4).max_steps
+        4
+    """
+    if isinstance(model, FiniteMDP):
+        if p_slip is not None or max_steps is not None:
+            raise ValueError(_ERR_MODEL_ARGS.format(p_slip, max_steps))
+        return model
+    return FiniteMDP.from_cliff(model, p_slip=p_slip, max_steps=_ANY_STEP_LIMIT if horizon_free else max_steps)

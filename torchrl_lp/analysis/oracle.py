@@ -1,63 +1,67 @@
-"""Exact success rates on the slip cliff-walk: the optimum, any tabular policy, and the discounted-optimal policy.
+"""Exact success rates of a finite MDP: the optimum, any tabular policy, and the discounted-optimal policy.
 
-Everything here is dynamic programming on the exact transition model of :mod:`torchrl_lp.envs.cliff_layout` (the one
-the envs step with), in float64. Time is counted like the env's ``step_count``: ``t`` actions taken so far, the episode
-is truncated (a failure) after ``max_steps`` actions.
+Everything here is dynamic programming in float64 on a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, vectorised
+over states and actions (the only Python loop is over time steps). Every function takes the model, or a slip-cliff
+layout with its ``p_slip`` (and ``max_steps``), which stands for :meth:`FiniteMDP.from_cliff` of it, the model the cliff
+envs step with. Time is counted like the env's ``step_count``: ``t`` actions taken so far, the episode is truncated (a
+failure) after ``max_steps`` actions.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
 
-from torchrl_lp.envs.cliff_layout import (
-    N_ACTIONS,
-    CliffLayout,
-    parse_layout,
-    transition_probabilities,
-    validate_max_steps,
-    validate_p_slip,
-)
+from torchrl_lp.analysis.finite_mdp import FiniteMDP, ModelLike, as_finite_mdp
+from torchrl_lp.envs.cliff_layout import N_ACTIONS, CliffLayout
 
 __all__ = [
     "DiscountedSolution",
     "OptimalSuccess",
     "PolicyEvaluation",
+    "discounted_greedy_success",
     "discounted_optimal_policy",
     "epsilon_greedy_policy",
     "evaluate_policy",
     "greedy_policy",
+    "greedy_success",
     "optimal_success_rate",
     "policy_distribution",
 ]
 
 LayoutLike = str | Sequence[str] | CliffLayout
+PolicyLike = torch.Tensor | Callable[[torch.Tensor, int], torch.Tensor]
 
-_ERR_Q_SHAPE = "q_values must have shape [n_cells, 4], got {}."
+_ERR_Q_SHAPE = "q_values must have shape [n_states, n_actions], got {}."
+_ERR_MASK_SHAPE = "action_mask must be a bool tensor of shape {}, got {}."
 _ERR_EPSILON = "epsilon must be in [0, 1], got {!r}."
 _ERR_GAMMA = "gamma must be in (0, 1], got {!r}."
 _ERR_POLICY_SHAPE = (
-    "policy must be int [n_cells] or [max_steps, n_cells] (actions), or float [n_cells, 4] or [max_steps, n_cells, 4] "
-    "(action probabilities), with n_cells={} and max_steps={}; got dtype {} and shape {}."
+    "policy must be int [n_cells] or [max_steps, n_cells] (actions), or float [n_cells, {2}] or [max_steps, n_cells, {2}] "
+    "(action probabilities), with n_cells={0} and max_steps={1}; got dtype {3} and shape {4}."
 )
-_ERR_POLICY_ACTIONS = "policy actions must be in {{0, 1, 2, 3}}, got {}."
+_ERR_POLICY_ACTIONS = "policy actions must be in {}, got {}."
 _ERR_POLICY_PROBS = "policy probabilities must be >= 0 and sum to 1 over the last dim (atol 1e-6); worst row sums to {}."
-_ERR_Q_TABLE = "q_values must have shape [n_cells, 4] = [{}, 4], got {}."
+_ERR_POLICY_MASKED = "policy takes disallowed actions (action_mask False) in states {}."
+_ERR_CALLABLE = "a callable policy maps (states int64 [n_states], t) to int [n_states] or float [n_states, n_actions]: {}"
+_ERR_Q_TABLE = "q_values must have shape [n_cells, {1}] = [{0}, {1}], got {2}."
 _ERR_NOT_CONVERGED = "value iteration did not converge within {} iterations (last change {:.3e} > tol {:.1e})."
 
 
 @dataclass(frozen=True)
 class OptimalSuccess:
-    """The highest success probability within the horizon, from finite-horizon dynamic programming.
+    """The highest success probability within the step limit, from finite-horizon dynamic programming.
 
     Attributes:
-        success_rate: the optimal success probability from ``S`` at time 0.
-        values: float64 ``[max_steps + 1, n_cells]``; ``values[t, s]`` is the optimal probability of entering ``G`` from
-            ``s`` after ``t`` actions (terminal cells: 1 for ``G``, 0 for ``C``; ``values[max_steps]`` is 0 elsewhere).
-        q_values: float64 ``[max_steps, n_cells, 4]``, the same for taking each action at time ``t``.
-        policy: int64 ``[max_steps, n_cells]``, an optimal time-dependent policy (lowest action index among ties).
+        success_rate: the optimal success probability from the start distribution at time 0.
+        values: float64 ``[max_steps + 1, n_states]``; ``values[t, s]`` is the optimal probability of entering a goal
+            from ``s`` after ``t`` actions (terminal states: 1 for a goal, 0 for a failure; ``values[max_steps]`` is 0
+            elsewhere).
+        q_values: float64 ``[max_steps, n_states, n_actions]``, the same for taking each action at time ``t``
+            (``-inf`` for disallowed actions).
+        policy: int64 ``[max_steps, n_states]``, an optimal time-dependent policy (lowest action index among ties).
     """
 
     success_rate: float
@@ -68,11 +72,11 @@ class OptimalSuccess:
 
 @dataclass(frozen=True)
 class PolicyEvaluation:
-    """The exact success probability of a tabular policy within the horizon.
+    """The exact success probability of a policy within the step limit.
 
     Attributes:
-        success_rate: the success probability from ``S`` at time 0.
-        values: float64 ``[max_steps + 1, n_cells]``, the success probability from each cell after ``t`` actions.
+        success_rate: the success probability from the start distribution at time 0.
+        values: float64 ``[max_steps + 1, n_states]``, the success probability from each state after ``t`` actions.
     """
 
     success_rate: float
@@ -81,13 +85,13 @@ class PolicyEvaluation:
 
 @dataclass(frozen=True)
 class DiscountedSolution:
-    """The optimum of the discounted binary return (reward 1 on entering ``G``), by value iteration.
+    """The optimum of the discounted binary return (reward 1 on entering a goal), by value iteration.
 
     Attributes:
         gamma: the discount.
-        values: float64 ``[n_cells]``, the optimal discounted value (0 on terminal and wall cells).
-        q_values: float64 ``[n_cells, 4]`` (0 on terminal and wall cells).
-        policy: int64 ``[n_cells]``, the greedy policy of ``q_values`` (ties within 1e-9 go to the lowest index).
+        values: float64 ``[n_states]``, the optimal discounted value (0 on terminal states).
+        q_values: float64 ``[n_states, n_actions]`` (0 on terminal states, ``-inf`` for disallowed actions).
+        policy: int64 ``[n_states]``, the greedy policy of ``q_values`` (ties within 1e-9 go to the lowest index).
     """
 
     gamma: float
@@ -96,25 +100,33 @@ class DiscountedSolution:
     policy: torch.Tensor
 
 
-def greedy_policy(q_values: torch.Tensor, *, atol: float = 0.0) -> torch.Tensor:
-    """The greedy deterministic policy of a Q-table: the lowest action index whose value is within ``atol`` of the max.
+def greedy_policy(q_values: torch.Tensor, *, atol: float = 0.0, action_mask: torch.Tensor | None = None) -> torch.Tensor:
+    """The greedy deterministic policy of a Q-table: the lowest allowed action index whose value is within ``atol`` of
+    the best allowed one.
 
     Args:
-        q_values: ``[n_cells, 4]`` action values.
+        q_values: ``[..., n_states, n_actions]`` action values.
 
     Keyword Args:
         atol: values this close to a row's maximum count as ties (useful for numerically computed tables).
+        action_mask: bool ``[n_states, n_actions]`` allowed actions (default all).
 
     Returns:
-        int64 ``[n_cells]`` actions.
+        int64 ``[..., n_states]`` actions.
 
     Examples:
         >>> import torch
         >>> greedy_policy(torch.tensor([[0.0, 1.0, 1.0, 0.5], [0.3, 0.2, 0.1, 0.0]])).tolist()
         [1, 0]
+        >>> greedy_policy(torch.tensor([[0.0, 1.0, 1.0, 0.5]]), action_mask=torch.tensor([[True, False, True, True]])).tolist()
+        [2]
     """
-    if q_values.ndim != 2 or q_values.shape[-1] != N_ACTIONS:
-        raise ValueError(_ERR_Q_SHAPE.format(tuple(q_values.shape)))
+    if not isinstance(q_values, torch.Tensor) or q_values.ndim < 2:
+        raise ValueError(_ERR_Q_SHAPE.format(tuple(getattr(q_values, "shape", ()))))
+    if action_mask is not None:
+        if action_mask.dtype != torch.bool or tuple(action_mask.shape) != tuple(q_values.shape[-2:]):
+            raise ValueError(_ERR_MASK_SHAPE.format(tuple(q_values.shape[-2:]), tuple(action_mask.shape)))
+        q_values = q_values.masked_fill(~action_mask, -torch.inf)
     near_max = q_values >= q_values.max(dim=-1, keepdim=True).values - atol
     # argmax of a bool row returns its first True.
     return near_max.to(torch.uint8).argmax(dim=-1)
@@ -124,13 +136,13 @@ def epsilon_greedy_policy(q_values: torch.Tensor, *, epsilon: float) -> torch.Te
     """The epsilon-greedy stochastic policy of a Q-table: the greedy action plus ``epsilon`` spread uniformly.
 
     Args:
-        q_values: ``[n_cells, 4]`` action values.
+        q_values: ``[n_states, n_actions]`` action values.
 
     Keyword Args:
         epsilon: exploration probability in [0, 1].
 
     Returns:
-        float64 ``[n_cells, 4]`` action probabilities.
+        float64 ``[n_states, n_actions]`` action probabilities.
 
     Examples:
         >>> import torch
@@ -139,41 +151,52 @@ def epsilon_greedy_policy(q_values: torch.Tensor, *, epsilon: float) -> torch.Te
     """
     if isinstance(epsilon, bool) or not isinstance(epsilon, (int, float)) or not 0.0 <= epsilon <= 1.0:
         raise ValueError(_ERR_EPSILON.format(epsilon))
-    greedy = torch.nn.functional.one_hot(greedy_policy(q_values), N_ACTIONS).to(torch.float64)
-    return (1.0 - epsilon) * greedy + epsilon / N_ACTIONS
+    n_actions = q_values.shape[-1]
+    greedy = torch.nn.functional.one_hot(greedy_policy(q_values), n_actions).to(torch.float64)
+    return (1.0 - epsilon) * greedy + epsilon / n_actions
 
 
-def policy_distribution(policy: torch.Tensor, *, n_cells: int, max_steps: int | None = None) -> torch.Tensor:
+def policy_distribution(
+    policy: torch.Tensor, *, n_cells: int, max_steps: int | None = None, n_actions: int = N_ACTIONS
+) -> torch.Tensor:
     """Normalises any tabular policy to action probabilities.
 
     Args:
-        policy: int ``[n_cells]`` (deterministic), float ``[n_cells, 4]`` (stochastic), or, when ``max_steps`` is given,
-            their time-dependent forms int ``[max_steps, n_cells]`` / float ``[max_steps, n_cells, 4]`` (row ``t`` is
-            used after ``t`` actions).
+        policy: int ``[n_cells]`` (deterministic), float ``[n_cells, n_actions]`` (stochastic), or, when ``max_steps``
+            is given, their time-dependent forms int ``[max_steps, n_cells]`` / float ``[max_steps, n_cells,
+            n_actions]`` (row ``t`` is used after ``t`` actions).
 
     Keyword Args:
-        n_cells: number of cells of the layout.
-        max_steps: the horizon; ``None`` accepts stationary policies only.
+        n_cells: number of states (the cliff's cells).
+        max_steps: the step limit; ``None`` accepts stationary policies only.
+        n_actions: number of actions (the cliff's 4 by default).
 
     Returns:
-        float64 ``[n_cells, 4]`` for a stationary policy, ``[max_steps, n_cells, 4]`` for a time-dependent one.
+        float64 ``[n_cells, n_actions]`` for a stationary policy, ``[max_steps, n_cells, n_actions]`` for a
+        time-dependent one.
 
     Raises:
-        ValueError: a shape or dtype that is none of the forms, an action outside 0..3, or rows that are not
+        ValueError: a shape or dtype that is none of the forms, an action out of range, or rows that are not
             probability distributions.
+
+    Examples:
+        >>> import torch
+        >>> policy_distribution(torch.tensor([2, 0]), n_cells=2, n_actions=3).tolist()
+        [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]
     """
     if not isinstance(policy, torch.Tensor):
         policy = torch.as_tensor(policy)
     stationary_ndim = 1 if not policy.is_floating_point() else 2
     time_dependent = policy.ndim == stationary_ndim + 1 and max_steps is not None
-    expected = ((max_steps,) if time_dependent else ()) + (n_cells,) + (() if stationary_ndim == 1 else (N_ACTIONS,))
+    expected = ((max_steps,) if time_dependent else ()) + (n_cells,) + (() if stationary_ndim == 1 else (n_actions,))
     if policy.dtype == torch.bool or policy.is_complex() or tuple(policy.shape) != expected:
-        raise ValueError(_ERR_POLICY_SHAPE.format(n_cells, max_steps, policy.dtype, tuple(policy.shape)))
+        raise ValueError(_ERR_POLICY_SHAPE.format(n_cells, max_steps, n_actions, policy.dtype, tuple(policy.shape)))
     if not policy.is_floating_point():
-        invalid = (policy < 0) | (policy >= N_ACTIONS)
+        invalid = (policy < 0) | (policy >= n_actions)
         if invalid.any():
-            raise ValueError(_ERR_POLICY_ACTIONS.format(policy[invalid].unique().tolist()))
-        return torch.nn.functional.one_hot(policy.long(), N_ACTIONS).to(torch.float64)
+            actions = "{" + ", ".join(str(a) for a in range(n_actions)) + "}"
+            raise ValueError(_ERR_POLICY_ACTIONS.format(actions, policy[invalid].unique().tolist()))
+        return torch.nn.functional.one_hot(policy.long(), n_actions).to(torch.float64)
     probs = policy.to(torch.float64)
     row_sums = probs.sum(dim=-1)
     worst = (row_sums - 1.0).abs().max()
@@ -182,28 +205,29 @@ def policy_distribution(policy: torch.Tensor, *, n_cells: int, max_steps: int | 
     return probs
 
 
-def _check_q_table(q_values: torch.Tensor, n_cells: int) -> None:
-    """Raises unless ``q_values`` is a ``[n_cells, 4]`` tensor (the Q-table every analysis of a learned model takes)."""
-    if not isinstance(q_values, torch.Tensor) or tuple(q_values.shape) != (n_cells, N_ACTIONS):
+def _check_q_table(q_values: torch.Tensor, n_cells: int, n_actions: int = N_ACTIONS) -> None:
+    """Raises unless ``q_values`` is a ``[n_cells, n_actions]`` tensor (what every analysis of a learned model takes)."""
+    if not isinstance(q_values, torch.Tensor) or tuple(q_values.shape) != (n_cells, n_actions):
         shape = tuple(q_values.shape) if isinstance(q_values, torch.Tensor) else type(q_values).__name__
-        raise ValueError(_ERR_Q_TABLE.format(n_cells, shape))
+        raise ValueError(_ERR_Q_TABLE.format(n_cells, n_actions, shape))
 
 
-def _horizon_values(grid: CliffLayout, max_steps: int) -> torch.Tensor:
-    """``[max_steps + 1, n_cells]`` initialised with the terminal values (1 in ``G``, 0 elsewhere) at every time."""
-    return grid.goal_mask.to(torch.float64).expand(max_steps + 1, -1).clone()
+def _terminal_values(mdp: FiniteMDP) -> torch.Tensor:
+    """``[max_steps + 1, n_states]`` initialised with the terminal values (1 on goals, 0 elsewhere) at every time."""
+    return mdp.goal.to(torch.float64).expand(mdp.max_steps + 1, -1).clone()
 
 
-def optimal_success_rate(layout: LayoutLike, *, p_slip: float, max_steps: int) -> OptimalSuccess:
-    """The highest success probability from ``S`` within ``max_steps`` actions, by dynamic programming over
-    (cell, steps left), with an optimal time-dependent policy.
+def optimal_success_rate(model: ModelLike, *, p_slip: float | None = None, max_steps: int | None = None) -> OptimalSuccess:
+    """The highest success probability from the start within ``max_steps`` actions, by dynamic programming over
+    (state, steps left), with an optimal time-dependent policy.
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout (ASCII map or parsed
+            :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`).
 
     Keyword Args:
-        p_slip: the slip probability in [0, 1].
-        max_steps: the horizon (actions per episode), >= 1.
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
+        max_steps: the cliff's step limit, >= 1 (layouts only).
 
     Examples:
         >>> from torchrl_lp.analysis import optimal_success_rate
@@ -213,32 +237,63 @@ def optimal_success_rate(layout: LayoutLike, *, p_slip: float, max_steps: int) -
         >>> round(optimal_success_rate(DEFAULT_LAYOUT, p_slip=0.1, max_steps=5).success_rate, 4)  # only the short path
         0.6561
     """
-    grid = parse_layout(layout)
-    probs = transition_probabilities(grid, p_slip=p_slip)
-    max_steps = validate_max_steps(max_steps)
-    values = _horizon_values(grid, max_steps)
-    q_values = torch.zeros(max_steps, grid.n_cells, N_ACTIONS, dtype=torch.float64)
-    live = ~grid.terminal_mask
-    for t in range(max_steps - 1, -1, -1):
-        q_values[t] = probs @ values[t + 1]
+    mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
+    values = _terminal_values(mdp)
+    q_values = torch.empty(mdp.max_steps, mdp.n_states, mdp.n_actions, dtype=torch.float64)
+    live = ~mdp.terminal
+    disallowed = ~mdp.action_mask
+    for t in range(mdp.max_steps - 1, -1, -1):
+        q_values[t] = mdp.backup(values[t + 1]).masked_fill_(disallowed, -torch.inf)
         values[t] = torch.where(live, q_values[t].max(dim=-1).values, values[t])
-    policy = torch.stack([greedy_policy(q_values[t], atol=1e-12) for t in range(max_steps)])
-    return OptimalSuccess(
-        success_rate=values[0, grid.start_cell].item(), values=values, q_values=q_values, policy=policy
-    )
+    policy = greedy_policy(q_values, atol=1e-12)
+    return OptimalSuccess(success_rate=_from_start(mdp, values), values=values, q_values=q_values, policy=policy)
 
 
-def evaluate_policy(layout: LayoutLike, policy: torch.Tensor, *, p_slip: float, max_steps: int) -> PolicyEvaluation:
-    """The exact success probability of a tabular policy within ``max_steps`` actions.
+def _from_start(mdp: FiniteMDP, values: torch.Tensor) -> float:
+    return (mdp.start * values[0]).sum().item()
+
+
+def _chain(mdp: FiniteMDP, policy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The next states and probabilities ``[..., S, K']`` of following ``policy``: int ``[..., S]`` actions (``K' =
+    K``) or float ``[..., S, A]`` probabilities (``K' = A * K``, each outcome weighted by its action's probability)."""
+    states = torch.arange(mdp.n_states)
+    if not policy.is_floating_point():
+        return mdp.next_states[states, policy], mdp.probs[states, policy]
+    weights = policy.unsqueeze(-1) * mdp.probs
+    return mdp.next_states.flatten(-2).expand(*weights.shape[:-3], -1, -1), weights.flatten(-2)
+
+
+def _validated_policy(mdp: FiniteMDP, policy: torch.Tensor, *, max_steps: int | None) -> torch.Tensor:
+    """``policy`` as int actions or float64 probabilities (stationary or ``[max_steps, ...]``), checked against the
+    shapes, the action range and the action mask."""
+    policy = torch.as_tensor(policy)
+    probs = policy_distribution(policy, n_cells=mdp.n_states, max_steps=max_steps, n_actions=mdp.n_actions)
+    takes_disallowed = ((probs > 0) & ~mdp.action_mask).any(-1) & ~mdp.terminal
+    if takes_disallowed.any():
+        states = takes_disallowed.nonzero()[:, -1].unique().tolist()
+        raise ValueError(_ERR_POLICY_MASKED.format(states))
+    return policy.long() if not policy.is_floating_point() else probs
+
+
+def evaluate_policy(
+    model: ModelLike, policy: PolicyLike, *, p_slip: float | None = None, max_steps: int | None = None
+) -> PolicyEvaluation:
+    """The exact success probability of a policy within the step limit.
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
-        policy: any form accepted by :func:`policy_distribution`: the greedy actions of a Q-table (int ``[n_cells]``),
-            an epsilon-greedy table (float ``[n_cells, 4]``), or a time-dependent one (``[max_steps, n_cells(, 4)]``).
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        policy: any form accepted by :func:`policy_distribution` (int actions ``[n_states]``, action probabilities
+            ``[n_states, n_actions]``, or time-dependent ``[max_steps, n_states(, n_actions)]``), or a callable
+            ``(states, t) -> actions or probabilities`` called once per time step with every state (int64
+            ``[n_states]``), returning int ``[n_states]`` or float ``[n_states, n_actions]``. For a Q-table's greedy
+            policy use :func:`greedy_success`.
 
     Keyword Args:
-        p_slip: the slip probability in [0, 1].
-        max_steps: the horizon (actions per episode), >= 1.
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
+        max_steps: the cliff's step limit, >= 1 (layouts only).
+
+    Raises:
+        ValueError: a policy of a bad form, or one that takes a disallowed action in a non-terminal state.
 
     Examples:
         >>> import torch
@@ -247,34 +302,77 @@ def evaluate_policy(layout: LayoutLike, policy: torch.Tensor, *, p_slip: float, 
         >>> always_right = torch.full((30,), RIGHT)
         >>> round(evaluate_policy(DEFAULT_LAYOUT, always_right, p_slip=0.1, max_steps=30).success_rate, 4)
         0.6561
+        >>> round(evaluate_policy(DEFAULT_LAYOUT, lambda states, t: torch.full_like(states, RIGHT), p_slip=0.1,
+        ...                       max_steps=30).success_rate, 4)
+        0.6561
     """
-    grid = parse_layout(layout)
-    probs = transition_probabilities(grid, p_slip=p_slip)
-    max_steps = validate_max_steps(max_steps)
-    action_probs = policy_distribution(policy, n_cells=grid.n_cells, max_steps=max_steps)
-    if action_probs.ndim == 2:
-        action_probs = action_probs.expand(max_steps, -1, -1)
-    values = _horizon_values(grid, max_steps)
-    live = ~grid.terminal_mask
-    for t in range(max_steps - 1, -1, -1):
-        expected = ((probs @ values[t + 1]) * action_probs[t]).sum(dim=-1)
-        values[t] = torch.where(live, expected, values[t])
-    return PolicyEvaluation(success_rate=values[0, grid.start_cell].item(), values=values)
+    mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
+    stationary = None
+    if not callable(policy):
+        stationary = _validated_policy(mdp, policy, max_steps=mdp.max_steps)
+        time_dependent = stationary.ndim == (2 if not stationary.is_floating_point() else 3)
+        next_states, probs = _chain(mdp, stationary)
+    values = _terminal_values(mdp)
+    live = ~mdp.terminal
+    states = torch.arange(mdp.n_states)
+    for t in range(mdp.max_steps - 1, -1, -1):
+        if stationary is None:
+            step_next, step_probs = _chain(mdp, _called_policy(mdp, policy, states, t))
+        elif time_dependent:
+            step_next, step_probs = next_states[t], probs[t]
+        else:
+            step_next, step_probs = next_states, probs
+        values[t] = torch.where(live, (step_probs * values[t + 1][step_next]).sum(-1), values[t])
+    return PolicyEvaluation(success_rate=_from_start(mdp, values), values=values)
+
+
+def _called_policy(mdp: FiniteMDP, policy: Callable, states: torch.Tensor, t: int) -> torch.Tensor:
+    try:
+        return _validated_policy(mdp, torch.as_tensor(policy(states, t)), max_steps=None)
+    except ValueError as error:
+        raise ValueError(_ERR_CALLABLE.format(error)) from error
+
+
+def greedy_success(
+    model: ModelLike, q_values: torch.Tensor, *, p_slip: float | None = None, max_steps: int | None = None
+) -> float:
+    """The exact success probability of a Q-table's greedy policy (lowest allowed action index among ties).
+
+    Args:
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        q_values: ``[n_states, n_actions]`` action values.
+
+    Keyword Args:
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
+        max_steps: the cliff's step limit, >= 1 (layouts only).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.analysis import greedy_success
+        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, RIGHT
+        >>> q = torch.zeros(30, 4)
+        >>> q[:, RIGHT] = 1.0
+        >>> round(greedy_success(DEFAULT_LAYOUT, q, p_slip=0.1, max_steps=30), 4)
+        0.6561
+    """
+    mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
+    _check_q_table(q_values, mdp.n_states, mdp.n_actions)
+    return evaluate_policy(mdp, greedy_policy(q_values, action_mask=mdp.action_mask)).success_rate
 
 
 def discounted_optimal_policy(
-    layout: LayoutLike, *, p_slip: float, gamma: float, tol: float = 1e-13, max_iter: int = 100_000
+    model: ModelLike, *, gamma: float, p_slip: float | None = None, tol: float = 1e-13, max_iter: int = 100_000
 ) -> DiscountedSolution:
     """The optimal policy for the discounted binary return, by value iteration (what a converged Q-learner at this
-    ``gamma`` would act by), to be scored with :func:`evaluate_policy`.
+    ``gamma`` would act by), to be scored with :func:`evaluate_policy` (or see :func:`discounted_greedy_success`).
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
 
     Keyword Args:
-        p_slip: the slip probability in [0, 1].
-        gamma: the discount in (0, 1]. At ``gamma = 1`` the values of the free cells tie (the plateau of the paper's
-            Section 3.2) and the greedy policy, lowest index among ties, may loop forever.
+        gamma: the discount in (0, 1]. At ``gamma = 1`` the values of the free cells of the cliff tie (the plateau of
+            the paper's Section 3.2) and the greedy policy, lowest index among ties, may loop forever.
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
         tol: stop when the largest value change is below this.
         max_iter: raise if not converged after this many sweeps.
 
@@ -287,15 +385,15 @@ def discounted_optimal_policy(
     """
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 < gamma <= 1.0:
         raise ValueError(_ERR_GAMMA.format(gamma))
-    grid = parse_layout(layout)
-    probs = transition_probabilities(grid, p_slip=validate_p_slip(p_slip))
-    reward = grid.goal_mask.to(torch.float64)
-    continues = (~grid.terminal_mask).to(torch.float64)
-    # Terminal and wall cells have no future: their rows are zeroed.
-    live = (~(grid.terminal_mask | grid.wall_mask)).to(torch.float64)
-    values = torch.zeros(grid.n_cells, dtype=torch.float64)
+    mdp = as_finite_mdp(model, p_slip=p_slip, horizon_free=True)
+    reward = mdp.goal.to(torch.float64)
+    continues = (~mdp.terminal).to(torch.float64)
+    # Terminal states have no future: their rows are zeroed.
+    live = ~mdp.terminal.unsqueeze(-1)
+    disallowed = ~mdp.action_mask & live
+    values = torch.zeros(mdp.n_states, dtype=torch.float64)
     for _ in range(max_iter):
-        q_values = (probs @ (reward + gamma * continues * values)) * live.unsqueeze(-1)
+        q_values = torch.where(live, mdp.backup(reward + gamma * continues * values), 0.0).masked_fill_(disallowed, -torch.inf)
         new_values = q_values.max(dim=-1).values
         change = (new_values - values).abs().max().item()
         values = new_values
@@ -303,6 +401,29 @@ def discounted_optimal_policy(
             break
     else:
         raise RuntimeError(_ERR_NOT_CONVERGED.format(max_iter, change, tol))
-    return DiscountedSolution(
-        gamma=float(gamma), values=values, q_values=q_values, policy=greedy_policy(q_values, atol=1e-9)
-    )
+    policy = greedy_policy(q_values, atol=1e-9, action_mask=mdp.action_mask)
+    return DiscountedSolution(gamma=float(gamma), values=values, q_values=q_values, policy=policy)
+
+
+def discounted_greedy_success(
+    model: ModelLike, *, gamma: float, p_slip: float | None = None, max_steps: int | None = None
+) -> float:
+    """The exact success probability, within the step limit, of the greedy policy that is optimal for the
+    ``gamma``-discounted binary return: what a converged Q-learner at this ``gamma`` achieves.
+
+    Args:
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+
+    Keyword Args:
+        gamma: the discount in (0, 1].
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
+        max_steps: the cliff's step limit, >= 1 (layouts only).
+
+    Examples:
+        >>> from torchrl_lp.analysis import discounted_greedy_success
+        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> [round(discounted_greedy_success(DEFAULT_LAYOUT, gamma=g, p_slip=0.1, max_steps=30), 4) for g in (0.6, 0.99)]
+        [0.6561, 1.0]
+    """
+    mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
+    return evaluate_policy(mdp, discounted_optimal_policy(mdp, gamma=gamma).policy).success_rate

@@ -8,7 +8,8 @@ point and a learner's values there form a plateau; for ``gamma < 1`` only ``V_e 
 The tools: :func:`policy_transition_matrix`, :func:`communicating_classes`, :func:`closed_classes`,
 :func:`looping_classes`, :func:`bellman_nullspace`; and for a learned Q-table :func:`greedy_loop_cells` (where the greedy
 policy loops forever) and :func:`value_plateaus` (the spread of state values inside strongly connected regions of the free
-cells: near 0 is a plateau).
+states: near 0 is a plateau). Each takes a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP` or a cliff layout with its
+``p_slip``.
 """
 
 from __future__ import annotations
@@ -17,8 +18,9 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_lp.analysis.oracle import LayoutLike, _check_q_table, greedy_policy, policy_distribution
-from torchrl_lp.envs.cliff_layout import N_ACTIONS, parse_layout, transition_probabilities
+from torchrl_lp.analysis.finite_mdp import FiniteMDP, ModelLike, as_finite_mdp
+from torchrl_lp.analysis.oracle import _check_q_table, greedy_policy, policy_distribution
+from torchrl_lp.envs.cliff_layout import parse_layout
 
 __all__ = [
     "ValuePlateaus",
@@ -35,18 +37,19 @@ _ERR_MATRIX = "transition_matrix must be a square [n, n] tensor, got shape {}."
 _ERR_CELLS = "cells must be a non-empty 1-D tensor of distinct indices in [0, {}), got {}."
 
 
-def policy_transition_matrix(layout: LayoutLike, policy: torch.Tensor, *, p_slip: float) -> torch.Tensor:
+def policy_transition_matrix(model: ModelLike, policy: torch.Tensor, *, p_slip: float | None = None) -> torch.Tensor:
     """The Markov chain ``P^pi[s, s'] = sum_a pi(a | s) P(s' | s, a)`` of a stationary tabular policy.
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
-        policy: int ``[n_cells]`` actions or float ``[n_cells, 4]`` action probabilities.
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout (ASCII map or parsed
+            :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`).
+        policy: int ``[n_states]`` actions or float ``[n_states, n_actions]`` action probabilities.
 
     Keyword Args:
-        p_slip: the slip probability in [0, 1].
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
 
     Returns:
-        float64 ``[n_cells, n_cells]``, rows summing to 1 (terminal and wall cells absorbing).
+        float64 ``[n_states, n_states]``, rows summing to 1 (terminal states absorbing, as the cliff's walls).
 
     Examples:
         >>> import torch
@@ -55,10 +58,11 @@ def policy_transition_matrix(layout: LayoutLike, policy: torch.Tensor, *, p_slip
         >>> P[19, 20].item(), P[19, 25].item()
         (0.9, 0.1)
     """
-    grid = parse_layout(layout)
-    probs = transition_probabilities(grid, p_slip=p_slip)
-    action_probs = policy_distribution(policy, n_cells=grid.n_cells)
-    return torch.einsum("sa,sat->st", action_probs, probs)
+    mdp = as_finite_mdp(model, p_slip=p_slip, horizon_free=True)
+    action_probs = policy_distribution(policy, n_cells=mdp.n_states, n_actions=mdp.n_actions)
+    weights = (action_probs.unsqueeze(-1) * mdp.probs).flatten(1)
+    chain = torch.zeros(mdp.n_states, mdp.n_states, dtype=torch.float64)
+    return chain.scatter_add_(1, mdp.next_states.flatten(1), weights)
 
 
 def _check_square(transition_matrix: torch.Tensor) -> None:
@@ -132,16 +136,17 @@ def closed_classes(transition_matrix: torch.Tensor) -> list[torch.Tensor]:
     return closed
 
 
-def looping_classes(layout: LayoutLike, policy: torch.Tensor, *, p_slip: float) -> list[torch.Tensor]:
-    """The ergodic sets ``S_e`` of a stationary policy: closed classes of ``P^pi`` without terminal or wall cells, where
-    the agent, once in, loops forever and never succeeds.
+def looping_classes(model: ModelLike, policy: torch.Tensor, *, p_slip: float | None = None) -> list[torch.Tensor]:
+    """The ergodic sets ``S_e`` of a stationary policy: closed classes of ``P^pi`` without terminal states, where the
+    agent, once in, loops forever and never succeeds. On a cliff layout: classes without terminal or wall cells; on a
+    model: classes of states that can be reached from the start.
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
-        policy: int ``[n_cells]`` actions or float ``[n_cells, 4]`` action probabilities.
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        policy: int ``[n_states]`` actions or float ``[n_states, n_actions]`` action probabilities.
 
     Keyword Args:
-        p_slip: the slip probability in [0, 1].
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
 
     Examples:
         >>> import torch
@@ -149,9 +154,10 @@ def looping_classes(layout: LayoutLike, policy: torch.Tensor, *, p_slip: float) 
         >>> [c.tolist() for c in looping_classes(DEFAULT_LAYOUT, torch.full((30,), LEFT), p_slip=0.1)]
         [[0], [6], [12], [18]]
     """
-    grid = parse_layout(layout)
-    excluded = grid.terminal_mask | grid.wall_mask
-    chain = policy_transition_matrix(grid, policy, p_slip=p_slip)
+    mdp = as_finite_mdp(model, p_slip=p_slip, horizon_free=True)
+    # A layout names its never-entered cells (walls); a model's are the unreachable states.
+    excluded = mdp.terminal | (~mdp.reachable() if isinstance(model, FiniteMDP) else parse_layout(model).wall_mask)
+    chain = policy_transition_matrix(mdp, policy)
     return [members for members in closed_classes(chain) if not excluded[members].any()]
 
 
@@ -202,18 +208,18 @@ def bellman_nullspace(
     return basis * signs
 
 
-def greedy_loop_cells(layout: LayoutLike, q_values: torch.Tensor, *, p_slip: float) -> torch.Tensor:
-    """The cells where the greedy policy of a Q-table loops forever: the union of its :func:`looping_classes`.
+def greedy_loop_cells(model: ModelLike, q_values: torch.Tensor, *, p_slip: float | None = None) -> torch.Tensor:
+    """The states where the greedy policy of a Q-table loops forever: the union of its :func:`looping_classes`.
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
-        q_values: ``[n_cells, 4]`` action values (greedy ties go to the lowest action index).
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        q_values: ``[n_states, n_actions]`` action values (greedy ties go to the lowest allowed action index).
 
     Keyword Args:
-        p_slip: the slip probability in [0, 1].
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
 
     Returns:
-        Sorted int64 cell indices (empty when the greedy policy terminates from everywhere).
+        Sorted int64 state indices (empty when the greedy policy terminates from everywhere).
 
     Examples:
         >>> import torch
@@ -222,9 +228,9 @@ def greedy_loop_cells(layout: LayoutLike, q_values: torch.Tensor, *, p_slip: flo
         >>> greedy_loop_cells(DEFAULT_LAYOUT, q, p_slip=0.1).tolist()
         [0, 1, 2, 3, 4, 5]
     """
-    grid = parse_layout(layout)
-    _check_q_table(q_values, grid.n_cells)
-    classes = looping_classes(grid, greedy_policy(q_values), p_slip=p_slip)
+    mdp = as_finite_mdp(model, p_slip=p_slip, horizon_free=True)
+    _check_q_table(q_values, mdp.n_states, mdp.n_actions)
+    classes = looping_classes(model, greedy_policy(q_values, action_mask=mdp.action_mask), p_slip=p_slip)
     if not classes:
         return torch.zeros(0, dtype=torch.long)
     return torch.cat(classes).sort().values
@@ -232,10 +238,10 @@ def greedy_loop_cells(layout: LayoutLike, q_values: torch.Tensor, *, p_slip: flo
 
 @dataclass(frozen=True)
 class ValuePlateaus:
-    """State-value spread inside the strongly connected regions of the free cells.
+    """State-value spread inside the strongly connected regions of the deterministic states (the cliff's free cells).
 
     Attributes:
-        regions: the regions (sorted int64 cell indices, at least two cells each), ordered by smallest member.
+        regions: the regions (sorted int64 state indices, at least two cells each), ordered by smallest member.
         spreads: float64 ``[len(regions)]``, ``max V - min V`` over each region with ``V(s) = max_a Q(s, a)``.
     """
 
@@ -248,16 +254,24 @@ class ValuePlateaus:
         return self.spreads.max().item() if self.spreads.numel() else 0.0
 
 
-def value_plateaus(layout: LayoutLike, q_values: torch.Tensor) -> ValuePlateaus:
+def value_plateaus(
+    model: ModelLike, q_values: torch.Tensor, *, p_slip: float | None = None, states: torch.Tensor | None = None
+) -> ValuePlateaus:
     """The plateau measure of a learned Q-table: the spread of ``V = max_a Q`` within each strongly connected region of
-    the free (``.``/``S``) cells, connected by the deterministic moves between them.
+    the deterministic states, connected by the moves between them.
 
     At ``gamma = 1`` Q-learning's values on such a region tend to one constant (spread near 0, Theorem 2); a
     discount or the loop penalty makes them fall off with distance to the goal.
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
-        q_values: ``[n_cells, 4]`` action values.
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        q_values: ``[n_states, n_actions]`` action values.
+
+    Keyword Args:
+        p_slip: the cliff's slip probability (layouts only; the free cells move alike for any, so it may be omitted).
+        states: bool ``[n_states]``, the states the regions are made of. Default: on a cliff layout its free
+            (``.``/``S``) cells; on a model the reachable non-terminal states whose allowed actions all have one
+            outcome.
 
     Examples:
         >>> import torch
@@ -266,16 +280,24 @@ def value_plateaus(layout: LayoutLike, q_values: torch.Tensor) -> ValuePlateaus:
         >>> [r.numel() for r in plateaus.regions], plateaus.max_spread
         ([15], 0.0)
     """
-    grid = parse_layout(layout)
-    _check_q_table(q_values, grid.n_cells)
-    free = grid.free_mask
-    adjacency = torch.zeros(grid.n_cells, grid.n_cells)
-    sources = torch.arange(grid.n_cells).repeat_interleave(N_ACTIONS)
-    targets = grid.next_cell.reshape(-1)
-    both_free = free[sources] & free[targets]
-    adjacency[sources[both_free], targets[both_free]] = 1.0
+    if isinstance(model, FiniteMDP):
+        mdp = as_finite_mdp(model, p_slip=p_slip)
+        deterministic = ((mdp.probs.max(dim=-1).values == 1.0) | ~mdp.action_mask).all(dim=-1)
+        default_states = deterministic & ~mdp.terminal & mdp.reachable()
+    else:
+        grid = parse_layout(model)
+        mdp = as_finite_mdp(grid, p_slip=0.0 if p_slip is None else p_slip, horizon_free=True)
+        default_states = grid.free_mask
+    _check_q_table(q_values, mdp.n_states, mdp.n_actions)
+    members = default_states if states is None else states
+    possible = (mdp.probs > 0) & mdp.action_mask.unsqueeze(-1)
+    sources = torch.arange(mdp.n_states).view(-1, 1, 1).expand_as(mdp.next_states)[possible]
+    targets = mdp.next_states[possible]
+    both_in = members[sources] & members[targets]
+    adjacency = torch.zeros(mdp.n_states, mdp.n_states)
+    adjacency[sources[both_in], targets[both_in]] = 1.0
     regions = tuple(
-        members for members in communicating_classes(adjacency) if members.numel() >= 2 and free[members].all()
+        region for region in communicating_classes(adjacency) if region.numel() >= 2 and members[region].all()
     )
     state_values = q_values.detach().to(torch.float64).max(dim=-1).values
     spreads = torch.tensor(
