@@ -3,11 +3,24 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
+import gymnasium as gym
 import pytest
 import torch
 
-from torchrl_lp.analysis import FiniteMDP
+from torchrl_lp.analysis import (
+    FiniteMDP,
+    discounted_greedy_success,
+    discounted_optimal_policy,
+    evaluate_policy,
+    greedy_loop_cells,
+    greedy_success,
+    looping_classes,
+    optimal_success_rate,
+    policy_transition_matrix,
+    value_plateaus,
+)
 from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, parse_layout, transition_probabilities
 
 WALLED_LAYOUT = "S.#.G\n.~~~.\nCC.CC"
@@ -117,3 +130,256 @@ def test_from_table_rejects_unreachable_goal_and_bad_tables():
         FiniteMDP.from_table({0: {0: [(1.0, 1)]}, 1: {0: [(1.0, 1)]}}, goal=[1], start=2, max_steps=5)
     with pytest.raises(ValueError, match="transitions must be a float"):
         FiniteMDP.from_table(torch.zeros(2, 1, 3), goal=[1], start=0, max_steps=5)
+
+
+# --- exact quantities on any model, against enumeration of every action/outcome sequence --------------------------
+
+
+def random_model(seed: int, *, n_states: int = 6, n_actions: int = 3, n_outcomes: int = 2, max_steps: int = 4, masked: bool = False):
+    """A random model: state 4 goal, state 5 failure, start spread over 0..2, some actions disallowed when ``masked``."""
+    generator = torch.Generator().manual_seed(seed)
+    next_states = torch.randint(0, n_states, (n_states, n_actions, n_outcomes), generator=generator)
+    probs = torch.rand(n_states, n_actions, n_outcomes, generator=generator, dtype=torch.float64)
+    probs[..., 0] += 0.05  # no all-zero row
+    probs = probs / probs.sum(-1, keepdim=True)
+    start = torch.tensor([0.5, 0.3, 0.2, 0.0, 0.0, 0.0], dtype=torch.float64)
+    action_mask = torch.ones(n_states, n_actions, dtype=torch.bool)
+    if masked:
+        action_mask = torch.rand(n_states, n_actions, generator=generator) < 0.6
+        action_mask[:, 0] = True
+    return FiniteMDP.from_table(
+        _dense_from(next_states, probs), goal=[4], failure=[5], start=start, max_steps=max_steps, action_mask=action_mask
+    )
+
+
+def _dense_from(next_states, probs):
+    return torch.zeros(next_states.shape[0], next_states.shape[1], next_states.shape[0], dtype=torch.float64).scatter_add_(
+        2, next_states, probs
+    )
+
+
+def enumerated_success(mdp: FiniteMDP, policy=None) -> list[float]:
+    """Success from each state at time 0 by walking every action/outcome sequence (no memoisation, plain Python on the
+    table's lists): the best actions when ``policy`` is None, else ``policy(state, t) -> [A] action probabilities``."""
+    table = [[list(zip(mdp.probs[s, a].tolist(), mdp.next_states[s, a].tolist())) for a in range(mdp.n_actions)]
+             for s in range(mdp.n_states)]
+    allowed = mdp.action_mask.tolist()
+    goal, failure = mdp.goal.tolist(), mdp.failure.tolist()
+
+    def walk(state: int, t: int) -> float:
+        if goal[state]:
+            return 1.0
+        if failure[state] or t == mdp.max_steps:
+            return 0.0
+        per_action = [sum(p * walk(nxt, t + 1) for p, nxt in table[state][a] if p > 0) if allowed[state][a] else None
+                      for a in range(mdp.n_actions)]
+        if policy is None:
+            return max(v for v in per_action if v is not None)
+        return sum(w * v for w, v in zip(policy(state, t), per_action) if w > 0)
+
+    return [walk(s, 0) for s in range(mdp.n_states)]
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("masked", [False, True])
+def test_optimum_matches_enumeration(seed, masked):
+    mdp = random_model(seed, masked=masked)
+    solution = optimal_success_rate(mdp)
+    reference = enumerated_success(mdp)
+    torch.testing.assert_close(solution.values[0], torch.tensor(reference, dtype=torch.float64), rtol=0, atol=1e-12)
+    assert solution.success_rate == pytest.approx(sum(w * v for w, v in zip(mdp.start.tolist(), reference)), abs=1e-12)
+    assert mdp.action_mask.gather(1, solution.policy[:, ~mdp.terminal].T).all()  # the optimal policy is allowed
+    attained = evaluate_policy(mdp, solution.policy)
+    torch.testing.assert_close(attained.values, solution.values, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_policy_success_matches_enumeration_in_every_form(seed):
+    mdp = random_model(seed)
+    generator = torch.Generator().manual_seed(100 + seed)
+    steps, states, actions = mdp.max_steps, mdp.n_states, mdp.n_actions
+    deterministic = torch.randint(0, actions, (states,), generator=generator)
+    stochastic = torch.softmax(torch.randn(states, actions, generator=generator), dim=-1)
+    time_dependent = torch.randint(0, actions, (steps, states), generator=generator)
+    time_stochastic = torch.softmax(torch.randn(steps, states, actions, generator=generator), dim=-1)
+    one_hot = torch.nn.functional.one_hot
+    cases = [
+        (deterministic, lambda s, t: one_hot(deterministic[s], actions).tolist()),
+        (stochastic, lambda s, t: stochastic[s].tolist()),
+        (time_dependent, lambda s, t: one_hot(time_dependent[t, s], actions).tolist()),
+        (time_stochastic, lambda s, t: time_stochastic[t, s].tolist()),
+        (lambda all_states, t: time_dependent[t][all_states], lambda s, t: one_hot(time_dependent[t, s], actions).tolist()),
+        (lambda all_states, t: time_stochastic[t], lambda s, t: time_stochastic[t, s].tolist()),
+    ]
+    for policy, reference_policy in cases:
+        values = evaluate_policy(mdp, policy).values[0]
+        torch.testing.assert_close(values, torch.tensor(enumerated_success(mdp, reference_policy), dtype=torch.float64),
+                                   rtol=0, atol=1e-12)
+    q_values = torch.randn(states, actions, generator=generator)
+    assert greedy_success(mdp, q_values) == evaluate_policy(mdp, q_values.argmax(-1)).success_rate
+
+
+def test_greedy_success_breaks_ties_to_the_lowest_allowed_action():
+    mdp = random_model(0, masked=True)
+    flat = torch.zeros(mdp.n_states, mdp.n_actions)
+    assert greedy_success(mdp, flat) == evaluate_policy(mdp, torch.zeros(mdp.n_states, dtype=torch.long)).success_rate
+    mask = mdp.action_mask.clone()
+    mask[:, 0] = False
+    mask[:, 1] = True
+    masked = FiniteMDP(**{**{f: getattr(mdp, f) for f in ("next_states", "probs", "goal", "failure", "start", "max_steps")},
+                          "action_mask": mask})
+    assert greedy_success(masked, flat) == evaluate_policy(masked, torch.ones(mdp.n_states, dtype=torch.long)).success_rate
+    with pytest.raises(ValueError, match=r"policy takes disallowed actions \(action_mask False\) in states \[0, 1, 2, 3\]"):
+        evaluate_policy(masked, torch.zeros(mdp.n_states, dtype=torch.long))
+
+
+@pytest.mark.parametrize("gamma", [0.5, 0.9, 0.99])
+def test_discounted_optimum_solves_its_bellman_equations(gamma):
+    """The values are the exact discounted value of the greedy policy (a linear solve) and no action improves on them."""
+    mdp = random_model(3, n_states=6, max_steps=20)
+    solution = discounted_optimal_policy(mdp, gamma=gamma)
+    chain = policy_transition_matrix(mdp, solution.policy)
+    live = ~mdp.terminal
+    reward = chain[:, mdp.goal].sum(-1)
+    exact = torch.linalg.solve(torch.eye(int(live.sum()), dtype=torch.float64) - gamma * chain[live][:, live], reward[live])
+    torch.testing.assert_close(solution.values[live], exact, rtol=0, atol=1e-10)
+    backup = mdp.backup(mdp.goal.double() + gamma * live.double() * solution.values)
+    assert (backup[live].max(-1).values - solution.values[live]).abs().max() < 1e-10
+    assert discounted_greedy_success(mdp, gamma=gamma) == evaluate_policy(mdp, solution.policy).success_rate
+
+
+def test_a_model_rejects_cliff_arguments():
+    mdp = random_model(0)
+    with pytest.raises(ValueError, match=r"a FiniteMDP carries its own dynamics and step limit.*p_slip=0.1"):
+        optimal_success_rate(mdp, p_slip=0.1)
+    with pytest.raises(ValueError, match=r"max_steps=5"):
+        evaluate_policy(mdp, torch.zeros(6, dtype=torch.long), max_steps=5)
+    with pytest.raises(ValueError, match="a callable policy maps"):
+        evaluate_policy(mdp, lambda states, t: torch.zeros(3, dtype=torch.long))
+
+
+def test_uniformity_on_a_model_uses_reachable_deterministic_states():
+    # 0 <-> 1 deterministic loop, 2 unreachable loop, 3 goal; action 1 from 0 reaches the goal w.p. 0.5.
+    table = {0: {0: [(1.0, 1)], 1: [(0.5, 3), (0.5, 0)]}, 1: {0: [(1.0, 0)], 1: [(1.0, 0)]}, 2: {0: [(1.0, 2)], 1: [(1.0, 2)]},
+             3: {0: [(1.0, 3)], 1: [(1.0, 3)]}}
+    mdp = FiniteMDP.from_table(table, goal=[3], start=0, max_steps=10)
+    assert [c.tolist() for c in looping_classes(mdp, torch.zeros(4, dtype=torch.long))] == [[0, 1]]  # not [2]
+    assert greedy_loop_cells(mdp, torch.tensor([[0.0, 1.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])).tolist() == []
+    plateaus = value_plateaus(mdp, torch.tensor([[0.2, 0.1], [0.5, 0.0], [9.0, 9.0], [0.0, 0.0]]))
+    assert [r.tolist() for r in plateaus.regions] == [] and plateaus.max_spread == 0.0  # state 0 has a random action
+    deterministic = FiniteMDP.from_table({**table, 0: {0: [(1.0, 1)], 1: [(1.0, 3)]}}, goal=[3], start=0, max_steps=10)
+    plateaus = value_plateaus(deterministic, torch.tensor([[0.2, 0.1], [0.5, 0.0], [9.0, 9.0], [0.0, 0.0]]))
+    assert [r.tolist() for r in plateaus.regions] == [[0, 1]] and plateaus.max_spread == pytest.approx(0.3)
+
+
+# --- gymnasium's toy-text envs ---------------------------------------------------------------------------------------
+
+
+def gym_success(env, act, *, episodes: int, seed: int, success_reward: float) -> float:
+    """Fraction of ``episodes`` rollouts of the real gymnasium env (its TimeLimit included) that terminate with the
+    env's success reward (FrozenLake: 1 at the goal, 0 in a hole; CliffWalking: -1 at the goal, its only termination),
+    acting by ``act(observation, t) -> action``."""
+    successes = 0
+    for episode in range(episodes):
+        observation, _ = env.reset(seed=seed + episode)
+        for t in range(10_000):
+            observation, reward, terminated, truncated, _ = env.step(int(act(observation, t)))
+            if terminated or truncated:
+                successes += int(terminated and reward == success_reward)
+                break
+    return successes / episodes
+
+
+def five_sigma(p: float, n: int) -> float:
+    return 5.0 * math.sqrt(p * (1.0 - p) / n) + 1.0 / n
+
+
+def test_frozenlake_models():
+    for map_name, steps, goal, holes in [("4x4", 100, [15], [5, 7, 11, 12]), ("8x8", 200, [63], None)]:
+        env = gym.make("FrozenLake-v1", map_name=map_name, max_episode_steps=steps)
+        mdp = FiniteMDP.from_gymnasium(env)
+        assert mdp.n_states == mdp.start.numel() == int(map_name[0]) ** 2 and mdp.n_actions == 4 and mdp.max_steps == steps
+        assert mdp.goal.nonzero().flatten().tolist() == goal and mdp.start.tolist()[0] == 1.0
+        desc = env.unwrapped.desc.flatten()
+        assert mdp.failure.nonzero().flatten().tolist() == [i for i, c in enumerate(desc) if c == b"H"]
+        if holes:
+            assert mdp.failure.nonzero().flatten().tolist() == holes
+        # The table's slippery moves: from the start, "down" goes left (stays), down or right with 1/3 each.
+        assert sorted(zip(mdp.next_states[0, 1].tolist(), mdp.probs[0, 1].tolist()))[0][0] == 0
+        torch.testing.assert_close(mdp.probs[0, 1].sum(), torch.tensor(1.0, dtype=torch.float64))
+    # Not slippery: the shortest route has 6 moves.
+    deterministic = gym.make("FrozenLake-v1", is_slippery=False)
+    assert optimal_success_rate(FiniteMDP.from_gymnasium(deterministic, max_steps=6)).success_rate == 1.0
+    assert optimal_success_rate(FiniteMDP.from_gymnasium(deterministic, max_steps=5)).success_rate == 0.0
+
+
+def test_frozenlake_optimum_matches_rollouts_of_the_gymnasium_env():
+    """The time-dependent optimal policy, run in gymnasium's own FrozenLake with a 12-step limit, succeeds as predicted."""
+    env = gym.make("FrozenLake-v1", max_episode_steps=12)
+    solution = optimal_success_rate(FiniteMDP.from_gymnasium(env))
+    assert 0.05 < solution.success_rate < 0.95
+    episodes = 3000
+    measured = gym_success(env, lambda s, t: solution.policy[t, s], episodes=episodes, seed=0, success_reward=1.0)
+    assert abs(measured - solution.success_rate) <= five_sigma(solution.success_rate, episodes)
+
+
+def test_slippery_cliffwalking_discounted_policy_matches_rollouts():
+    """CliffWalking's cliff sends back to the start (not terminal); its only termination is the goal."""
+    env = gym.make("CliffWalking-v1", is_slippery=True, max_episode_steps=40)
+    mdp = FiniteMDP.from_gymnasium(env)
+    assert mdp.goal.nonzero().flatten().tolist() == [47] and not mdp.failure.any() and mdp.start[36] == 1.0
+    policy = discounted_optimal_policy(mdp, gamma=0.9).policy
+    exact = evaluate_policy(mdp, policy).success_rate
+    assert 0.05 < exact < 0.95
+    episodes = 2000
+    measured = gym_success(env, lambda s, t: policy[s], episodes=episodes, seed=10, success_reward=-1.0)
+    assert abs(measured - exact) <= five_sigma(exact, episodes)
+    # Not slippery: 13 moves (up, 11 right, down) and not one fewer.
+    plain = gym.make("CliffWalking-v1")
+    assert optimal_success_rate(FiniteMDP.from_gymnasium(plain, max_steps=13)).success_rate == 1.0
+    assert optimal_success_rate(FiniteMDP.from_gymnasium(plain, max_steps=12)).success_rate == 0.0
+
+
+def test_taxi_success_is_the_delivery():
+    mdp = FiniteMDP.from_gymnasium(gym.make("Taxi-v4"))
+    assert mdp.n_states == 500 and mdp.n_actions == 6 and mdp.max_steps == 200 and not mdp.failure.any()
+    taxi = gym.make("Taxi-v4").unwrapped
+    for state in mdp.goal.nonzero().flatten().tolist():  # the passenger is at its destination
+        _, _, passenger, destination = taxi.decode(state)
+        assert passenger == destination
+    assert optimal_success_rate(mdp).success_rate == 1.0
+    # The farthest start needs pickup + dropoff + the drives: the optimum is 0 within 10 steps from some starts only.
+    short = optimal_success_rate(FiniteMDP.from_gymnasium(gym.make("Taxi-v4"), max_steps=10))
+    assert 0.0 < short.success_rate < 1.0
+
+
+class _TableEnv(gym.Env):
+    """A two-state toy-text style env: ``P`` given by the test."""
+
+    def __init__(self, table):
+        self.P = table
+        self.observation_space = gym.spaces.Discrete(len(table))
+        self.action_space = gym.spaces.Discrete(len(table[0]))
+        self.initial_state_distrib = [1.0] + [0.0] * (len(table) - 1)
+
+
+def test_from_gymnasium_bad_envs():
+    with pytest.raises(ValueError, match="CartPoleEnv has no transition table: FiniteMDP.from_gymnasium needs env.unwrapped.P"):
+        FiniteMDP.from_gymnasium(gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match=r"CliffWalkingEnv has no step limit .*pass max_steps="):
+        FiniteMDP.from_gymnasium(gym.make("CliffWalking-v1").unwrapped)
+    with pytest.raises(ValueError, match=r"FrozenLakeEnv: no goal can be reached: no transition reachable from the start ends"):
+        FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1", desc=["SH", "HG"]))
+    with pytest.raises(ValueError, match=r"no goal state can be reached from the start distribution \(goal states: \[3\]\)"):
+        FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1", desc=["SH", "HG"]), goal_states=[3])
+    with pytest.raises(ValueError, match="max_steps must be an integer >= 1, got 0"):
+        FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1"), max_steps=0)
+    mixed = {0: {0: [(0.5, 1, 1.0, True), (0.5, 2, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}, 2: {0: [(1.0, 1, 0.0, False)]}}
+    with pytest.raises(ValueError, match="state 1 is entered both by transitions that end the episode and by ones that do not"):
+        FiniteMDP.from_gymnasium(_TableEnv(mixed), max_steps=3)
+    # Choosing the goal states resolves it: entering 1 is success however it is entered.
+    chosen = FiniteMDP.from_gymnasium(_TableEnv(mixed), max_steps=3, goal_states=[1])
+    assert optimal_success_rate(chosen).success_rate == 1.0
+    outcomes = {0: {0: [(0.5, 1, 1.0, True), (0.5, 2, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}, 2: {0: [(1.0, 1, 0.0, True)]}}
+    with pytest.raises(ValueError, match=r"state 1 is entered by successful and unsuccessful terminating transitions \(rewards \[0.0, 1.0\]\)"):
+        FiniteMDP.from_gymnasium(_TableEnv(outcomes), max_steps=3)

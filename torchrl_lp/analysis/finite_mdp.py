@@ -17,9 +17,11 @@ import torch
 
 from torchrl_lp.envs.cliff_layout import CliffLayout, parse_layout, validate_max_steps, validate_p_slip
 
-__all__ = ["FiniteMDP", "ModelLike", "as_finite_mdp"]
+__all__ = ["TERMINATION_IS_SUCCESS", "FiniteMDP", "ModelLike", "as_finite_mdp"]
 
 _PROB_ATOL = 1e-9
+# Gymnasium envs (unwrapped class names) that terminate only on success, whatever the reward.
+TERMINATION_IS_SUCCESS = frozenset({"CliffWalkingEnv"})
 
 _ERR_FIELD_TYPE = "FiniteMDP.{} must be a {} tensor, got {}."
 _ERR_FIELD_SHAPE = "FiniteMDP.{} must have shape {}, got {}."
@@ -62,6 +64,10 @@ _ERR_MIXED_ENTRY = (
 _ERR_MODEL_ARGS = (
     "p_slip and max_steps describe a cliff layout; a FiniteMDP carries its own dynamics and step limit, so pass neither "
     "(got p_slip={!r}, max_steps={!r})."
+)
+_ERR_GYM_NO_SUCCESS = (
+    "{}: no goal can be reached: no transition reachable from the start ends the episode in success (terminated with a "
+    "positive reward{}); pass goal_states= to choose the goal states."
 )
 _ERR_MIXED_OUTCOME = (
     "state {} is entered by successful and unsuccessful terminating transitions (rewards {}); pass goal_states= to "
@@ -311,10 +317,10 @@ class FiniteMDP:
     ) -> FiniteMDP:
         """The model of a gymnasium env that exposes its transition table ``env.unwrapped.P`` (toy-text envs).
 
-        Success is a terminating transition with the highest reward among the terminating ones: FrozenLake's goal
-        (reward 1; the holes end with 0), CliffWalking's goal (its only termination; its cliff sends back to the
-        start), Taxi's delivery (+20). The states such transitions enter become goal states, the other terminating
-        transitions' states failure states. Only the states reachable from the start are read from ``P``; the others
+        Success is a terminating transition with a positive reward (FrozenLake's goal, reward 1, not its holes, 0;
+        Taxi's delivery, +20), or any termination for the envs of ``TERMINATION_IS_SUCCESS`` (CliffWalking, which
+        ends only at its goal, with the step reward -1; its cliff sends back to the start). The states such
+        transitions enter become goal states, the other terminating transitions' states failure states. Only the states reachable from the start are read from ``P``; the others
         (and every terminal state) are kept, so indices stay the env's observations, as absorbing states. The model is
         the table only: dynamics that ``step`` adds beyond ``P`` (Taxi's ``fickle_passenger``) are not in it.
 
@@ -357,7 +363,11 @@ class FiniteMDP:
             start = torch.as_tensor(unwrapped.initial_state_distrib, dtype=torch.float64)
         start = _start_distribution(start, n_states)
         goal_override = None if goal_states is None else _state_mask("goal_states", goal_states, n_states)
-        goal, failure, live = _classify_gymnasium(table, start, n_actions, goal_override)
+        goal, failure, live = _classify_gymnasium(
+            table, start, n_actions, goal_override, termination_is_success=name in TERMINATION_IS_SUCCESS
+        )
+        if not goal.any():
+            raise ValueError(_ERR_GYM_NO_SUCCESS.format(name, ", or any termination" if name in TERMINATION_IS_SUCCESS else ""))
         rows = {s: (table[s] if live[s] else {a: [(1.0, s)] for a in range(n_actions)}) for s in range(n_states)}
         next_states, probs = _sparse_table(rows)
         return cls(
@@ -372,7 +382,7 @@ class FiniteMDP:
 
 
 def _classify_gymnasium(
-    table: Mapping, start: torch.Tensor, n_actions: int, goal_override: torch.Tensor | None
+    table: Mapping, start: torch.Tensor, n_actions: int, goal_override: torch.Tensor | None, termination_is_success: bool
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Goal, failure and live (non-terminal, reachable) masks of a gymnasium ``P``, by a search from the start that
     stops at terminating transitions."""
@@ -406,12 +416,12 @@ def _classify_gymnasium(
     terminal[list(ends)] = True
     if goal_override is not None:
         return goal_override.clone(), terminal & ~goal_override, live
-    best = max((max(r) for r in rewards.values()), default=None)
     goal = torch.zeros(n_states, dtype=torch.bool)
     for state, entered_with in rewards.items():
-        if best in entered_with and len(entered_with) > 1:
+        successes = {termination_is_success or reward > 0 for reward in entered_with}
+        if len(successes) > 1:
             raise ValueError(_ERR_MIXED_OUTCOME.format(state, sorted(entered_with)))
-        goal[state] = best in entered_with
+        goal[state] = successes.pop()
     return goal, terminal & ~goal, live
 
 
