@@ -16,6 +16,7 @@ from torchrl_lp.analysis import (
     evaluate_policy,
     greedy_loop_cells,
     greedy_success,
+    greedy_table_policy,
     looping_classes,
     optimal_success_rate,
     policy_transition_matrix,
@@ -383,3 +384,16 @@ def test_from_gymnasium_bad_envs():
     outcomes = {0: {0: [(0.5, 1, 1.0, True), (0.5, 2, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}, 2: {0: [(1.0, 1, 0.0, True)]}}
     with pytest.raises(ValueError, match=r"state 1 is entered by successful and unsuccessful terminating transitions \(rewards \[0.0, 1.0\]\)"):
         FiniteMDP.from_gymnasium(_TableEnv(outcomes), max_steps=3)
+
+
+def test_time_indexed_q_table_acts_by_steps_left():
+    """A table with a row per (state, steps left), as TimeIndexedState numbers them, acts by its row of the moment."""
+    mdp = random_model(2, max_steps=4)
+    generator = torch.Generator().manual_seed(7)
+    table = torch.randn(mdp.n_states * (mdp.max_steps + 1), mdp.n_actions, generator=generator)
+    expected = torch.tensor([[int(table[s * (mdp.max_steps + 1) + (mdp.max_steps - t)].argmax()) for s in range(mdp.n_states)]
+                             for t in range(mdp.max_steps)])
+    assert torch.equal(greedy_table_policy(mdp, table), expected)
+    assert greedy_success(mdp, table) == evaluate_policy(mdp, expected).success_rate
+    with pytest.raises(ValueError, match=r"\[n_cells, 3\] = \[6, 3\] or, time-indexed, \[n_cells \* \(max_steps \+ 1\), 3\] = \[30, 3\]; got \(7, 3\)"):
+        greedy_success(mdp, torch.zeros(7, 3))

@@ -10,6 +10,7 @@ table): success oracles, uniformity (Theorem 2) tools and the cliff's figures.
 - :mod:`~torchrl_lp.analysis.uniformity`: :func:`policy_transition_matrix`, :func:`communicating_classes`,
   :func:`closed_classes`, :func:`looping_classes`, :func:`bellman_nullspace`, :func:`greedy_loop_cells`,
   :func:`value_plateaus`.
+- :mod:`~torchrl_lp.analysis.summary`: :func:`exact_references`, :func:`q_table_summary` (what a run reports).
 - :mod:`~torchrl_lp.analysis.plots`: :func:`plot_value_heatmap`, :func:`plot_trajectories` (cliff layouts).
 
 Every function takes a :class:`FiniteMDP`, or a cliff layout with its ``p_slip`` (and ``max_steps``) for the model of
@@ -28,9 +29,11 @@ from torchrl_lp.analysis.oracle import (
     evaluate_policy,
     greedy_policy,
     greedy_success,
+    greedy_table_policy,
     optimal_success_rate,
     policy_distribution,
 )
+from torchrl_lp.analysis.summary import exact_references, q_table_summary
 from torchrl_lp.analysis.plots import plot_trajectories, plot_value_heatmap
 from torchrl_lp.analysis.uniformity import (
     ValuePlateaus,
@@ -56,15 +59,18 @@ __all__ = [
     "discounted_greedy_success",
     "discounted_optimal_policy",
     "epsilon_greedy_policy",
+    "exact_references",
     "evaluate_policy",
     "greedy_loop_cells",
     "greedy_policy",
     "greedy_success",
+    "greedy_table_policy",
     "looping_classes",
     "optimal_success_rate",
     "plot_trajectories",
     "plot_value_heatmap",
     "policy_distribution",
     "policy_transition_matrix",
+    "q_table_summary",
     "value_plateaus",
 ]

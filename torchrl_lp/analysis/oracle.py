@@ -27,6 +27,7 @@ __all__ = [
     "evaluate_policy",
     "greedy_policy",
     "greedy_success",
+    "greedy_table_policy",
     "optimal_success_rate",
     "policy_distribution",
 ]
@@ -47,6 +48,10 @@ _ERR_POLICY_PROBS = "policy probabilities must be >= 0 and sum to 1 over the las
 _ERR_POLICY_MASKED = "policy takes disallowed actions (action_mask False) in states {}."
 _ERR_CALLABLE = "a callable policy maps (states int64 [n_states], t) to int [n_states] or float [n_states, n_actions]: {}"
 _ERR_Q_TABLE = "q_values must have shape [n_cells, {1}] = [{0}, {1}], got {2}."
+_ERR_Q_TABLE_TIMED = (
+    "q_values must have shape [n_cells, {1}] = [{0}, {1}] or, time-indexed, [n_cells * (max_steps + 1), {1}] = [{2}, {1}]; "
+    "got {3}."
+)
 _ERR_NOT_CONVERGED = "value iteration did not converge within {} iterations (last change {:.3e} > tol {:.1e})."
 
 
@@ -255,12 +260,18 @@ def _from_start(mdp: FiniteMDP, values: torch.Tensor) -> float:
 
 def _chain(mdp: FiniteMDP, policy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The next states and probabilities ``[..., S, K']`` of following ``policy``: int ``[..., S]`` actions (``K' =
-    K``) or float ``[..., S, A]`` probabilities (``K' = A * K``, each outcome weighted by its action's probability)."""
+    K``) or float ``[..., S, A]`` probabilities (``K' = A * K``, each outcome weighted by its action's probability).
+    Terminal states are made absorbing (so a backup keeps their values without a mask)."""
     states = torch.arange(mdp.n_states)
     if not policy.is_floating_point():
-        return mdp.next_states[states, policy], mdp.probs[states, policy]
-    weights = policy.unsqueeze(-1) * mdp.probs
-    return mdp.next_states.flatten(-2).expand(*weights.shape[:-3], -1, -1), weights.flatten(-2)
+        next_states, probs = mdp.next_states[states, policy], mdp.probs[states, policy]
+    else:
+        weights = policy.unsqueeze(-1) * mdp.probs
+        next_states, probs = mdp.next_states.flatten(-2).expand(*weights.shape[:-3], -1, -1), weights.flatten(-2)
+    terminal = mdp.terminal.unsqueeze(-1)
+    stay = torch.zeros(probs.shape[-1], dtype=probs.dtype)
+    stay[0] = 1.0
+    return torch.where(terminal, states.unsqueeze(-1), next_states), torch.where(terminal, stay, probs)
 
 
 def _validated_policy(mdp: FiniteMDP, policy: torch.Tensor, *, max_steps: int | None) -> torch.Tensor:
@@ -313,7 +324,6 @@ def evaluate_policy(
         time_dependent = stationary.ndim == (2 if not stationary.is_floating_point() else 3)
         next_states, probs = _chain(mdp, stationary)
     values = _terminal_values(mdp)
-    live = ~mdp.terminal
     states = torch.arange(mdp.n_states)
     for t in range(mdp.max_steps - 1, -1, -1):
         if stationary is None:
@@ -322,7 +332,7 @@ def evaluate_policy(
             step_next, step_probs = next_states[t], probs[t]
         else:
             step_next, step_probs = next_states, probs
-        values[t] = torch.where(live, (step_probs * values[t + 1][step_next]).sum(-1), values[t])
+        values[t] = (step_probs * values[t + 1].take(step_next)).sum(-1)
     return PolicyEvaluation(success_rate=_from_start(mdp, values), values=values)
 
 
@@ -333,14 +343,50 @@ def _called_policy(mdp: FiniteMDP, policy: Callable, states: torch.Tensor, t: in
         raise ValueError(_ERR_CALLABLE.format(error)) from error
 
 
-def greedy_success(
+def greedy_table_policy(
     model: ModelLike, q_values: torch.Tensor, *, p_slip: float | None = None, max_steps: int | None = None
-) -> float:
-    """The exact success probability of a Q-table's greedy policy (lowest allowed action index among ties).
+) -> torch.Tensor:
+    """The greedy policy of a learned Q-table (lowest allowed action index among ties): time-blind ``[n_states,
+    n_actions]`` gives int64 ``[n_states]``; time-indexed ``[n_states * (max_steps + 1), n_actions]``, row ``state *
+    (max_steps + 1) + steps left`` (:class:`~torchrl_lp.transforms.TimeIndexedState`), gives ``[max_steps, n_states]``.
 
     Args:
         model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
-        q_values: ``[n_states, n_actions]`` action values.
+        q_values: the table.
+
+    Keyword Args:
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
+        max_steps: the cliff's step limit, >= 1 (layouts only).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.analysis import greedy_table_policy
+        >>> q = torch.zeros(3 * 3, 4)  # 3 cells, 2 steps: rows cell * 3 + steps left
+        >>> q[0 * 3 + 2, 1] = q[0 * 3 + 1, 3] = 1.0  # cell 0: right with 2 steps left, left with 1 left
+        >>> greedy_table_policy("S.G", q, p_slip=0.0, max_steps=2)[:, 0].tolist()
+        [1, 3]
+    """
+    mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
+    timed_rows = mdp.n_states * (mdp.max_steps + 1)
+    shape = tuple(q_values.shape) if isinstance(q_values, torch.Tensor) else type(q_values).__name__
+    if shape not in ((mdp.n_states, mdp.n_actions), (timed_rows, mdp.n_actions)):
+        raise ValueError(_ERR_Q_TABLE_TIMED.format(mdp.n_states, mdp.n_actions, timed_rows, shape))
+    if shape[0] == timed_rows:
+        by_steps_left = q_values.reshape(mdp.n_states, mdp.max_steps + 1, -1)
+        steps_left = torch.arange(mdp.max_steps, 0, -1)  # after t actions, max_steps - t are left
+        return greedy_policy(by_steps_left[:, steps_left].transpose(0, 1), action_mask=mdp.action_mask)
+    return greedy_policy(q_values, action_mask=mdp.action_mask)
+
+
+def greedy_success(
+    model: ModelLike, q_values: torch.Tensor, *, p_slip: float | None = None, max_steps: int | None = None
+) -> float:
+    """The exact success probability of a learned Q-table's greedy policy (see :func:`greedy_table_policy`).
+
+    Args:
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        q_values: a time-blind ``[n_states, n_actions]`` or time-indexed ``[n_states * (max_steps + 1), n_actions]``
+            table.
 
     Keyword Args:
         p_slip: the cliff's slip probability in [0, 1] (layouts only).
@@ -356,8 +402,7 @@ def greedy_success(
         0.6561
     """
     mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
-    _check_q_table(q_values, mdp.n_states, mdp.n_actions)
-    return evaluate_policy(mdp, greedy_policy(q_values, action_mask=mdp.action_mask)).success_rate
+    return evaluate_policy(mdp, greedy_table_policy(mdp, q_values)).success_rate
 
 
 def discounted_optimal_policy(

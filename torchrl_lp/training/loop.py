@@ -23,7 +23,7 @@ from torchrl_lp.training.checkpoint import load_checkpoint, rng_state, save_chec
 from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.episodes import first_episodes
 from torchrl_lp.training.logging import make_logger
-from torchrl_lp.training.report import cliff_analysis, cliff_references, plot_learning_curve
+from torchrl_lp.training.report import plot_learning_curve
 from torchrl_lp.training.tasks import Task, make_task
 from torchrl_lp.transforms import LoopMaskTransform
 
@@ -135,8 +135,8 @@ def record_iteration(cfg, task: Task, learner: Learner, eval_env, episodes, metr
         eval_env.set_seed(cfg.seed * 100_003 + iteration + 50_000_017)
         row["eval_success"] = evaluate_success(eval_env, learner.greedy, episodes=cfg.eval.episodes, max_steps=task.max_steps,
                                              exploration_type=EVAL_EXPLORATION[cfg.eval.exploration]).success_rate
-    if task.layout is not None and getattr(learner, "tabular", False):
-        row["exact_success"] = cliff_analysis(task, learner.q_table(), exact_only=True)["exact_greedy_success"]
+    if task.exact_success is not None and getattr(learner, "tabular", False):
+        row["exact_success"] = task.exact_success(learner.q_table())
     state["history"].append(row)
     return row
 
@@ -178,10 +178,9 @@ def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any],
         "wall_time_s": state["wall_time_s"],
         "history": state["history"],
     }
-    if task.layout is not None:
-        results.update(cliff_references(task, float(cfg.gamma)))
-    if task.layout is not None and getattr(learner, "tabular", False):
-        results.update(cliff_analysis(task, learner.q_table(), plot_path=run_dir / "q_values.png" if cfg.plots else None))
+    if task.final_analysis is not None:
+        q_table = learner.q_table() if getattr(learner, "tabular", False) else None
+        results.update(task.final_analysis(q_table, gamma=float(cfg.gamma), plot_path=run_dir / "q_values.png" if cfg.plots else None))
     if cfg.plots:
         plot_learning_curve(state["history"], run_dir / "learning_curve.png", title=f"{cfg.env.name} {cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}",
                             optimum=task.optimal_success_rate)

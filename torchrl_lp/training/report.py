@@ -1,4 +1,5 @@
-"""What a run writes besides its scalars: the learning-curve figure and, on the cliff, the exact analysis of its Q-table."""
+"""What a run writes besides its scalars: the learning-curve figure and the comparison table (the exact analysis of a
+Q-table, where the env's model is known, is the task's ``final_analysis``)."""
 
 from __future__ import annotations
 
@@ -9,44 +10,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
 
-from torchrl_lp.analysis import (  # noqa: E402
-    discounted_optimal_policy,
-    evaluate_policy,
-    greedy_loop_cells,
-    greedy_policy,
-    plot_value_heatmap,
-    value_plateaus,
-)
-
-__all__ = ["algo_label", "cliff_references", "cliff_analysis", "compare_table", "plot_learning_curve", "plot_runs"]
-
-
-def cliff_references(task, gamma: float) -> dict[str, Any]:
-    """The exact yardsticks of a cliff run: the optimum and the success of the policy optimal for the gamma-discounted
-    binary return."""
-    discounted = discounted_optimal_policy(task.layout, p_slip=task.p_slip, gamma=gamma)
-    return {
-        "layout": task.layout,
-        "optimal_success_rate": task.optimal_success_rate,
-        "discounted_optimal_success": float(evaluate_policy(task.layout, discounted.policy, p_slip=task.p_slip, max_steps=task.max_steps).success_rate),
-    }
-
-
-def cliff_analysis(task, q_table: torch.Tensor, *, exact_only: bool = False, plot_path: Path | None = None) -> dict[str, Any]:
-    """Exact success of the greedy policy of ``q_table`` and, unless ``exact_only``, its uniformity measures."""
-    exact = evaluate_policy(task.layout, greedy_policy(q_table), p_slip=task.p_slip, max_steps=task.max_steps).success_rate
-    out: dict[str, Any] = {"exact_greedy_success": float(exact)}
-    if exact_only:
-        return out
-    plateaus = value_plateaus(task.layout, q_table)
-    out["value_plateau_max_spread"] = plateaus.max_spread
-    out["greedy_loop_cells"] = greedy_loop_cells(task.layout, q_table, p_slip=task.p_slip).tolist()
-    out["q_table"] = q_table.tolist()
-    if plot_path is not None:
-        plot_value_heatmap(task.layout, q_table, plot_path, show_q_values=True, title=plot_path.parent.name)
-    return out
+__all__ = ["algo_label", "compare_table", "plot_learning_curve", "plot_runs"]
 
 
 def history_points(history: list[dict[str, float]], key: str) -> list[tuple[int, float]]:

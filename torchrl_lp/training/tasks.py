@@ -11,6 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import torch
 from torch import nn
 from torchrl.envs import EnvBase, StepCounter
 
@@ -19,6 +20,8 @@ from torchrl_lp.transforms import SimilarityMetric
 __all__ = ["Task", "TASKS", "make_task"]
 
 UNKNOWN_TASK_ERR = "Unknown env {name!r}; choose one of {choices}."
+FROZENLAKE_IDS = {"4x4": "FrozenLake-v1", "8x8": "FrozenLake8x8-v1"}  # each with gymnasium's own step limit
+FROZENLAKE_MAP_ERR = "env.kwargs.map_name must be one of {choices}, got {value!r}."
 
 
 @dataclass
@@ -34,7 +37,12 @@ class Task:
         q_network: ``(env) -> (module, in_key)`` for QL/MC.
         ppo_network: ``(env) -> (module, in_key)`` for PPO (a torso with ``policy_head``/``value_head``).
         tabular: whether ``q_network`` is a Q-table (the paper's grid-world model, trained by plain SGD).
-        optimal_success_rate: the exact optimum where it is known (the cliff), else None.
+        exact_success: ``(q_table) -> float``, the exact success of a learned Q-table's greedy policy, where the env's
+            model is known (the cliff, FrozenLake); the loop logs it every iteration, so it must be cheap.
+        final_analysis: ``(q_table or None, *, gamma, plot_path) -> dict``, the exact figures ``results.json`` gets at
+            the end (the optimum, the discounted-optimal policy's success and, given a Q-table, its analysis; a plot
+            at ``plot_path`` unless None), where the env's model is known.
+        optimal_success_rate: the exact optimum where it is known (the cliff, FrozenLake), else None.
         layout: the cliff's ASCII map (for its exact analysis and plots), else None.
         p_slip: the cliff's slip probability, else None.
         make_eval_env: like ``make_env``, for evaluation where it must differ from training (the grasp env trains from
@@ -48,6 +56,8 @@ class Task:
     q_network: Callable[[EnvBase], tuple[nn.Module, str]]
     ppo_network: Callable[[EnvBase], tuple[nn.Module, str]]
     tabular: bool = False
+    exact_success: Callable[[torch.Tensor], float] | None = None
+    final_analysis: Callable[..., dict[str, Any]] | None = None
     optimal_success_rate: float | None = None
     layout: str | None = None
     p_slip: float | None = None
@@ -61,24 +71,55 @@ def num_actions(env: EnvBase) -> int:
     return int(env.action_spec_unbatched.space.n)
 
 
-def cliff_task(*, metric: SimilarityMetric, layout: str | None = None, p_slip: float = 0.1, max_steps: int = 30) -> Task:
-    from torchrl_lp.analysis import optimal_success_rate
-    from torchrl_lp.envs.cliff import DEFAULT_LAYOUT, SlipCliffEnv
+def _tabular_networks(observation_size: Callable[[EnvBase], int]):
+    """A Q-table over the int ``observation`` and an MLP over ``observation_onehot`` (``observation_size(env)`` wide)."""
     from torchrl_lp.models import PPOMLPNet, QTable
+
+    def q_network(env: EnvBase) -> tuple[nn.Module, str]:
+        return QTable(num_states=observation_size(env), num_actions=num_actions(env)), "observation"
+
+    def ppo_network(env: EnvBase) -> tuple[nn.Module, str]:
+        return PPOMLPNet(in_features=observation_size(env), num_actions=num_actions(env)), "observation_onehot"
+
+    return q_network, ppo_network
+
+
+def _exact_hooks(model, plot: Callable[[torch.Tensor, Any], Any], **model_kwargs):
+    """The ``exact_success`` and ``final_analysis`` hooks of a task whose model is known (a
+    :class:`~torchrl_lp.analysis.FiniteMDP`, or a cliff layout with ``p_slip`` and ``max_steps``): ``plot(q_table,
+    path)`` draws a time-blind table."""
+    from torchrl_lp.analysis import as_finite_mdp, exact_references, greedy_success, q_table_summary
+
+    mdp = as_finite_mdp(model, **model_kwargs)  # built once: the per-iteration hook only evaluates a policy
+
+    def exact_success(q_table: torch.Tensor) -> float:
+        return float(greedy_success(mdp, q_table))
+
+    def final_analysis(q_table: torch.Tensor | None, *, gamma: float, plot_path=None) -> dict[str, Any]:
+        out = exact_references(mdp, gamma=gamma)
+        if q_table is not None:
+            out.update(q_table_summary(model, q_table, **model_kwargs))
+            if plot_path is not None and q_table.shape[0] == mdp.n_states:
+                plot(q_table, plot_path)
+        return out
+
+    return exact_success, final_analysis
+
+
+def cliff_task(*, metric: SimilarityMetric, layout: str | None = None, p_slip: float = 0.1, max_steps: int = 30) -> Task:
+    from torchrl_lp.analysis import optimal_success_rate, plot_value_heatmap
+    from torchrl_lp.envs.cliff import DEFAULT_LAYOUT, SlipCliffEnv
 
     layout = DEFAULT_LAYOUT if layout is None else layout
 
     def make_env(num_envs: int, seed: int | None) -> EnvBase:
         return SlipCliffEnv(layout, p_slip=p_slip, max_steps=max_steps, batch_size=[num_envs], seed=seed)
 
-    def q_network(env: EnvBase) -> tuple[nn.Module, str]:
-        cells = env.observation_spec["observation_onehot"].shape[-1]
-        return QTable(num_states=cells, num_actions=num_actions(env)), "observation"
+    def plot(q_table: torch.Tensor, path) -> None:
+        plot_value_heatmap(layout, q_table, path, show_q_values=True, title=path.parent.name)
 
-    def ppo_network(env: EnvBase) -> tuple[nn.Module, str]:
-        cells = env.observation_spec["observation_onehot"].shape[-1]
-        return PPOMLPNet(in_features=cells, num_actions=num_actions(env)), "observation_onehot"
-
+    q_network, ppo_network = _tabular_networks(lambda env: env.observation_spec["observation_onehot"].shape[-1])
+    exact_success, final_analysis = _exact_hooks(layout, plot, p_slip=p_slip, max_steps=max_steps)
     return Task(
         name="cliff",
         make_env=make_env,
@@ -87,9 +128,63 @@ def cliff_task(*, metric: SimilarityMetric, layout: str | None = None, p_slip: f
         q_network=q_network,
         ppo_network=ppo_network,
         tabular=True,
+        exact_success=exact_success,
+        final_analysis=lambda q_table, **kwargs: {"layout": layout, **final_analysis(q_table, **kwargs)},
         optimal_success_rate=optimal_success_rate(layout, p_slip=p_slip, max_steps=max_steps).success_rate,
         layout=layout,
         p_slip=p_slip,
+    )
+
+
+def frozenlake_task(*, metric: SimilarityMetric, map_name: str = "4x4", is_slippery: bool = True, max_steps: int | None = None) -> Task:
+    """Gymnasium's FrozenLake, stepped from its own transition table by a batched
+    :class:`~torchrl_lp.envs.finite.FiniteMDPEnv`: reach the goal within the step limit on (slippery) ice.
+
+    Keyword Args:
+        metric: the loop mask's similarity metric (``ExactMatch("observation")``: the cell).
+        map_name: ``"4x4"`` or ``"8x8"``.
+        is_slippery: each move goes the chosen way or either perpendicular one, 1/3 each.
+        max_steps: the step limit; None: gymnasium's (``FrozenLake-v1``: 100, ``FrozenLake8x8-v1``: 200).
+
+    Examples:
+        >>> from torchrl_lp.transforms import ExactMatch
+        >>> task = frozenlake_task(metric=ExactMatch("observation"), map_name="8x8")
+        >>> task.max_steps, round(task.optimal_success_rate, 4)
+        (200, 0.9132)
+    """
+    import gymnasium as gym
+
+    from torchrl_lp.analysis import FiniteMDP, optimal_success_rate, plot_value_heatmap
+    from torchrl_lp.envs.finite import FiniteMDPEnv
+
+    if map_name not in FROZENLAKE_IDS:
+        raise ValueError(FROZENLAKE_MAP_ERR.format(choices=sorted(FROZENLAKE_IDS), value=map_name))
+    gym_env = gym.make(FROZENLAKE_IDS[map_name], is_slippery=bool(is_slippery))
+    mdp = FiniteMDP.from_gymnasium(gym_env, max_steps=max_steps)
+    # The map drawn as a cliff layout (holes as cliff cells, slippery ice as slip cells), the Q-table in its action
+    # order (FrozenLake: left, down, right, up; the drawing: up, right, down, left).
+    drawing = ["".join({"S": "S", "F": "~" if is_slippery else ".", "H": "C", "G": "G"}[c.decode()] for c in row)
+               for row in gym_env.unwrapped.desc]
+
+    def plot(q_table: torch.Tensor, path) -> None:
+        plot_value_heatmap(drawing, q_table[:, [3, 2, 1, 0]], path, show_q_values=True, title=path.parent.name)
+
+    def make_env(num_envs: int, seed: int | None) -> EnvBase:
+        return FiniteMDPEnv(mdp, batch_size=[num_envs], seed=seed)
+
+    q_network, ppo_network = _tabular_networks(lambda env: mdp.n_states)
+    exact_success, final_analysis = _exact_hooks(mdp, plot)
+    return Task(
+        name="frozenlake",
+        make_env=make_env,
+        max_steps=mdp.max_steps,
+        metric=metric,
+        q_network=q_network,
+        ppo_network=ppo_network,
+        tabular=True,
+        exact_success=exact_success,
+        final_analysis=lambda q_table, **kwargs: {"map_name": map_name, "is_slippery": bool(is_slippery), **final_analysis(q_table, **kwargs)},
+        optimal_success_rate=optimal_success_rate(mdp).success_rate,
     )
 
 
@@ -161,11 +256,11 @@ def grasp_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str
                         env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs)
 
 
-TASKS: dict[str, Callable[..., Task]] = {"cliff": cliff_task, "doom": doom_task, "grasp": grasp_task}
+TASKS: dict[str, Callable[..., Task]] = {"cliff": cliff_task, "doom": doom_task, "frozenlake": frozenlake_task, "grasp": grasp_task}
 
 
 def make_task(name: str, **kwargs) -> Task:
-    """The task of env ``name`` (``cliff``, ``doom``, ``grasp``) built with the config's keyword arguments."""
+    """The task of env ``name`` (``cliff``, ``doom``, ``frozenlake``, ``grasp``) built with the config's keyword arguments."""
     if name not in TASKS:
         raise ValueError(UNKNOWN_TASK_ERR.format(name=name, choices=sorted(TASKS)))
     return TASKS[name](**kwargs)
