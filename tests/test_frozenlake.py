@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -18,7 +21,8 @@ from torchrl_lp.training import train
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "recipes" / "conf")
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = str(ROOT / "recipes" / "conf")
 SMALL = ["train.episodes=24", "train.num_envs=4", "eval.every=3", "eval.episodes=4", "eval.num_envs=4", "eval.final_episodes=40",
          "eval.final_num_envs=20", "progress=false"]
 
@@ -113,3 +117,23 @@ def test_frozenlake_8x8_and_its_step_limit(tmp_path):
     assert make_task("frozenlake", metric=ExactMatch("observation"), is_slippery=False, max_steps=5).optimal_success_rate == 0.0
     with pytest.raises(ValueError, match=r"env.kwargs.map_name must be one of \['4x4', '8x8'\], got '5x5'"):
         make_task("frozenlake", metric=ExactMatch("observation"), map_name="5x5")
+
+
+def test_docs_page_holds_the_generated_figures():
+    """docs/frozenlake.md's table is what recipes/frozenlake_figures.py computes (and the script rewrites only it)."""
+    spec = importlib.util.spec_from_file_location("frozenlake_figures", ROOT / "recipes" / "frozenlake_figures.py")
+    figures = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(figures)
+    page = (ROOT / "docs" / "frozenlake.md").read_text()
+    table = figures.figures_table()
+    assert f"{figures.BEGIN}\n{table}\n{figures.END}" in page
+    assert figures.replace_block(page, table, Path("page.md")) == page
+    with pytest.raises(ValueError, match=r"page.md has no <!-- frozenlake_figures: begin --> \.\.\. "):
+        figures.replace_block("no markers", table, Path("page.md"))
+
+
+def test_oracle_benchmark_runs_on_a_small_setting():
+    """benchmarks/bench_oracle.py checks the oracle against its plain-Python baseline and prints the ratios."""
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_oracle.py"), "--states", "300", "--steps", "20",
+                          "--python-steps", "3", "--repeats", "1"], capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    assert out.count("speed-up") == 2 and "S=300 A=4 K=4 T=20" in out and "load average" in out
