@@ -32,17 +32,8 @@ def random_model(n_states: int, *, n_actions: int, n_outcomes: int, max_steps: i
     kind = torch.rand(n_states, generator=generator)
     goal, failure = kind < 0.01, (kind >= 0.01) & (kind < 0.06)
     goal[0] = failure[0] = False
-    start = torch.zeros(n_states, dtype=torch.float64)
-    start[0] = 1.0
-    return FiniteMDP(
-        next_states=next_states,
-        probs=probs / probs.sum(-1, keepdim=True),
-        goal=goal,
-        failure=failure,
-        start=start,
-        max_steps=max_steps,
-        action_mask=torch.ones(n_states, n_actions, dtype=torch.bool),
-    ).check_goal_reachable()
+    return FiniteMDP.from_table((next_states, probs / probs.sum(-1, keepdim=True)), goal=goal, failure=failure, start=0,
+                                max_steps=max_steps)
 
 
 def python_value_iteration(table, goal: list[bool], terminal: list[bool], steps: int) -> list[float]:

@@ -73,7 +73,9 @@ def test_from_table_dense_and_mapping_agree():
     from_mapping = FiniteMDP.from_table(table, goal=[2], failure=[1], start=0, max_steps=4)
     from_dense = FiniteMDP.from_table(dense(from_mapping), goal=torch.tensor([False, False, True]), failure=[1],
                                       start=torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64), max_steps=4)
-    for mdp in (from_mapping, from_dense):
+    reference = FiniteMDP(**two_state_fields())
+    from_pair = FiniteMDP.from_table((reference.next_states, reference.probs.float()), goal=[2], failure=[1], start=0, max_steps=4)
+    for mdp in (from_mapping, from_dense, from_pair):
         torch.testing.assert_close(dense(mdp), dense(FiniteMDP(**two_state_fields())), rtol=0, atol=0)
         own = torch.arange(3).view(-1, 1, 1).expand_as(mdp.next_states)
         assert torch.equal(mdp.next_states[mdp.probs == 0], own[mdp.probs == 0])
@@ -131,6 +133,8 @@ def test_from_table_rejects_unreachable_goal_and_bad_tables():
         FiniteMDP.from_table({0: {0: [(1.0, 1)]}, 1: {0: [(1.0, 1)]}}, goal=[1], start=2, max_steps=5)
     with pytest.raises(ValueError, match="transitions must be a float"):
         FiniteMDP.from_table(torch.zeros(2, 1, 3), goal=[1], start=0, max_steps=5)
+    with pytest.raises(ValueError, match=r"a pair of torch.int32 \[2, 1, 1\] and torch.float64 \[2, 1, 1\] tensors"):
+        FiniteMDP.from_table((torch.zeros(2, 1, 1, dtype=torch.int32), torch.ones(2, 1, 1, dtype=torch.float64)), goal=[1], start=0, max_steps=5)
 
 
 # --- exact quantities on any model, against enumeration of every action/outcome sequence --------------------------

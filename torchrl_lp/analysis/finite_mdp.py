@@ -40,8 +40,9 @@ _ERR_NO_ACTION = "FiniteMDP.action_mask allows no action in non-terminal states 
 _ERR_UNREACHABLE = "no goal state can be reached from the start distribution (goal states: {})."
 _ERR_NO_GOAL = "the model has no goal state."
 _ERR_TRANSITIONS = (
-    "transitions must be a float [n_states, n_actions, n_states] tensor or a mapping state -> action -> "
-    "[(prob, next_state, ...), ...] (gymnasium's P), got {}."
+    "transitions must be a float [n_states, n_actions, n_states] tensor, a pair (next_states int64, probs float) of "
+    "[n_states, n_actions, n_outcomes] tensors, or a mapping state -> action -> [(prob, next_state, ...), ...] "
+    "(gymnasium's P), got {}."
 )
 _ERR_TABLE_ROW = "transitions[{}][{}] must be a non-empty list of (prob, next_state, ...) tuples, got {!r}."
 _ERR_TABLE_KEYS = "transitions must list the states 0..{} and, for each, the same actions 0..{}; state {} has actions {}."
@@ -264,7 +265,7 @@ class FiniteMDP:
     @classmethod
     def from_table(
         cls,
-        transitions: torch.Tensor | Mapping[int, Mapping[int, Sequence[Sequence[Any]]]],
+        transitions: torch.Tensor | tuple[torch.Tensor, torch.Tensor] | Mapping[int, Mapping[int, Sequence[Sequence[Any]]]],
         *,
         goal: torch.Tensor | Sequence[int],
         start: int | torch.Tensor,
@@ -275,8 +276,9 @@ class FiniteMDP:
         """A model from your own transition table; raises unless a goal can be reached from the start.
 
         Args:
-            transitions: a dense float ``[S, A, S]`` tensor ``P[s, a, s']``, or gymnasium's form: a mapping (or list)
-                ``state -> action -> [(prob, next_state, ...), ...]`` (extra tuple fields are ignored).
+            transitions: a dense float ``[S, A, S]`` tensor ``P[s, a, s']``; a sparse pair ``(next_states, probs)`` of
+                ``[S, A, K]`` tensors (zero-probability entries are repointed to their state); or gymnasium's form, a
+                mapping (or list) ``state -> action -> [(prob, next_state, ...), ...]`` (extra tuple fields are ignored).
 
         Keyword Args:
             goal: the success states (a bool ``[S]`` mask or a sequence of indices).
@@ -369,16 +371,7 @@ class FiniteMDP:
         if not goal.any():
             raise ValueError(_ERR_GYM_NO_SUCCESS.format(name, ", or any termination" if name in TERMINATION_IS_SUCCESS else ""))
         rows = {s: (table[s] if live[s] else {a: [(1.0, s)] for a in range(n_actions)}) for s in range(n_states)}
-        next_states, probs = _sparse_table(rows)
-        return cls(
-            next_states=next_states,
-            probs=probs,
-            goal=goal,
-            failure=failure,
-            start=start,
-            max_steps=max_steps,
-            action_mask=torch.ones(n_states, n_actions, dtype=torch.bool),
-        ).check_goal_reachable()
+        return cls.from_table(rows, goal=goal, failure=failure, start=start, max_steps=max_steps)
 
 
 def _classify_gymnasium(
@@ -426,8 +419,14 @@ def _classify_gymnasium(
 
 
 def _sparse_table(transitions: Any) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(next_states, probs)`` ``[S, A, K]`` from a dense ``[S, A, S]`` tensor or a gymnasium-style mapping."""
-    if isinstance(transitions, torch.Tensor):
+    """``(next_states, probs)`` ``[S, A, K]`` from a dense ``[S, A, S]`` tensor, a sparse pair or a gymnasium-style
+    mapping."""
+    if isinstance(transitions, tuple) and len(transitions) == 2 and all(isinstance(t, torch.Tensor) for t in transitions):
+        next_states, probs = transitions
+        if next_states.dtype != torch.int64 or not probs.is_floating_point() or next_states.shape != probs.shape or next_states.ndim != 3:
+            raise ValueError(_ERR_TRANSITIONS.format(f"a pair of {next_states.dtype} {list(next_states.shape)} and {probs.dtype} {list(probs.shape)} tensors"))
+        probs = probs.to(torch.float64)
+    elif isinstance(transitions, torch.Tensor):
         if not transitions.is_floating_point() or transitions.ndim != 3 or transitions.shape[0] != transitions.shape[2]:
             raise ValueError(_ERR_TRANSITIONS.format(f"a {transitions.dtype} tensor of shape {list(transitions.shape)}"))
         dense = transitions.to(torch.float64)

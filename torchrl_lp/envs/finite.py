@@ -133,22 +133,14 @@ class FiniteMDPEnv(EnvBase):
         return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
-        reset = None if tensordict is None else tensordict.get("_reset", None)
-        starts = self._draw(self._start_cdf)
-        if reset is None:
-            self._state = starts
-            self._step_count = torch.zeros_like(self._step_count)
-        else:
-            reset = reset.reshape(self.batch_size)
-            self._state = torch.where(reset, starts, self._state)
-            self._step_count = torch.where(reset, 0, self._step_count)
+        flags = None if tensordict is None else tensordict.get("_reset", None)
+        reset = torch.ones(self.batch_size, dtype=torch.bool) if flags is None else flags.reshape(self.batch_size)
+        self._state = torch.where(reset, self._draw(self._start_cdf), self._state)
+        self._step_count = torch.where(reset, 0, self._step_count)
         not_done = torch.zeros((*self.batch_size, 1), dtype=torch.bool)
         out = self._observe(self._state, not_done)
         out.update(done=not_done, terminated=not_done.clone(), truncated=not_done.clone())
         return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
 
     def _set_seed(self, seed: int | None) -> None:
-        if seed is None:
-            self._generator.seed()
-        else:
-            self._generator.manual_seed(seed)
+        self._generator.seed() if seed is None else self._generator.manual_seed(seed)
