@@ -1,7 +1,8 @@
 """The exact success oracle (finite-horizon optimum) against a plain-Python value iteration, measured in the same run.
 
 Targets (issue 15): gymnasium's 8x8 FrozenLake (slippery) with a 200-step limit well under 1 s, and a random
-10,000-state, 200-step model in seconds. Both are solved by :func:`torchrl_lp.analysis.optimal_success_rate` (vectorised
+10,000-state, 200-step model in seconds. Also timed: the cliff task's per-iteration hook (the exact success of a
+Q-table's greedy policy, logged every training iteration; target well under 1 ms) against a plain-Python evaluation. Both are solved by :func:`torchrl_lp.analysis.optimal_success_rate` (vectorised
 over states and actions, a Python loop over time steps only) and by the plain-Python baseline below (loops over time,
 states, actions and outcomes). On the large model the baseline runs ``--python-steps`` of the backward steps and its time
 is scaled to the whole horizon (every step does the same work); the two agree to 1e-12 on the steps both ran.
@@ -22,6 +23,11 @@ import torch
 from _timing import best_times  # noqa: E402
 
 from torchrl_lp.analysis import FiniteMDP, optimal_success_rate
+from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, parse_layout
+from torchrl_lp.training.tasks import make_task
+from torchrl_lp.transforms import ExactMatch
+
+DEFAULT_START = parse_layout(DEFAULT_LAYOUT).start_cell
 
 
 def random_model(n_states: int, *, n_actions: int, n_outcomes: int, max_steps: int, seed: int = 0) -> FiniteMDP:
@@ -55,6 +61,33 @@ def python_value_iteration(table, goal: list[bool], terminal: list[bool], steps:
             new[state] = best
         values = new
     return values
+
+
+def python_policy_evaluation(table, goal: list[bool], terminal: list[bool], policy: list[int], steps: int) -> list[float]:
+    """The success probability from every state of a deterministic policy within ``steps`` actions, plain Python (the
+    hook's baseline)."""
+    values = [1.0 if g else 0.0 for g in goal]
+    for _ in range(steps):
+        values = [values[s] if terminal[s] else sum(p * values[n] for n, p in zip(*table[s][policy[s]])) for s in range(len(table))]
+    return values
+
+
+def compare_hook(repeats: int) -> None:
+    task = make_task("cliff", metric=ExactMatch("observation"))
+    mdp = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=0.1, max_steps=task.max_steps)
+    q_table = torch.rand(mdp.n_states, mdp.n_actions, generator=torch.Generator().manual_seed(0))
+    table = [list(zip(ns, ps)) for ns, ps in zip(mdp.next_states.tolist(), mdp.probs.tolist())]
+    goal, terminal, policy = mdp.goal.tolist(), mdp.terminal.tolist(), q_table.argmax(-1).tolist()
+    reference = python_policy_evaluation(table, goal, terminal, policy, mdp.max_steps)[DEFAULT_START]
+    assert abs(task.exact_success(q_table) - reference) < 1e-12, "the cliff hook and the plain-Python evaluation differ"
+    rounds = 200
+    hook, python = best_times(lambda: [task.exact_success(q_table) for _ in range(rounds)],
+                              lambda: [python_policy_evaluation(table, goal, terminal, policy, mdp.max_steps) for _ in range(rounds)],
+                              repeats=repeats)
+    print(f"cliff Task.exact_success (greedy Q-table, S={mdp.n_states}, T={mdp.max_steps}), per call:")
+    print(f"  hook (vectorised)            {hook / rounds * 1e3:9.4f} ms")
+    print(f"  plain-Python evaluation      {python / rounds * 1e3:9.4f} ms")
+    print(f"  speed-up                     {python / hook:9.1f}x")
 
 
 def compare(name: str, mdp: FiniteMDP, python_steps: int, repeats: int) -> None:
@@ -92,6 +125,7 @@ def main() -> None:
     compare("FrozenLake 8x8 (slippery)", frozen, python_steps=frozen.max_steps, repeats=args.repeats)
     model = random_model(args.states, n_actions=args.actions, n_outcomes=args.outcomes, max_steps=args.steps)
     compare("random model", model, python_steps=args.python_steps, repeats=args.repeats)
+    compare_hook(args.repeats)
     print(f"torch threads: 1; load average (1, 5, 15 min): {os.getloadavg()}; total {time.perf_counter() - started:.1f} s")
 
 

@@ -136,4 +136,4 @@ def test_oracle_benchmark_runs_on_a_small_setting():
     """benchmarks/bench_oracle.py checks the oracle against its plain-Python baseline and prints the ratios."""
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_oracle.py"), "--states", "300", "--steps", "20",
                           "--python-steps", "3", "--repeats", "1"], capture_output=True, text=True, check=True, cwd=ROOT).stdout
-    assert out.count("speed-up") == 2 and "S=300 A=4 K=4 T=20" in out and "load average" in out
+    assert out.count("speed-up") == 3 and "S=300 A=4 K=4 T=20" in out and "load average" in out

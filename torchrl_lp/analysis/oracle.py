@@ -332,7 +332,7 @@ def evaluate_policy(
             step_next, step_probs = next_states[t], probs[t]
         else:
             step_next, step_probs = next_states, probs
-        values[t] = (step_probs * values[t + 1].take(step_next)).sum(-1)
+        torch.sum(step_probs * values[t + 1].take(step_next), dim=-1, out=values[t])
     return PolicyEvaluation(success_rate=_from_start(mdp, values), values=values)
 
 
