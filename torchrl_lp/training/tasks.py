@@ -17,11 +17,9 @@ from torchrl.envs import EnvBase, StepCounter
 
 from torchrl_lp.transforms import SimilarityMetric
 
-__all__ = ["Task", "TASKS", "make_task"]
+__all__ = ["Task", "TASKS", "finite_task", "frozenlake_task", "make_task"]
 
 UNKNOWN_TASK_ERR = "Unknown env {name!r}; choose one of {choices}."
-FROZENLAKE_IDS = {"4x4": "FrozenLake-v1", "8x8": "FrozenLake8x8-v1"}  # each with gymnasium's own step limit
-FROZENLAKE_MAP_ERR = "env.kwargs.map_name must be one of {choices}, got {value!r}."
 
 
 @dataclass
@@ -84,10 +82,10 @@ def _tabular_networks(observation_size: Callable[[EnvBase], int]):
     return q_network, ppo_network
 
 
-def _exact_hooks(model, plot: Callable[[torch.Tensor, Any], Any], **model_kwargs):
+def _exact_hooks(model, plot: Callable[[torch.Tensor, Any], Any] | None, **model_kwargs):
     """The ``exact_success`` and ``final_analysis`` hooks of a task whose model is known (a
     :class:`~torchrl_lp.analysis.FiniteMDP`, or a cliff layout with ``p_slip`` and ``max_steps``): ``plot(q_table,
-    path)`` draws a time-blind table."""
+    path)``, where given, draws a time-blind table."""
     from torchrl_lp.analysis import as_finite_mdp, exact_references, greedy_success, q_table_summary
 
     mdp = as_finite_mdp(model, **model_kwargs)  # built once: the per-iteration hook only evaluates a policy
@@ -99,7 +97,7 @@ def _exact_hooks(model, plot: Callable[[torch.Tensor, Any], Any], **model_kwargs
         out = exact_references(mdp, gamma=gamma)
         if q_table is not None:
             out.update(q_table_summary(model, q_table, **model_kwargs))
-            if plot_path is not None and q_table.shape[0] == mdp.n_states:
+            if plot is not None and plot_path is not None and q_table.shape[0] == mdp.n_states:
                 plot(q_table, plot_path)
         return out
 
@@ -136,6 +134,10 @@ def cliff_task(*, metric: SimilarityMetric, layout: str | None = None, p_slip: f
     )
 
 
+FROZENLAKE_IDS = {"4x4": "FrozenLake-v1", "8x8": "FrozenLake8x8-v1"}  # each with gymnasium's own step limit
+FROZENLAKE_MAP_ERR = "env.kwargs.map_name must be one of {choices}, got {value!r}."
+
+
 def frozenlake_task(*, metric: SimilarityMetric, map_name: str = "4x4", is_slippery: bool = True, max_steps: int | None = None) -> Task:
     """Gymnasium's FrozenLake, stepped from its own transition table by a batched
     :class:`~torchrl_lp.envs.finite.FiniteMDPEnv`: reach the goal within the step limit on (slippery) ice.
@@ -154,8 +156,7 @@ def frozenlake_task(*, metric: SimilarityMetric, map_name: str = "4x4", is_slipp
     """
     import gymnasium as gym
 
-    from torchrl_lp.analysis import FiniteMDP, optimal_success_rate, plot_value_heatmap
-    from torchrl_lp.envs.finite import FiniteMDPEnv
+    from torchrl_lp.analysis import FiniteMDP, plot_value_heatmap
 
     if map_name not in FROZENLAKE_IDS:
         raise ValueError(FROZENLAKE_MAP_ERR.format(choices=sorted(FROZENLAKE_IDS), value=map_name))
@@ -169,13 +170,43 @@ def frozenlake_task(*, metric: SimilarityMetric, map_name: str = "4x4", is_slipp
     def plot(q_table: torch.Tensor, path) -> None:
         plot_value_heatmap(drawing, q_table[:, [3, 2, 1, 0]], path, show_q_values=True, title=path.parent.name)
 
+    labels = {"map_name": map_name, "is_slippery": bool(is_slippery)}
+    return finite_task("frozenlake", mdp, metric=metric, plot=plot, labels=labels)
+
+
+def finite_task(name: str, mdp, *, metric: SimilarityMetric, plot: Callable[[torch.Tensor, Any], Any] | None = None,
+                labels: dict[str, Any] | None = None) -> Task:
+    """Any :class:`~torchrl_lp.analysis.FiniteMDP` as a task: a batched :class:`~torchrl_lp.envs.finite.FiniteMDPEnv`,
+    a Q-table (or an MLP over the one-hot state), and the exact hooks (optimum, discounted-greedy success, a learned
+    table's exact success and uniformity measures).
+
+    Args:
+        name: the env's name in configs and results.
+        mdp: the model.
+
+    Keyword Args:
+        metric: the loop mask's similarity metric (``ExactMatch("observation")``: the state).
+        plot: ``(q_table, path) -> None`` draws a learned table (``q_values.png``); None: no drawing.
+        labels: extra ``results.json`` entries (e.g. the map's name).
+
+    Examples:
+        >>> from torchrl_lp.analysis import FiniteMDP
+        >>> from torchrl_lp.transforms import ExactMatch
+        >>> mdp = FiniteMDP.from_table({0: {0: [(0.5, 1), (0.5, 0)]}, 1: {0: [(1.0, 1)]}}, goal=[1], start=0, max_steps=2)
+        >>> task = finite_task("coin", mdp, metric=ExactMatch("observation"))
+        >>> task.optimal_success_rate, task.final_analysis(None, gamma=1.0)
+        (0.75, {'optimal_success_rate': 0.75, 'discounted_optimal_success': 0.75})
+    """
+    from torchrl_lp.analysis import optimal_success_rate
+    from torchrl_lp.envs.finite import FiniteMDPEnv
+
     def make_env(num_envs: int, seed: int | None) -> EnvBase:
         return FiniteMDPEnv(mdp, batch_size=[num_envs], seed=seed)
 
     q_network, ppo_network = _tabular_networks(lambda env: mdp.n_states)
     exact_success, final_analysis = _exact_hooks(mdp, plot)
     return Task(
-        name="frozenlake",
+        name=name,
         make_env=make_env,
         max_steps=mdp.max_steps,
         metric=metric,
@@ -183,7 +214,7 @@ def frozenlake_task(*, metric: SimilarityMetric, map_name: str = "4x4", is_slipp
         ppo_network=ppo_network,
         tabular=True,
         exact_success=exact_success,
-        final_analysis=lambda q_table, **kwargs: {"map_name": map_name, "is_slippery": bool(is_slippery), **final_analysis(q_table, **kwargs)},
+        final_analysis=lambda q_table, **kwargs: {**(labels or {}), **final_analysis(q_table, **kwargs)},
         optimal_success_rate=optimal_success_rate(mdp).success_rate,
     )
 
