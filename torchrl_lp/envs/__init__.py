@@ -33,6 +33,8 @@ _LAZY = {
     "DEFAULT_LAYOUT": "torchrl_lp.envs.cliff",
     "SlipCliffGymEnv": "torchrl_lp.envs.cliff_gym",
     "DoomTwoRoutesEnv": "torchrl_lp.envs.doom.env",
+    "BatchedDoomEnv": "torchrl_lp.envs.doom.batched",
+    "BatchedGraspEnv": "torchrl_lp.envs.grasp.batched",
     "JacoGraspEnv": "torchrl_lp.envs.grasp.env",
 }
 

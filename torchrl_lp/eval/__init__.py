@@ -127,6 +127,8 @@ class SuccessEvaluation:
         risky_success_fraction: fraction of the successful episodes that visited the risk area; None when the env
             emits no risk key or no episode succeeded.
         confidence: the interval's confidence level.
+        frames: agent steps the evaluation asked the env for (all sub-envs together): exactly the counted episodes'
+            steps, since a sub-env stops once its quota is met (``episodes * mean_length``).
     """
 
     success_rate: float
@@ -137,6 +139,7 @@ class SuccessEvaluation:
     mean_length: float
     risky_success_fraction: float | None
     confidence: float
+    frames: int
 
 
 def _flat(tensordict: TensorDictBase, key: NestedKey, batch_numel: int) -> torch.Tensor | None:
@@ -202,8 +205,8 @@ def evaluate_success(
     counted = torch.zeros(n_envs, dtype=torch.long)
     successes = 0
     total_length = 0
+    frames = 0
     risky_successes = 0
-    saw_risk_key = False
     length = torch.zeros(n_envs, dtype=torch.long)
 
     with set_exploration_type(exploration_type):
@@ -212,10 +215,15 @@ def evaluate_success(
         saw_risk_key = risky is not None
         if risky is None:
             risky = torch.zeros(n_envs, dtype=torch.bool)
-        while bool((counted < quota).any()):
-            td = env.step(policy(td))
+        active = counted < quota
+        while bool(active.any()):
+            td = policy(td)
+            if not bool(active.all()):  # TorchRL's partial-step mask: a sub-env whose quota is met takes no more steps
+                td.set("_step", active.reshape(env.batch_size).to(env.device))
+            td = env.step(td)
             step = td.get("next")
-            length += 1
+            frames += int(active.sum())
+            length += active.long()
             done = _flat(step, "done", n_envs)
             success = _flat(step, success_key, n_envs)
             if success is None:
@@ -225,23 +233,24 @@ def evaluate_success(
             if step_risk is not None:
                 saw_risk_key = True
                 risky = risky | step_risk
-            ended = done | (length >= max_steps)
-            counts = ended & (counted < quota)
+            counts = active & (done | (length >= max_steps))
             successes += int((counts & success).sum())
             risky_successes += int((counts & success & risky).sum())
             total_length += int(length[counts].sum())
             counted += counts.long()
-            td = step_mdp(td)
-            timed_out = ended & ~done
-            if bool(timed_out.any()):
-                for key in env.done_keys:
-                    done_value = td.get(key)
-                    td.set(key, done_value | timed_out.to(done_value.device).reshape(done_value.shape))
-            if bool(ended.any()):
+            active = counted < quota
+            td = step_mdp(td).exclude("_step")
+            # Reset exactly the sub-envs that finished an episode and still owe one (those past max_steps too, like a
+            # truncation); a finished sub-env whose quota is met stays as it is and is stepped no more.
+            restart = counts & active
+            for key in env.done_keys:
+                done_value = td.get(key)
+                td.set(key, restart.to(done_value.device).reshape(done_value.shape))
+            if bool(restart.any()):
                 td = env.maybe_reset(td)
-                length[ended] = 0
+                length[restart] = 0
                 reset_risk = _flat(td, risk_key, n_envs)
-                risky = torch.where(ended, reset_risk if reset_risk is not None else False, risky)
+                risky = torch.where(restart, reset_risk if reset_risk is not None else False, risky)
 
     low, high = wilson_interval(successes, episodes, confidence=confidence)
     return SuccessEvaluation(
@@ -253,4 +262,5 @@ def evaluate_success(
         mean_length=total_length / episodes,
         risky_success_fraction=risky_successes / successes if saw_risk_key and successes else None,
         confidence=confidence,
+        frames=frames,
     )

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from torch import nn
-from torchrl.envs import EnvBase, StepCounter
+from torchrl.envs import EnvBase, StepCounter, TransformedEnv
 
 from torchrl_lp.transforms import SimilarityMetric
 
@@ -122,14 +122,15 @@ def _engine_task(
     env_kwargs: dict[str, Any] | None,
     eval_env_kwargs: dict[str, Any] | None,
 ) -> Task:
-    """A task over an engine-backed TorchRL factory (``make_doom_env`` / ``make_grasp_env``). ``eval_env_kwargs`` update
-    ``env_kwargs`` for evaluation (e.g. train from random starts, evaluate from the fixed one)."""
+    """A task over a batched engine env (``BatchedDoomEnv`` / ``BatchedGraspEnv``: ``num_envs`` engines in this
+    process, no worker processes). ``eval_env_kwargs`` update ``env_kwargs`` for evaluation (e.g. train from random
+    starts, evaluate from the fixed one)."""
     env_kwargs = dict(env_kwargs or {})
 
     def factory(kwargs: dict[str, Any]) -> Callable[[int, int | None], EnvBase]:
         def make_env(num_envs: int, seed: int | None) -> EnvBase:
-            env = make_engine_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True, max_steps=max_steps, **kwargs)
-            return env.append_transform(StepCounter())  # the factories return a TransformedEnv: extend it, do not nest it
+            env = make_engine_env(num_envs=num_envs, seed=seed, max_steps=max_steps, **kwargs)
+            return TransformedEnv(env, StepCounter())
 
         return make_env
 
@@ -147,17 +148,17 @@ def _engine_task(
 
 def doom_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str = "pixels", env_kwargs: dict[str, Any] | None = None,
               eval_env_kwargs: dict[str, Any] | None = None) -> Task:
-    from torchrl_lp.envs.doom import make_doom_env
+    from torchrl_lp.envs.doom import BatchedDoomEnv
 
-    return _engine_task("doom", make_doom_env, metric=metric, max_steps=max_steps, observation_key=observation_key,
+    return _engine_task("doom", BatchedDoomEnv, metric=metric, max_steps=max_steps, observation_key=observation_key,
                         env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs)
 
 
 def grasp_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str = "pixels", env_kwargs: dict[str, Any] | None = None,
                eval_env_kwargs: dict[str, Any] | None = None) -> Task:
-    from torchrl_lp.envs.grasp import make_grasp_env
+    from torchrl_lp.envs.grasp import BatchedGraspEnv
 
-    return _engine_task("grasp", make_grasp_env, metric=metric, max_steps=max_steps, observation_key=observation_key,
+    return _engine_task("grasp", BatchedGraspEnv, metric=metric, max_steps=max_steps, observation_key=observation_key,
                         env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs)
 
 

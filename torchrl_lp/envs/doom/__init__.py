@@ -16,11 +16,13 @@ import functools
 
 from torchrl.envs import EnvBase, EnvCreator, GymEnv, ParallelEnv, ToTensorImage, TransformedEnv
 
+from torchrl_lp.envs.doom.batched import BatchedDoomEnv
 from torchrl_lp.envs.doom.env import ACTIONS, DoomEngineError, DoomTwoRoutesEnv
 from torchrl_lp.envs.doom.mapgen import DoomMapConfig, MapGeometry, Rect, Scenario, write_scenario
 
 __all__ = [
     "ACTIONS",
+    "BatchedDoomEnv",
     "ENV_ID",
     "DoomEngineError",
     "DoomMapConfig",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from torchrl.envs import EnvBase, EnvCreator, GymEnv, ParallelEnv, ToTensorImage, TransformedEnv
 
+from torchrl_lp.envs.grasp.batched import BatchedGraspEnv
 from torchrl_lp.envs.grasp.env import (
     ACTION_NAMES,
     GRASP_ACTION,
@@ -22,6 +23,7 @@ from torchrl_lp.envs.grasp.scene import RENDERERS, CameraSpec, GraspLayout, Jaco
 
 __all__ = [
     "ACTION_NAMES",
+    "BatchedGraspEnv",
     "ENV_ID",
     "GRASP_ACTION",
     "GRASP_MODES",
