@@ -23,6 +23,8 @@ Conventions (those of :class:`~torchrl_lp.envs.cliff.SlipCliffEnv` and TorchRL's
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -34,6 +36,7 @@ from torchrl.envs import EnvBase
 __all__ = ["BatchedEngineEnv", "EngineSlotError", "check_device"]
 
 NUM_ENVS_ERROR = "{env}: num_envs must be an int >= 1, got {value!r}."
+THREADS_ERROR = "{env}: threads must be an int >= 1, got {value!r}."
 DEVICE_ERROR = "{env}: device {device!r} does not exist on this machine ({reason})."
 SEED_ERROR = "{env}: seed must be a non-negative int or None, got {seed!r}."
 ACTION_SHAPE_ERROR = "{env}: 'action' must have shape {expected}, got {shape}."
@@ -127,6 +130,9 @@ class BatchedEngineEnv(EnvBase):
         seed: passed to :meth:`set_seed` (``None``: unseeded).
         device: where the outputs go (``"cpu"`` or an existing CUDA device, checked before any engine starts).
         engine_errors: exception types by which an engine reports that it died.
+        threads: engine calls of different slots run concurrently in up to this many threads: worth it for engines
+            that compute in another process and release the GIL while they wait (ViZDoom); 1 steps the slots one after
+            the other. Results are gathered in slot order, so the outputs do not depend on it.
 
     Examples:
         >>> import gymnasium as gym
@@ -158,19 +164,24 @@ class BatchedEngineEnv(EnvBase):
         seed: int | None = None,
         device: torch.device | str = "cpu",
         engine_errors: tuple[type[BaseException], ...] = (),
+        threads: int = 1,
     ) -> None:
         name = type(self).__name__
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(NUM_ENVS_ERROR.format(env=name, value=num_envs))
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise ValueError(THREADS_ERROR.format(env=name, value=threads))
         device = check_device(device, owner=name)
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
         self.num_envs = int(num_envs)
         self._engine_errors = tuple(engine_errors)
         self.engines: list[gym.Env] = []
+        self._pool = ThreadPoolExecutor(min(int(threads), self.num_envs)) if min(threads, num_envs) > 1 else None
         try:
             for _ in range(self.num_envs):
                 self.engines.append(make_engine())
         except BaseException:
+            self._shutdown_pool()
             _close_all(self.engines)
             raise
         self.is_closed = False
@@ -208,12 +219,20 @@ class BatchedEngineEnv(EnvBase):
                                    device=dev)
 
     # ------------------------------------------------------------------ engine calls
-    def _call(self, slot: int, phase: str, function, *args, **kwargs):
-        try:
-            return function(*args, **kwargs)
-        except self._engine_errors as error:
-            message = SLOT_FAILED_ERROR.format(env=self, slot=slot, phase=phase, error=error)
-            raise EngineSlotError(message, slot=slot) from error
+    def _run(self, phase: str, slots: list[int], call: Callable[[int], Any]) -> list[Any]:
+        """``call(slot)`` for every slot, in slot order (in the thread pool when there is one); an engine failure
+        raises :class:`EngineSlotError` naming its slot."""
+
+        def guarded(slot: int):
+            try:
+                return call(slot)
+            except self._engine_errors as error:
+                message = SLOT_FAILED_ERROR.format(env=self, slot=slot, phase=phase, error=error)
+                raise EngineSlotError(message, slot=slot) from error
+
+        if self._pool is None or len(slots) < 2:
+            return [guarded(slot) for slot in slots]
+        return list(self._pool.map(guarded, slots))
 
     def _store(self, slot: int, obs: dict[str, np.ndarray]) -> None:
         for key in self._keys:
@@ -254,9 +273,10 @@ class BatchedEngineEnv(EnvBase):
         reward = np.zeros((self.num_envs, 1), np.float32)
         terminated = np.zeros((self.num_envs, 1), bool)
         truncated = np.zeros((self.num_envs, 1), bool)
-        for slot in slots.tolist():
-            obs, reward[slot, 0], terminated[slot, 0], truncated[slot, 0], _ = self._call(
-                slot, "step", self.engines[slot].step, actions[slot])
+        slots = slots.tolist()
+        results = self._run("step", slots, lambda slot: self.engines[slot].step(actions[slot]))
+        for slot, (obs, slot_reward, slot_terminated, slot_truncated, _) in zip(slots, results):
+            reward[slot, 0], terminated[slot, 0], truncated[slot, 0] = slot_reward, slot_terminated, slot_truncated
             self._store(slot, obs)
         self.engine_steps += len(slots)
         done = terminated | truncated
@@ -270,8 +290,7 @@ class BatchedEngineEnv(EnvBase):
         self._require_open()
         reset = None if tensordict is None else tensordict.get("_reset", None)
         slots = range(self.num_envs) if reset is None else np.flatnonzero(reset.reshape(-1).cpu().numpy()).tolist()
-        for slot in slots:
-            obs, _ = self._call(slot, "reset", self.engines[slot].reset)
+        for slot, (obs, _) in zip(slots, self._run("reset", slots, lambda slot: self.engines[slot].reset())):
             self._store(slot, obs)
             self._needs_reset[slot] = False
         out = self._observations()
@@ -291,5 +310,11 @@ class BatchedEngineEnv(EnvBase):
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Closes every engine (also the ones after a failing one) and their scratch directories; idempotent."""
         self.is_closed = True
+        self._shutdown_pool()
         engines, self.engines = getattr(self, "engines", []), []
         _close_all(engines)
+
+    def _shutdown_pool(self) -> None:
+        pool, self._pool = getattr(self, "_pool", None), None
+        if pool is not None:
+            pool.shutdown(wait=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 
 import torch
 
@@ -27,6 +28,8 @@ class BatchedDoomEnv(BatchedEngineEnv):
         num_envs: the number of games, >= 1 (checked before any engine starts).
         seed: slot ``k`` plays the episodes of ``SeedSequence(seed).spawn(N)[k]``, whatever ``N``.
         device: where the outputs go.
+        threads: slots stepped concurrently (each engine computes in its own process and ViZDoom releases the GIL
+            while it waits); defaults to ``min(num_envs, os.cpu_count())``. The outputs do not depend on it.
         **engine_kwargs: :class:`~torchrl_lp.envs.doom.env.DoomTwoRoutesEnv` arguments (``config``, ``frame_size``,
             ``grayscale``, ``frame_skip``, ``engine_resolution``, ``max_steps``).
 
@@ -38,6 +41,8 @@ class BatchedDoomEnv(BatchedEngineEnv):
         >>> env.close()
     """
 
-    def __init__(self, *, num_envs: int, seed: int | None = None, device: torch.device | str = "cpu", **engine_kwargs):
+    def __init__(self, *, num_envs: int, seed: int | None = None, device: torch.device | str = "cpu",
+                 threads: int | None = None, **engine_kwargs):
+        threads = min(num_envs, os.cpu_count() or 1) if threads is None and isinstance(num_envs, int) else threads
         super().__init__(functools.partial(DoomTwoRoutesEnv, **engine_kwargs), num_envs=num_envs, seed=seed,
-                         device=device, engine_errors=(DoomEngineError,))
+                         device=device, engine_errors=(DoomEngineError,), threads=threads or 1)
