@@ -45,8 +45,8 @@ def test_doom_defaults_use_the_pixel_networks_settings_and_one_engine_per_env(al
     assert cfg.env.metric._target_ == "torchrl_lp.transforms.GridCell" and cfg.env.metric.key == "position"
     assert cfg.algo.lr == pytest.approx(1e-4), "the tabular learning rates of Table 2 make Adam diverge on the conv nets"
     assert cfg.algo.minibatch_size == 64 and cfg.algo.loop_penalty == algo.endswith("_lp")
-    # Each eval env is a process per sub-env: the generic defaults (10 and 100) would start 110 ViZDoom engines.
-    assert cfg.eval.num_envs == 1 and cfg.eval.final_num_envs == 1 and cfg.eval.final_episodes == 1000
+    # Batched evaluation over 10 engines (the generic final default, 100, would start 100 ViZDoom engines).
+    assert cfg.eval.num_envs == 10 and cfg.eval.final_num_envs == 10 and cfg.eval.final_episodes == 1000
     assert cfg.train.episodes == 400 and cfg.train.num_envs == 1
     assert config("env=doom", f"algo={algo}", "train.episodes=7").train.episodes == 7, "the command line still wins"
 

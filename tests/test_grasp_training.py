@@ -32,7 +32,7 @@ def brute_force_loop_mask(cells: list[tuple[int, ...]]) -> list[bool]:
     return [not any(cells[i] == cells[j] for i in range(t) for j in range(t + 1, n)) for t in range(n)]
 
 
-# ppo_lp on a 2-worker ParallelEnv (the PPO default is a 4-worker one), ppo on the in-process GymEnv.
+# ppo_lp on a 2-client BatchedGraspEnv (the PPO default has 4), ppo on one client.
 @pytest.mark.parametrize("algo, num_envs", [("ppo_lp", 2), ("ppo", 1)])
 def test_grasp_ppo_trains_and_writes_its_run_directory(algo, num_envs, tmp_path):
     results = train(config(*TINY, f"algo={algo}", f"train.num_envs={num_envs}"), tmp_path)
@@ -91,7 +91,7 @@ def test_grasp_run_settings_come_from_env_algo():
     """recipes/conf/env_algo/grasp_*.yaml set the run budget; they must win over config.yaml's generic defaults."""
     for algo in ALGOS:
         cfg = config("env=grasp", f"algo={algo}")
-        assert cfg.eval.final_episodes == 1000 and cfg.eval.final_num_envs == 1 and cfg.eval.num_envs == 1, algo
+        assert cfg.eval.final_episodes == 1000 and cfg.eval.final_num_envs == 8 and cfg.eval.num_envs == 5, algo
         assert cfg.train.num_envs == (4 if algo.startswith("ppo") else 1), algo
         assert cfg.algo.lr == 1.0e-4 and cfg.algo.minibatch_size == 32, algo
     assert config("env=grasp", "algo=ppo_lp", "train.episodes=7").train.episodes == 7  # the command line still wins
@@ -103,8 +103,8 @@ def test_grasp_trains_from_random_starts_and_evaluates_from_the_fixed_start():
     task = build_task(cfg)
     train_env, eval_env = task.make_env(1, 0), task.eval_env(1, 0)
     try:
-        assert train_env.base_env._env.unwrapped.start == "random"
-        assert eval_env.base_env._env.unwrapped.start == "fixed"
+        assert train_env.base_env.engines[0].start == "random"
+        assert eval_env.base_env.engines[0].start == "fixed"
     finally:
         train_env.close()
         eval_env.close()

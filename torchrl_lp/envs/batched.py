@@ -149,8 +149,12 @@ class BatchedEngineEnv(EnvBase):
         >>> check_env_specs(env)
         >>> td = env.reset()
         >>> td["action"] = torch.tensor([1, 0, 1])
-        >>> env.step(td)["next", "success"].squeeze(-1).tolist(), env.engine_steps
-        ([True, False, True], 3)
+        >>> env.step(td)["next", "success"].squeeze(-1).tolist()
+        [True, False, True]
+        >>> td = env.reset().set("action", torch.tensor([1, 1, 1])).set("_step", torch.tensor([True, False, True]))
+        >>> before = env.engine_steps
+        >>> env.step(td)["next", "reward"].squeeze(-1).tolist(), env.engine_steps - before  # slot 1 left out
+        ([1.0, 0.0, 1.0], 2)
         >>> env.close()
     """
 

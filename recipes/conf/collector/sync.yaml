@@ -1,4 +1,4 @@
-# One TorchRL Collector in the training process (engine envs with train.num_envs > 1 step in a ParallelEnv).
+# One TorchRL Collector in the training process (doom/grasp: train.num_envs engines in one batched env, no workers).
 name: sync
 num_workers: 1
 ray_address: null

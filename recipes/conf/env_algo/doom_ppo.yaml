@@ -1,6 +1,6 @@
 # @package _global_
 # PPO on the paper's PPO network (Fig. 7 left) from pixels; lr 1e-4, clip 0.1 and entropy 2e-4 stay the paper's, and
-# train.num_envs stays 1 (doom_shared): a 4-worker ParallelEnv took 20 s per 4-episode iteration under load (measured).
+# train.num_envs stays 1 (doom_shared), one episode per update.
 defaults:
   - doom_shared
   - _self_

@@ -9,8 +9,8 @@ train:
   # conv forward+backward): ~28 min, plus ~2.5 min for the final 1000 episodes; ~40 min if the load slows it by 1.3x.
   episodes: 3000
   # 4 episodes per PPO batch: with a success rate of a few % at the start, a batch of one episode rarely holds a
-  # success, 4 do more often. A 4-worker ParallelEnv collects at the same steps/s as one in-process env here (248 vs
-  # 251 steps/s, measured), so the batch costs nothing extra per episode.
+  # success, 4 do more often. The 4 PyBullet clients step in one BatchedGraspEnv in this process, one policy call
+  # per step for all 4 (the former 4-worker ParallelEnv collected at one env's steps/s here: 248 vs 251, measured).
   num_envs: 4
 eval:
   every: 10           # every 10 updates = 40 training episodes, as in grasp_shared for one env

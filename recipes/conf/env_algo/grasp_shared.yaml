@@ -3,10 +3,10 @@
 # own budget), so that one run fits in 60 minutes on the 2-core CPU machine: the README ("Training on the grasp env") has the
 # measured figures. An episode costs max_steps = 30 agent steps (the collector runs every env 30 steps per iteration).
 train:
-  num_envs: 1         # one in-process GymEnv: ParallelEnv workers collect no faster on 2 shared cores (measured)
+  num_envs: 1         # one episode per update (PPO sets 4); N > 1 runs N PyBullet clients in one BatchedGraspEnv
 eval:
   every: 40           # 10 greedy episodes every 40 updates: every 40 training episodes at num_envs 1 (~1.3 s each)
   episodes: 10        # the paper tests ten episodes
-  num_envs: 1         # episodes one after the other in-process (the config default 10 would start 10 worker processes)
-  final_episodes: 1000  # the issue's final evaluation: ~2-3 min at ~4.4 ms per greedy step
-  final_num_envs: 1   # the default 100 would start 100 PyBullet worker processes
+  num_envs: 5         # one BatchedGraspEnv of 5 PyBullet clients, 2 episodes each (a client: ~70 MB, ~1-2 s to build)
+  final_episodes: 1000  # the issue's final evaluation: 125 episodes per client, each client stopping at its last one
+  final_num_envs: 8   # 8 clients in one process, one policy call per step for all 8 (the default 100: ~7 GB)
