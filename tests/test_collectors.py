@@ -69,7 +69,8 @@ def test_ql_lp_trains_on_the_cliff_through_worker_collectors(name, tmp_path):
 
 def test_mc_lp_trains_on_doom_through_multisync(tmp_path):
     overrides = ["env=doom", "algo=mc_lp", "collector=multisync", "collector.num_workers=2", "env.kwargs.max_steps=40",
-                 "train.episodes=4", "train.num_envs=2", "eval.every=2", "eval.episodes=1", "eval.final_episodes=2", "progress=false"]
+                 "train.episodes=4", "train.num_envs=2", "eval.every=2", "eval.episodes=1", "eval.num_envs=1", "eval.final_episodes=2",
+                 "eval.final_num_envs=2", "progress=false"]
     saved = train(config(*overrides), tmp_path)
     assert saved["train_episodes"] == 4 and len(saved["history"]) == 2 and 4 <= saved["train_frames"] <= 4 * 40
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"]) and saved["eval_episodes"] == 2
@@ -77,7 +78,8 @@ def test_mc_lp_trains_on_doom_through_multisync(tmp_path):
 
 def test_ppo_lp_trains_on_grasp_through_ray(tmp_path):
     overrides = ["env=grasp", "algo=ppo_lp", "collector=ray", "collector.num_workers=2", "train.episodes=4", "train.num_envs=2",
-                 "eval.every=1", "eval.episodes=1", "eval.final_episodes=2", "progress=false", "plots=false"]
+                 "eval.every=1", "eval.episodes=1", "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=2",
+                 "progress=false", "plots=false"]
     saved = train(config(*overrides), tmp_path)
     assert saved["train_episodes"] == 4 and len(saved["history"]) == 2 and 4 <= saved["train_frames"] <= 4 * 30
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"]) and saved["eval_episodes"] == 2
