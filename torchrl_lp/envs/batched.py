@@ -245,8 +245,9 @@ class BatchedEngineEnv(EnvBase):
     def _observations(self) -> dict[str, torch.Tensor]:
         out = {}
         for key, value in self._last.items():
-            if key == "pixels":  # [N, H, W, C] uint8 -> [N, C, H, W] float32 in [0, 1], a fresh tensor
-                out[key] = torch.from_numpy(value).permute(0, 3, 1, 2).to(torch.float32).div_(255.0)
+            if key == "pixels":  # [N, H, W, C] uint8 -> a fresh contiguous [N, C, H, W] float32 in [0, 1]
+                channels_first = torch.from_numpy(value).permute(0, 3, 1, 2)
+                out[key] = channels_first.to(torch.float32, memory_format=torch.contiguous_format).div_(255.0)
             else:
                 out[key] = torch.from_numpy(value.copy())
         return out

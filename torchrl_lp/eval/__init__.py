@@ -1,8 +1,9 @@
 """Success-rate evaluation: run exactly N complete episodes with a (greedy) policy; Wilson confidence interval.
 
-On a batched env each sub-env is given a fixed quota of episodes (N split as evenly as possible) and only its first
-``quota`` episodes count. Counting "the first N episodes to finish" instead would favour short episodes, and so bias the
-success rate whenever episode length depends on the outcome (a cliff fall is quicker than the safe path).
+On a batched env each sub-env is given a fixed quota of episodes (N split as evenly as possible), runs exactly those
+and then stops (no engine steps past its quota). Counting "the first N episodes to finish" instead would favour short
+episodes, and so bias the success rate whenever episode length depends on the outcome (a cliff fall is quicker than
+the safe path).
 """
 
 from __future__ import annotations
@@ -162,9 +163,11 @@ def evaluate_success(
 ) -> SuccessEvaluation:
     """Runs exactly ``episodes`` complete episodes of ``policy`` on ``env`` and measures the success rate.
 
-    The env may be batched (``batch_size=[B]``, any number of batch dims) and auto-resets finished sub-envs. Sub-env
-    ``i`` runs ``episodes // B (+1 for the first episodes % B)`` counted episodes; episodes it finishes beyond its quota
-    are not counted, and the run stops as soon as every quota is met (an unfinished episode is never counted). An
+    The env may be batched (``batch_size=[B]``, any number of batch dims); each step is one call for all sub-envs
+    (one policy call, one ``env.step``). Sub-env ``i`` runs ``episodes // B (+1 for the first episodes % B)``
+    episodes, all counted: a sub-env whose quota is met is neither reset nor stepped again (it is left out with
+    TorchRL's partial-step mask ``"_step"``, which batched TorchRL envs and this project's engine envs honour; an env
+    that ignores the mask computes those steps, and they are not counted), and the run stops once every quota is met. An
     episode succeeds if ``("next", success_key)`` is True on its last step (``("next", "reward") > 0`` when the env
     has no success key). An episode still running after ``max_steps`` steps is ended by a reset and counted as a
     failure, like an env's own timeout (truncation).
