@@ -11,8 +11,9 @@ Parts (each prints its figures, the ratios against its baseline, and the load av
    reference. EnvPool is timed through its own gymnasium API: TorchRL 0.14.1's ``MultiThreadedEnv`` converts specs with
    the legacy ``gym`` package, which this project does not install. EnvPool cannot host the project's task (a map
    generated at run time, the privileged position, the random initial health, success decided by position in Python).
-2. **Grasp collection** (64x64 pixels, random starts, as in training): ``BatchedGraspEnv`` against the per-env path
-   (one ``GymEnv``; a ``ParallelEnv`` of ``N`` workers).
+2. **Grasp collection** (64x64 pixels, random starts, as in training): ``BatchedGraspEnv`` (slots one after the other,
+   the default, and in 2 threads) against the per-env path (one ``GymEnv``; a ``ParallelEnv`` of ``N`` workers). On a
+   loaded machine more processes get a larger share of the cores, which favours the ``ParallelEnv``.
 3. **Batched evaluation**: greedy episodes of an untrained doom MC network, ``evaluate_success`` over 1 slot against
    ``N`` slots (frames/s).
 4. ``--e2e``: a default doom MC-LP run and a default grasp PPO-LP run end to end through ``recipes/train.py`` (training
@@ -38,7 +39,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import StepCounter, TransformedEnv
 
 from torchrl_lp.envs.doom import ACTIONS, BatchedDoomEnv, make_doom_env
-from torchrl_lp.envs.grasp import make_grasp_env
+from torchrl_lp.envs.grasp import BatchedGraspEnv, make_grasp_env
 from torchrl_lp.eval import evaluate_success
 from torchrl_lp.training.tasks import doom_task, grasp_task
 from torchrl_lp.transforms import GridCell
@@ -157,11 +158,16 @@ def doom_collection(num_envs: int, steps: int, rounds: int, seed: int) -> None:
 def grasp_collection(num_envs: int, steps: int, rounds: int, seed: int) -> None:
     task = grasp_task(metric=GridCell(key="ee_pose", cell_size=0.1), max_steps=30, env_kwargs=GRASP_KWARGS)
     batched = task.make_env(num_envs, seed)
+    threaded = TransformedEnv(BatchedGraspEnv(num_envs=num_envs, seed=seed, max_steps=30, threads=2, **GRASP_KWARGS),
+                              StepCounter())
     try:
         ours = rounds_best(lambda: collector_rate(batched, num_envs * steps, 1), rounds)
+        two_threads = rounds_best(lambda: collector_rate(threaded, num_envs * steps, 1), rounds)
     finally:
         batched.close()
-    rates = {f"BatchedGraspEnv({num_envs}) + Collector": ours}
+        threaded.close()
+    rates = {f"BatchedGraspEnv({num_envs}) + Collector": ours,
+             f"BatchedGraspEnv({num_envs}, threads=2) + Collector": two_threads}
     for workers in sorted({1, num_envs}):
         today = TransformedEnv(make_grasp_env(num_workers=workers, seed=seed, categorical_action_encoding=True,
                                               mp_start_method="fork", max_steps=30, **GRASP_KWARGS), StepCounter())

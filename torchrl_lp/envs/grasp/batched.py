@@ -28,6 +28,9 @@ class BatchedGraspEnv(BatchedEngineEnv):
         num_envs: the number of scenes, >= 1 (checked before any client connects).
         seed: slot ``k`` plays the episodes of ``SeedSequence(seed).spawn(N)[k]``, whatever ``N``.
         device: where the outputs go.
+        threads: slots stepped concurrently. Defaults to 1: PyBullet releases the GIL while it renders, but does not
+            document calls into different clients from several threads as safe (``benchmarks/bench_experiments.py``
+            measures ``threads=2``); the outputs do not depend on it.
         **engine_kwargs: :class:`~torchrl_lp.envs.grasp.env.JacoGraspEnv` arguments (``obs_mode``, ``width``,
             ``height``, ``start``, ``max_steps``, ``p_noise``, ...).
 
@@ -39,6 +42,7 @@ class BatchedGraspEnv(BatchedEngineEnv):
         >>> env.close()
     """
 
-    def __init__(self, *, num_envs: int, seed: int | None = None, device: torch.device | str = "cpu", **engine_kwargs):
+    def __init__(self, *, num_envs: int, seed: int | None = None, device: torch.device | str = "cpu", threads: int = 1,
+                 **engine_kwargs):
         super().__init__(functools.partial(JacoGraspEnv, **engine_kwargs), num_envs=num_envs, seed=seed,
-                         device=device, engine_errors=(pybullet.error,))
+                         device=device, engine_errors=(pybullet.error,), threads=threads)
