@@ -215,13 +215,13 @@ def test_grasp_specs_and_pixels_match_the_gymnasium_env():
 
 
 def test_grasp_disconnected_client_names_the_slot_and_close_releases_every_client():
-    env = BatchedGraspEnv(num_envs=3, seed=0, **GRASP)
+    env = BatchedGraspEnv(num_envs=2, seed=0, **GRASP)
     clients = [engine._scene._client for engine in env.engines]
     scratch = [engine._scene._scratch for engine in env.engines]
     try:
-        td = env.reset().set("action", torch.full((3,), PLUS_Y))
-        pybullet.disconnect(physicsClientId=clients[2])
-        with pytest.raises(EngineSlotError, match=r"BatchedGraspEnv\(num_envs=3\): the engine of slot 2 failed during step"):
+        td = env.reset().set("action", torch.full((2,), PLUS_Y))
+        pybullet.disconnect(physicsClientId=clients[1])
+        with pytest.raises(EngineSlotError, match=r"BatchedGraspEnv\(num_envs=2\): the engine of slot 1 failed during step"):
             env.step(td)
     finally:
         env.close()
@@ -238,10 +238,10 @@ def _grasp_script(obs: torch.Tensor) -> torch.Tensor:
 def _replay_slots(seed: int, quotas: list[int], max_steps: int) -> tuple[int, list[int]]:
     """Brute force: each slot's gymnasium env alone, on its own generator, plays its quota of episodes."""
     successes, lengths = 0, []
-    for slot, quota in enumerate(quotas):
-        env = JacoGraspEnv(**GRASP)
-        env.np_random = _slot_generator(seed, slot)
-        try:
+    env = JacoGraspEnv(**GRASP)
+    try:
+        for slot, quota in enumerate(quotas):
+            env.np_random = _slot_generator(seed, slot)
             for _ in range(quota):
                 obs, _ = env.reset()
                 for length in range(1, max_steps + 1):
@@ -251,25 +251,25 @@ def _replay_slots(seed: int, quotas: list[int], max_steps: int) -> tuple[int, li
                         break
                 successes += int(reward > 0)
                 lengths.append(length)
-        finally:
-            env.close()
+    finally:
+        env.close()
     return successes, lengths
 
 
 def test_batched_evaluation_matches_a_per_slot_replay_and_wastes_no_frames():
-    env = BatchedGraspEnv(num_envs=3, seed=4, **GRASP)
+    env = BatchedGraspEnv(num_envs=2, seed=4, **GRASP)
     policy = TensorDictModule(_grasp_script, in_keys=["observation"], out_keys=["action"])
     try:
-        result = evaluate_success(env, policy, episodes=8, max_steps=GRASP["max_steps"])
+        result = evaluate_success(env, policy, episodes=7, max_steps=GRASP["max_steps"])
         assert result.frames == env.engine_steps, "a slot past its quota took engine steps"
         env.set_seed(4)
-        again = evaluate_success(env, policy, episodes=8, max_steps=GRASP["max_steps"])
+        again = evaluate_success(env, policy, episodes=7, max_steps=GRASP["max_steps"])
     finally:
         env.close()
-    successes, lengths = _replay_slots(4, [3, 3, 2], GRASP["max_steps"])
-    assert result.successes == successes and result.mean_length == pytest.approx(sum(lengths) / 8)
+    successes, lengths = _replay_slots(4, [4, 3], GRASP["max_steps"])
+    assert result.successes == successes and result.mean_length == pytest.approx(sum(lengths) / 7)
     assert result.frames == sum(lengths)
-    assert 0 < successes < 8 and min(lengths) < GRASP["max_steps"], "all outcomes alike: the check is vacuous"
+    assert 0 < successes < 7 and min(lengths) < GRASP["max_steps"], "all outcomes alike: the check is vacuous"
     assert again == result  # deterministic under a seed
 
 
