@@ -11,7 +11,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from conftest import without_wall_time
-from torchrl_lp.training import first_episodes, make_learner, train
+from torchrl_lp.training import make_learner, train
 from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.loop import algo_config, build_task
 from torchrl_lp.transforms import LoopMaskTransform
@@ -39,8 +39,8 @@ def test_worker_batches_hold_one_whole_episode_per_env_with_exact_masks(name, br
     transform, seen_ids = LoopMaskTransform(task.metric), set()
     try:
         for batch in collector:
-            assert batch.shape == (2, 2, task.max_steps), "one row of max_steps frames per env, workers stacked"
-            episodes = transform(first_episodes(batch))
+            assert collector.frames_stepped == 2 * 2 * task.max_steps, "one row of max_steps frames per env, workers stacked"
+            episodes = transform(batch)
             done = episodes["next", "done"].reshape(-1)
             assert int(done.sum()) == 4, "exactly one finished episode per env"
             ids = episodes["collector", "traj_ids"]

@@ -48,22 +48,20 @@ DONE = ("next", "done")
 
 class DevicePolicy:
     """Runs ``policy`` on ``device`` for tensordicts that live on ``env_device``: moves the policy's inputs there once
-    per call and its outputs back (nothing moves when the devices agree), and counts the env slots it acted for.
+    per call and its outputs back (nothing moves when the devices agree).
 
     Examples:
         >>> from tensordict import TensorDict
         >>> from tensordict.nn import TensorDictModule
         >>> policy = DevicePolicy(TensorDictModule(lambda x: x + 1, ["x"], ["y"]), "cpu", "cpu")
-        >>> policy(TensorDict({"x": torch.zeros(3)}, [3]))["y"].tolist(), policy.frames
-        ([1.0, 1.0, 1.0], 3)
+        >>> policy(TensorDict({"x": torch.zeros(3)}, [3]))["y"].tolist()
+        [1.0, 1.0, 1.0]
     """
 
     def __init__(self, policy, env_device, device):
         self.policy, self.env_device, self.device = policy, torch.device(env_device or "cpu"), torch.device(device or "cpu")
-        self.frames = 0
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        self.frames += max(1, td.batch_size.numel())
         if self.device == self.env_device:
             return self.policy(td)
         acted = self.policy(td.select(*self.policy.in_keys, strict=False).to(self.device))

@@ -167,10 +167,11 @@ def record_iteration(cfg, task: Task, learner: Learner, eval_env, episodes, metr
 
 
 def evaluate(cfg, task: Task, learner: Learner, env, episodes: int, state: dict[str, Any]):
-    """:func:`evaluate_success` of the greedy policy; adds the engine steps it took to ``state["eval_frames"]``."""
+    """:func:`evaluate_success` of the greedy policy (on the learner's device); adds the engine steps it took to
+    ``state["eval_frames"]``."""
     policy = DevicePolicy(learner.greedy, env.device, next(learner.parameters()).device)
     result = evaluate_success(env, policy, episodes=episodes, max_steps=task.max_steps, exploration_type=EVAL_EXPLORATION[cfg.eval.exploration])
-    state["eval_frames"] += policy.frames
+    state["eval_frames"] += result.frames
     return result
 
 
