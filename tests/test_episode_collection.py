@@ -17,7 +17,7 @@ from torchrl.envs.utils import RandomPolicy
 from torchrl.objectives.value import GAE
 
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
-from conftest import brute_force_loop_mask, without_wall_time
+from conftest import without_wall_time
 from torchrl_lp.envs.cliff import SlipCliffEnv
 from torchrl_lp.objectives import ClipPPOLPLoss
 from torchrl_lp.training import make_learner, train

@@ -1,13 +1,10 @@
-"""The training loop, recipes and reproduction on the real cliff env: every algorithm, determinism, SIGKILL + resume,
-config errors, hydra multirun."""
+"""The training loop, recipes and reproduction on the real cliff env: every algorithm, determinism, config errors, hydra
+multirun (SIGKILL + resume on every env: test_episode_collection.py)."""
 
 import importlib.util
 import json
-import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -64,26 +61,6 @@ def test_same_seed_same_run(tmp_path):
     assert without_wall_time(first["history"]) == without_wall_time(second["history"])
     assert first["q_table"] == second["q_table"] and first["success_rate"] == second["success_rate"]
     assert without_wall_time(first["history"]) != without_wall_time(other["history"])
-
-
-def test_sigkill_then_resume_gives_the_uninterrupted_result(tmp_path):
-    args = ["algo=ql_lp", "seed=1", "train.episodes=600", "train.num_envs=4", "eval.every=1", "checkpoint.every=10",
-            "eval.final_episodes=100", "eval.final_num_envs=10", "progress=false", "plots=false"]
-    reference = train(config(*args), tmp_path / "reference")
-    run_dir = tmp_path / "killed"
-    command = [sys.executable, str(ROOT / "recipes" / "train.py"), *args, f"hydra.run.dir={run_dir}"]
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
-    while not (run_dir / "checkpoint.pt").exists() and time.monotonic() < deadline and process.poll() is None:
-        time.sleep(0.05)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
-    assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "results.json").exists(), "the run was not killed mid-way"
-    resumed = subprocess.run([*command, "resume=true"], capture_output=True, text=True)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    result = json.loads((run_dir / "results.json").read_text())
-    assert without_wall_time(result["history"]) == without_wall_time(reference["history"])
-    assert result["q_table"] == reference["q_table"] and result["success_rate"] == reference["success_rate"]
 
 
 def test_checkpoint_loads_with_weights_only(tmp_path):
