@@ -71,14 +71,15 @@ class EpisodeEpsilonGreedy(TensorDictModuleBase):
             raise KeyError(self.MISSING_ERR.format(key=self.step_count_key))
         action = tensordict.get(self.action_key)
         action_values = tensordict.get(self.action_value_key, None)
+        device = action.device  # the policy's (the ``device`` config key); on the CPU the same draws as before
         if action_values is not None:
             ties = action_values == action_values.max(dim=-1, keepdim=True).values
-            action = (torch.rand(ties.shape) * ties).argmax(dim=-1)
+            action = (torch.rand(ties.shape, device=device) * ties).argmax(dim=-1)
         starts = step_count.reshape(action.shape) == 0
-        if self.epsilon is None or self.epsilon.shape != action.shape:
-            self.epsilon = torch.empty(action.shape)
+        if self.epsilon is None or self.epsilon.shape != action.shape or self.epsilon.device != device:
+            self.epsilon = torch.empty(action.shape, device=device)
             starts = torch.ones_like(starts)
-        self.epsilon = torch.where(starts, torch.empty(action.shape).uniform_(self.low, self.high), self.epsilon)
-        explore = torch.rand(action.shape) < self.epsilon
-        random_action = torch.randint(0, self.num_actions, action.shape)
+        self.epsilon = torch.where(starts, torch.empty(action.shape, device=device).uniform_(self.low, self.high), self.epsilon)
+        explore = torch.rand(action.shape, device=device) < self.epsilon
+        random_action = torch.randint(0, self.num_actions, action.shape, device=device)
         return tensordict.set(self.action_key, torch.where(explore, random_action, action))
