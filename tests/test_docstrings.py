@@ -5,6 +5,7 @@ import importlib
 import pkgutil
 
 import pytest
+import torch
 
 import torchrl_lp
 import torchrl_lp.transforms
@@ -36,6 +37,7 @@ WITHOUT_EXAMPLES = {
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples_run(name):
     module = importlib.import_module(name)
+    torch.manual_seed(0)  # examples that sample (random actions) must not depend on which modules' examples ran before
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.failed == 0, f"{result.failed} of {result.attempted} examples failed in {name}"
     assert result.attempted > 0 or name in WITHOUT_EXAMPLES, f"{name} has no docstring example (add one, or list it in WITHOUT_EXAMPLES with why)"

@@ -1,8 +1,9 @@
 """Success-rate evaluation: run exactly N complete episodes with a (greedy) policy; Wilson confidence interval.
 
-On a batched env each sub-env is given a fixed quota of episodes (N split as evenly as possible) and only its first
-``quota`` episodes count. Counting "the first N episodes to finish" instead would favour short episodes, and so bias the
-success rate whenever episode length depends on the outcome (a cliff fall is quicker than the safe path).
+On a batched env each sub-env is given a fixed quota of episodes (N split as evenly as possible), runs exactly those
+and then stops (no engine steps past its quota). Counting "the first N episodes to finish" instead would favour short
+episodes, and so bias the success rate whenever episode length depends on the outcome (a cliff fall is quicker than
+the safe path).
 """
 
 from __future__ import annotations
@@ -127,6 +128,8 @@ class SuccessEvaluation:
         risky_success_fraction: fraction of the successful episodes that visited the risk area; None when the env
             emits no risk key or no episode succeeded.
         confidence: the interval's confidence level.
+        frames: agent steps the evaluation asked the env for (all sub-envs together): exactly the counted episodes'
+            steps, since a sub-env stops once its quota is met (``episodes * mean_length``).
     """
 
     success_rate: float
@@ -137,6 +140,7 @@ class SuccessEvaluation:
     mean_length: float
     risky_success_fraction: float | None
     confidence: float
+    frames: int
 
 
 def _flat(tensordict: TensorDictBase, key: NestedKey, batch_numel: int) -> torch.Tensor | None:
@@ -159,9 +163,11 @@ def evaluate_success(
 ) -> SuccessEvaluation:
     """Runs exactly ``episodes`` complete episodes of ``policy`` on ``env`` and measures the success rate.
 
-    The env may be batched (``batch_size=[B]``, any number of batch dims) and auto-resets finished sub-envs. Sub-env
-    ``i`` runs ``episodes // B (+1 for the first episodes % B)`` counted episodes; episodes it finishes beyond its quota
-    are not counted, and the run stops as soon as every quota is met (an unfinished episode is never counted). An
+    The env may be batched (``batch_size=[B]``, any number of batch dims); each step is one call for all sub-envs
+    (one policy call, one ``env.step``). Sub-env ``i`` runs ``episodes // B (+1 for the first episodes % B)``
+    episodes, all counted: a sub-env whose quota is met is neither reset nor stepped again (it is left out with
+    TorchRL's partial-step mask ``"_step"``, which batched TorchRL envs and this project's engine envs honour; an env
+    that ignores the mask computes those steps, and they are not counted), and the run stops once every quota is met. An
     episode succeeds if ``("next", success_key)`` is True on its last step (``("next", "reward") > 0`` when the env
     has no success key). An episode still running after ``max_steps`` steps is ended by a reset and counted as a
     failure, like an env's own timeout (truncation).
@@ -202,8 +208,8 @@ def evaluate_success(
     counted = torch.zeros(n_envs, dtype=torch.long)
     successes = 0
     total_length = 0
+    frames = 0
     risky_successes = 0
-    saw_risk_key = False
     length = torch.zeros(n_envs, dtype=torch.long)
 
     with set_exploration_type(exploration_type):
@@ -212,10 +218,15 @@ def evaluate_success(
         saw_risk_key = risky is not None
         if risky is None:
             risky = torch.zeros(n_envs, dtype=torch.bool)
-        while bool((counted < quota).any()):
-            td = env.step(policy(td))
+        active = counted < quota
+        while bool(active.any()):
+            td = policy(td)
+            if not bool(active.all()):  # TorchRL's partial-step mask: a sub-env whose quota is met takes no more steps
+                td.set("_step", active.reshape(env.batch_size).to(env.device))
+            td = env.step(td)
             step = td.get("next")
-            length += 1
+            frames += int(active.sum())
+            length += active.long()
             done = _flat(step, "done", n_envs)
             success = _flat(step, success_key, n_envs)
             if success is None:
@@ -225,23 +236,24 @@ def evaluate_success(
             if step_risk is not None:
                 saw_risk_key = True
                 risky = risky | step_risk
-            ended = done | (length >= max_steps)
-            counts = ended & (counted < quota)
+            counts = active & (done | (length >= max_steps))
             successes += int((counts & success).sum())
             risky_successes += int((counts & success & risky).sum())
             total_length += int(length[counts].sum())
             counted += counts.long()
-            td = step_mdp(td)
-            timed_out = ended & ~done
-            if bool(timed_out.any()):
-                for key in env.done_keys:
-                    done_value = td.get(key)
-                    td.set(key, done_value | timed_out.to(done_value.device).reshape(done_value.shape))
-            if bool(ended.any()):
+            active = counted < quota
+            td = step_mdp(td).exclude("_step")
+            # Reset exactly the sub-envs that finished an episode and still owe one (those past max_steps too, like a
+            # truncation); a finished sub-env whose quota is met stays as it is and is stepped no more.
+            restart = counts & active
+            for key in env.done_keys:
+                done_value = td.get(key)
+                td.set(key, restart.to(done_value.device).reshape(done_value.shape))
+            if bool(restart.any()):
                 td = env.maybe_reset(td)
-                length[ended] = 0
+                length[restart] = 0
                 reset_risk = _flat(td, risk_key, n_envs)
-                risky = torch.where(ended, reset_risk if reset_risk is not None else False, risky)
+                risky = torch.where(restart, reset_risk if reset_risk is not None else False, risky)
 
     low, high = wilson_interval(successes, episodes, confidence=confidence)
     return SuccessEvaluation(
@@ -253,4 +265,5 @@ def evaluate_success(
         mean_length=total_length / episodes,
         risky_success_fraction=risky_successes / successes if saw_risk_key and successes else None,
         confidence=confidence,
+        frames=frames,
     )
