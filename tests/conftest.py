@@ -45,7 +45,8 @@ def brute_force():
 
 # Markers for subsets (registered in pyproject.toml): by file or name for the engines; for Ray, the tests that start
 # a Ray collector (collector name "ray" as a parameter, or a name ending in "_through_ray").
-ENGINE_TEST_FILES = {"test_doom_env.py", "test_doom_training.py", "test_grasp_env.py", "test_grasp_training.py", "test_engine_faults.py"}
+ENGINE_TEST_FILES = {"test_batched_engines.py", "test_doom_env.py", "test_doom_training.py", "test_engine_faults.py", "test_grasp_env.py",
+                     "test_grasp_training.py"}
 
 
 def pytest_collection_modifyitems(items):
