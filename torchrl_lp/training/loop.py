@@ -19,7 +19,17 @@ from tqdm.auto import tqdm
 
 from torchrl_lp.eval import evaluate_success
 from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
-from torchrl_lp.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
+from torchrl_lp.training.checkpoint import (
+    RunDirLock,
+    check_writable,
+    load_checkpoint,
+    load_resumable_checkpoint,
+    previous_checkpoint,
+    rng_state,
+    save_checkpoint,
+    seed_everything,
+    set_rng_state,
+)
 from torchrl_lp.training.collectors import DevicePolicy, check_collector, make_collector
 from torchrl_lp.training.logging import make_logger
 from torchrl_lp.training.report import plot_learning_curve
@@ -30,6 +40,12 @@ __all__ = ["algo_config", "build_task", "resolve_device", "train", "validate_con
 
 CHECKPOINT = "checkpoint.pt"
 RESULTS = "results.json"
+STOPPED_NOTE = (
+    "Training env={env} ({algo}, seed {seed}) stopped in {run_dir}. {checkpoint} Fix the cause, then rerun with "
+    "resume=true and the same hydra.run.dir."
+)
+LAST_CHECKPOINT = "Its last checkpoint, {path}, is intact."
+NO_CHECKPOINT = "It wrote no checkpoint yet: resume=true would have nothing to start from, start it again instead."
 BAD_VALUE_ERR = "Config error: {name} must be {rule}, got {value!r}."
 EVAL_EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
 DEVICE_ERR = "Config error: device must be 'auto', 'cpu', 'cuda' or 'cuda:<index>', got {value!r}."
@@ -90,12 +106,28 @@ def build_task(cfg: DictConfig) -> Task:
 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
-    """Trains one (env, algo, gamma, seed) run in ``run_dir`` and returns its ``results.json`` content."""
+    """Trains one (env, algo, gamma, seed) run in ``run_dir`` and returns its ``results.json`` content.
+
+    The run holds ``run_dir``'s lock (:class:`~torchrl_lp.training.checkpoint.RunDirLock`) throughout: a second run on
+    the same directory is refused. An unwritable directory fails here, before anything is built.
+    """
     validate_config(cfg)
     run_dir = Path(run_dir)
-    if cfg.resume and not (run_dir / CHECKPOINT).is_file():
+    if cfg.resume and not (run_dir / CHECKPOINT).is_file() and not previous_checkpoint(run_dir / CHECKPOINT).is_file():
         load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
-    run_dir.mkdir(parents=True, exist_ok=True)
+    check_writable(run_dir)
+    with RunDirLock(run_dir):
+        try:
+            return train_locked(cfg, run_dir)
+        except Exception as error:  # an engine that died, a full disk...: say which run stopped and how to go on
+            checkpoint = next((p for p in (run_dir / CHECKPOINT, previous_checkpoint(run_dir / CHECKPOINT)) if p.is_file()), None)
+            found = NO_CHECKPOINT if checkpoint is None else LAST_CHECKPOINT.format(path=checkpoint)
+            error.add_note(STOPPED_NOTE.format(env=cfg.env.name, algo=cfg.algo.name, seed=cfg.seed, run_dir=run_dir, checkpoint=found))
+            raise
+
+
+def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    """:func:`train`'s body, run while the run directory's lock is held."""
     logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     torch.set_num_threads(cfg.torch_threads)
@@ -180,7 +212,7 @@ def checkpoint_state(state: dict[str, Any], learner: Learner) -> dict[str, Any]:
 
 
 def restore(path: Path, learner: Learner) -> dict[str, Any]:
-    checkpoint = load_checkpoint(path)
+    checkpoint = load_resumable_checkpoint(path)
     learner.load_state_dict(checkpoint.pop("learner"))
     learner.optimizer.load_state_dict(checkpoint.pop("optimizer"))
     set_rng_state(checkpoint.pop("rng"))
