@@ -1,7 +1,8 @@
 """Compare finished runs: ``python recipes/compare.py outputs/doom/mc_gamma1.0 outputs/doom/mc_lp_gamma1.0 --out cmp.png``.
 
-Prints one line per run (success with its Wilson interval, the share of successes through the risk area, budget) and
-plots their periodic greedy evaluations against training episodes.
+Each argument is a run directory (holding ``results.json``) or any folder above run directories (every
+``results.json`` below it counts, once). Prints one line per run (success with its Wilson interval, the share of
+successes through the risk area, budget) and plots their periodic greedy evaluations against training episodes.
 """
 
 import argparse
@@ -10,18 +11,32 @@ from pathlib import Path
 
 from torchrl_lp.training.report import compare_table, plot_runs
 
+NO_RESULTS_ERR = "no results.json in or below: {paths} (is the run finished? a run writes results.json at its end)"
+
+
+def results_files(paths: list[Path]) -> tuple[list[Path], list[Path]]:
+    """The ``results.json`` files in or below each path (each file once, in argument then path order), and the paths
+    that hold none."""
+    found, missing = {}, []
+    for path in paths:
+        files = [path / "results.json"] if (path / "results.json").is_file() else sorted(path.glob("**/results.json"))
+        if not files:
+            missing.append(path)
+        found.update((file.resolve(), file) for file in files)
+    return list(found.values()), missing
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run_dirs", nargs="+", type=Path, help="run directories holding results.json")
+    parser.add_argument("run_dirs", nargs="+", type=Path, help="run directories, or folders above them")
     parser.add_argument("--out", type=Path, default=Path("comparison.png"), help="the figure to write")
     parser.add_argument("--key", default="eval_success", help="the history column to plot")
     parser.add_argument("--title", default="")
     args = parser.parse_args()
-    missing = [str(d) for d in args.run_dirs if not (d / "results.json").is_file()]
+    files, missing = results_files(args.run_dirs)
     if missing:
-        parser.error(f"no results.json in: {', '.join(missing)} (is the run finished?)")
-    runs = [json.loads((d / "results.json").read_text()) for d in args.run_dirs]
+        parser.error(NO_RESULTS_ERR.format(paths=", ".join(map(str, missing))))
+    runs = [json.loads(file.read_text()) for file in files]
     print(compare_table(runs))
     print(f"figure: {plot_runs(runs, args.out, key=args.key, title=args.title)}")
 

@@ -1,22 +1,39 @@
 """Train one run: ``python recipes/train.py env=cliff algo=ql_lp gamma=1.0 seed=0``.
 
-Seeds in one go: ``python recipes/train.py -m seed=0,1,2,3,4``. Resume a killed run: add ``resume=true`` with the same
-``hydra.run.dir``. Each run's directory holds the resolved config (``.hydra/``), scalars (CSV), ``checkpoint.pt``,
-``results.json`` and plots.
+Seeds in one go: ``python recipes/train.py -m seed=0,1,2,3,4``. Each override set gets its own directory,
+``outputs/<env>/<algo>_gamma<g>/[<other overrides>/]seed<k>/``, holding the resolved ``config.yaml``, scalars (CSV),
+``checkpoint.pt``, ``results.json`` and plots. A non-empty run directory is refused: add ``resume=true`` to continue a
+killed run, or ``overwrite=true`` to start it again. ``python recipes/train.py --help`` lists every choice.
 """
+
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from torchrl_lp.training import train
+from torchrl_lp.training.logging import LOGGERS
+
+CONF = Path(__file__).resolve().parent / "conf"
+
+
+def recipe_choices(group: str) -> str:
+    """The choices of a config group for ``--help``: its yaml files (the loggers: :data:`LOGGERS`)."""
+    names = LOGGERS if group == "logger" else sorted(path.stem for path in (CONF / group).glob("*.yaml"))
+    return " | ".join(names)
+
+
+OmegaConf.register_new_resolver("recipe_choices", recipe_choices, replace=True)
 
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    results = train(cfg, HydraConfig.get().runtime.output_dir)
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    print(f"run dir: {run_dir}")
+    results = train(cfg, run_dir)
     print(f"{cfg.env.name}/{cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}: success {results['success_rate']:.3f} "
-          f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes")
+          f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes -> {run_dir / 'results.json'}")
     return results["success_rate"]
 
 

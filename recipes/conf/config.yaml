@@ -6,10 +6,12 @@ defaults:
   - collector: sync    # sync | multisync | ray (conf/collector/)
   - _self_
   - optional env_algo: ${env}_${algo}   # per-(env, algo) settings (e.g. doom_mc.yaml) override this file's
+  - override hydra/job_logging: stdout  # no train.log: a refused second run must not touch the first one's folder
 
 seed: 0
 gamma: 1.0            # 1.0 optimises the success rate itself
 resume: false         # continue from hydra.run.dir's checkpoint.pt
+overwrite: false      # replace a finished (or failed) run in the same run directory; without it, a non-empty one is refused
 logger: csv           # csv | tensorboard | wandb
 progress: true        # tqdm bar
 plots: true
@@ -31,10 +33,38 @@ checkpoint:
   every: 50           # updates between checkpoints (and always at the end)
 
 hydra:
+  # One folder per override set: outputs/<env>/<algo>_gamma<g>/[<other overrides>/]seed<k>, so runs that differ in any
+  # setting never share a directory (e.g. outputs/cliff/ql_gamma1.0/algo.lr:0.01/seed0).
   run:
-    dir: outputs/${env.name}/${algo.name}_gamma${gamma}/seed${seed}
+    dir: outputs/${env.name}/${algo.name}_gamma${gamma}/${hydra.job.override_dirname}/seed${seed}
   sweep:
-    dir: multirun/${env.name}/${algo.name}_gamma${gamma}
-    subdir: seed${seed}
+    dir: outputs
+    subdir: ${env.name}/${algo.name}_gamma${gamma}/${hydra.job.override_dirname}/seed${seed}
+  output_subdir: null   # no .hydra/: train() writes the resolved config.yaml only after the run directory is accepted
   job:
     chdir: false
+    config:
+      override_dirname:
+        kv_sep: ":"     # e.g. algo.lr:0.01+train.episodes:2000: no "=" or ",", so the path itself is a valid override value
+        item_sep: "+"
+        # Already in the path (env, algo, gamma, seed), or not changing the run's results (resume and overwrite reuse its
+        # folder; a rerun that differs only in these is refused, never mixed in).
+        exclude_keys: [env, algo, gamma, seed, resume, overwrite, progress, plots, logger, torch_threads]
+  help:
+    app_name: recipes/train.py
+    template: |
+      recipes/train.py: train one run (or a hydra multirun, -m) of a Loop-Penalty or baseline agent.
+
+      Usage: python recipes/train.py [KEY=VALUE ...]   e.g. env=cliff algo=ql_lp gamma=1.0 seed=0 train.episodes=2000
+
+      == Choices ==
+      env: ${recipe_choices:env}
+      algo: ${recipe_choices:algo}
+      collector: ${recipe_choices:collector}
+      logger: ${recipe_choices:logger}
+
+      A run lands in outputs/<env>/<algo>_gamma<g>/[<other overrides>/]seed<k>/ (results.json, checkpoint.pt, config.yaml,
+      scalars, plots); a non-empty run directory is refused unless resume=true or overwrite=true.
+
+      == Config (override any key) ==
+      $CONFIG

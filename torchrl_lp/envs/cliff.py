@@ -40,6 +40,8 @@ class SlipCliffEnv(EnvBase):
     - ``risk_area``: bool ``[*B, 1]``, True while the agent stands on a ``~`` cell.
     - ``step_count``: int64 ``[*B, 1]``, actions taken in the current episode.
     - ``done`` / ``terminated`` / ``truncated``: bool ``[*B, 1]``.
+    - ``pixels`` (only with ``render_mode="rgb_array"``): uint8 ``[*B, H, W, 3]``, the map with the agent's cell
+      marked, ``CELL_PIXELS`` pixels per cell (gym's ``from_pixels`` layout, so TorchRL's ``VideoRecorder`` records it).
 
     The env keeps its state (cell, step count) internally; partial resets (``"_reset"`` of shape ``[*B, 1]``) reset only
     the flagged envs. Stepping an env that is done without resetting it is outside the contract.
@@ -54,6 +56,8 @@ class SlipCliffEnv(EnvBase):
         batch_size: the batch shape. Defaults to ``()`` (one env).
         device: where the state and outputs live. Defaults to ``"cpu"``.
         seed: seed of the env's own ``torch.Generator``; ``None`` draws a non-deterministic seed.
+        render_mode: ``None`` (default: no image, the fast path) or ``"rgb_array"`` (adds the ``pixels`` key: one
+            pre-drawn frame per cell, looked up like every other key).
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -63,10 +67,18 @@ class SlipCliffEnv(EnvBase):
         >>> td = env.rollout(30, break_when_any_done=False)
         >>> td.shape, td["next", "position"].shape
         (torch.Size([8, 30]), torch.Size([8, 30, 2]))
+        >>> SlipCliffEnv(render_mode="rgb_array").reset()["pixels"].shape  # 5 x 6 cells of 16 pixels
+        torch.Size([80, 96, 3])
     """
 
     ACTION_DTYPE_ERROR = "SlipCliffEnv expects an integer categorical 'action' of shape {}, got dtype {} and shape {}."
     ACTION_RANGE_ERROR = "SlipCliffEnv 'action' must be in {{0, 1, 2, 3}} (up, right, down, left); got {}."
+    RENDER_MODE_ERROR = "SlipCliffEnv render_mode must be None or 'rgb_array', got {!r}."
+    CELL_PIXELS = 16
+    # RGB per cell type: free, slip (~), cliff (C), goal (G), wall (#); the start is drawn as free ground.
+    COLORS = {"free": (235, 235, 225), "slip": (150, 200, 240), "cliff": (90, 40, 40), "goal": (80, 190, 90), "wall": (90, 90, 90)}
+    AGENT_COLOR = (230, 120, 20)
+    metadata = {"render_modes": ["rgb_array"]}
 
     batch_locked = True
 
@@ -79,8 +91,12 @@ class SlipCliffEnv(EnvBase):
         batch_size: Sequence[int] | torch.Size = (),
         device: torch.device | str = "cpu",
         seed: int | None = None,
+        render_mode: str | None = None,
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size(batch_size))
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(self.RENDER_MODE_ERROR.format(render_mode))
+        self.render_mode = render_mode
         self.layout = parse_layout(layout)
         self.p_slip = validate_p_slip(p_slip)
         self.max_steps = validate_max_steps(max_steps)
@@ -99,6 +115,7 @@ class SlipCliffEnv(EnvBase):
         self._cell = self._start.expand(self.batch_size).clone()
         self._step_count = torch.zeros(self.batch_size, dtype=torch.long, device=dev)
         self._generator = torch.Generator(device=dev)
+        self._frames = self._draw_frames() if render_mode == "rgb_array" else None
         self._make_specs()
         self.set_seed(seed)
 
@@ -121,16 +138,33 @@ class SlipCliffEnv(EnvBase):
             shape=shape,
             device=dev,
         )
+        if self._frames is not None:
+            self.observation_spec["pixels"] = Bounded(0, 255, shape=(*shape, *self._frames.shape[1:]), dtype=torch.uint8, device=dev)
         self.action_spec = Categorical(N_ACTIONS, shape=shape, dtype=torch.long, device=dev)
         self.reward_spec = Bounded(0.0, 1.0, shape=(*shape, 1), dtype=torch.float32, device=dev)
         self.done_spec = Composite(
             done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=shape, device=dev
         )
 
+    def _draw_frames(self) -> torch.Tensor:
+        """uint8 ``[n_cells, H, W, 3]``: the map, with the agent drawn in each cell in turn."""
+        grid, size = self.layout, self.CELL_PIXELS
+        kinds = [("goal", grid.goal_mask), ("cliff", grid.cliff_mask), ("slip", grid.slip_mask), ("wall", grid.wall_mask)]
+        colors = torch.tensor(self.COLORS["free"], dtype=torch.uint8).repeat(grid.n_cells, 1)
+        for kind, mask in kinds:
+            colors[mask] = torch.tensor(self.COLORS[kind], dtype=torch.uint8)
+        board = colors.reshape(grid.n_rows, 1, grid.n_cols, 1, 3).expand(-1, size, -1, size, -1).clone()
+        board[:, [0, -1]] = board[:, :, :, [0, -1]] = 200  # a light grid line around every cell
+        frames = board.reshape(1, grid.n_rows * size, grid.n_cols * size, 3).repeat(grid.n_cells, 1, 1, 1)
+        inset = slice(size // 4, size - size // 4)
+        for cell, (row, col) in enumerate(grid.positions.tolist()):
+            frames[cell, row * size : (row + 1) * size, col * size : (col + 1) * size][inset, inset] = torch.tensor(self.AGENT_COLOR, dtype=torch.uint8)
+        return frames.to(self.device)
+
     def _observe(self, cell: torch.Tensor, success: torch.Tensor) -> dict[str, torch.Tensor]:
         # index_select / take: several times faster than advanced indexing on CPU.
         flat_cell = cell.reshape(-1)
-        return {
+        observed = {
             "observation": cell,
             "observation_onehot": self._onehots.index_select(0, flat_cell).reshape(*self.batch_size, -1),
             "position": self._positions.index_select(0, flat_cell).reshape(*self.batch_size, 2),
@@ -138,6 +172,9 @@ class SlipCliffEnv(EnvBase):
             "risk_area": self._slip_mask.take(cell).unsqueeze(-1),
             "step_count": self._step_count.unsqueeze(-1),
         }
+        if self._frames is not None:
+            observed["pixels"] = self._frames.index_select(0, flat_cell).reshape(*self.batch_size, *self._frames.shape[1:])
+        return observed
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")

@@ -24,6 +24,7 @@ from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.episodes import first_episodes
 from torchrl_lp.training.logging import make_logger
 from torchrl_lp.training.report import cliff_analysis, cliff_references, plot_learning_curve
+from torchrl_lp.training.run_dir import claim_run_dir
 from torchrl_lp.training.tasks import Task, make_task
 from torchrl_lp.transforms import LoopMaskTransform
 
@@ -72,8 +73,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     run_dir = Path(run_dir)
     if cfg.resume and not (run_dir / CHECKPOINT).is_file():
         load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
-    run_dir.mkdir(parents=True, exist_ok=True)
-    logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
+    claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite)  # a finished run is never touched by a rerun
+    logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}", hparams=cfg)
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)

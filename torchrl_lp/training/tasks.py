@@ -1,24 +1,37 @@
 """Tasks: what the training loop needs from an env (its factory, loop-mask metric and models), by env name.
 
 A task knows nothing about algorithms beyond which network shape fits its observations; the algorithms know nothing
-about envs beyond the :class:`Task` fields. Adding an env means adding a factory here and a config in
-``recipes/conf/env/``.
+about envs beyond the :class:`Task` fields. A user's env needs no code here: its config names its factory by
+``_target_`` (see :func:`env_task`), e.g. ``recipes/conf/env/my_env.yaml``::
+
+    name: my_env
+    kwargs:
+      make_env: {_target_: my_package.make_env, _partial_: true}  # (num_envs, seed) -> EnvBase
+      observation_key: observation                              # what the policy reads
+      max_steps: 50                                             # the episode step limit
+    metric: {_target_: torchrl_lp.transforms.ExactMatch, key: observation}  # the loop mask's "same state"
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from hydra.utils import instantiate
 from torch import nn
-from torchrl.envs import EnvBase, StepCounter
+from torchrl.envs import EnvBase, StepCounter, TransformedEnv
 
 from torchrl_lp.transforms import SimilarityMetric
 
-__all__ = ["Task", "TASKS", "make_task"]
+__all__ = ["Task", "TASKS", "env_task", "make_task"]
 
-UNKNOWN_TASK_ERR = "Unknown env {name!r}; choose one of {choices}."
+UNKNOWN_TASK_ERR = (
+    "Unknown env {name!r}; choose one of {choices}, or name your env's factory in its config: "
+    "env.kwargs.make_env={{_target_: my_package.make_env, _partial_: true}} (see torchrl_lp.training.tasks)."
+)
+FACTORY_ERR = "env.kwargs.make_env must be a callable (num_envs, seed) -> EnvBase, got {value!r}."
+MISSING_KEY_ERR = "env {name!r}: its env has no {key!r} observation (it has {keys}); the training loop needs it."
 
 
 @dataclass
@@ -39,6 +52,9 @@ class Task:
         p_slip: the cliff's slip probability, else None.
         make_eval_env: like ``make_env``, for evaluation where it must differ from training (the grasp env trains from
             random starts but is evaluated from its fixed start); None: ``make_env``.
+        make_video_env: ``(seed) -> EnvBase``, one env that emits ``pixels`` (uint8 ``[H, W, 3]`` or float ``[3, H, W]``
+            in [0, 1]) for recorded episodes, where the eval env does not (the cliff renders only on request); None:
+            the eval env with one sub-env.
     """
 
     name: str
@@ -52,9 +68,13 @@ class Task:
     layout: str | None = None
     p_slip: float | None = None
     make_eval_env: Callable[[int, int | None], EnvBase] | None = None
+    make_video_env: Callable[[int | None], EnvBase] | None = None
 
     def eval_env(self, num_envs: int, seed: int | None) -> EnvBase:
         return (self.make_eval_env or self.make_env)(num_envs, seed)
+
+    def video_env(self, seed: int | None) -> EnvBase:
+        return self.make_video_env(seed) if self.make_video_env is not None else self.eval_env(1, seed)
 
 
 def num_actions(env: EnvBase) -> int:
@@ -90,6 +110,7 @@ def cliff_task(*, metric: SimilarityMetric, layout: str | None = None, p_slip: f
         optimal_success_rate=optimal_success_rate(layout, p_slip=p_slip, max_steps=max_steps).success_rate,
         layout=layout,
         p_slip=p_slip,
+        make_video_env=lambda seed: SlipCliffEnv(layout, p_slip=p_slip, max_steps=max_steps, seed=seed, render_mode="rgb_array"),
     )
 
 
@@ -161,11 +182,55 @@ def grasp_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str
                         env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs)
 
 
+def env_task(name: str, *, make_env: Callable[[int, int | None], EnvBase], metric: SimilarityMetric, max_steps: int,
+             observation_key: str = "observation") -> Task:
+    """The task of a user's env, from its factory: what ``make_env`` in an env config's ``kwargs`` builds.
+
+    Args:
+        name: the env's name in configs and results.
+
+    Keyword Args:
+        make_env: ``(num_envs, seed) -> EnvBase`` with ``batch_size=[num_envs]``, a categorical ``action`` and a bool
+            ``success`` key (True on the step that succeeds). A ``StepCounter(max_steps)`` is appended when the env has
+            no ``step_count``, so every episode ends within ``max_steps`` steps (a truncation is a failure).
+        metric: the loop mask's similarity metric.
+        max_steps: the episode step limit.
+        observation_key: the policy's input: ``pixels`` ``[C, H, W]`` (the paper's conv nets) or a float vector (MLPs).
+
+    Examples:
+        >>> from torchrl_lp.envs import SlipCliffEnv
+        >>> from torchrl_lp.transforms import ExactMatch
+        >>> task = env_task("corridor", make_env=lambda n, seed: SlipCliffEnv(batch_size=[n], seed=seed),
+        ...                 metric=ExactMatch("position"), max_steps=30, observation_key="observation_onehot")
+        >>> task.make_env(2, 0).rollout(3, break_when_any_done=False)["observation_onehot"].shape
+        torch.Size([2, 3, 30])
+    """
+    if not callable(make_env):
+        raise TypeError(FACTORY_ERR.format(value=make_env))
+
+    def checked_env(num_envs: int, seed: int | None) -> EnvBase:
+        env = make_env(num_envs, seed)
+        if "step_count" not in env.observation_spec.keys(True):
+            env = env.append_transform(StepCounter(max_steps)) if hasattr(env, "append_transform") else TransformedEnv(env, StepCounter(max_steps))
+        keys = env.observation_spec.keys(True)
+        for key in (observation_key, "success"):
+            if key not in keys:
+                raise KeyError(MISSING_KEY_ERR.format(name=name, key=key, keys=sorted(map(str, keys))))
+        return env
+
+    q_network, ppo_network = _observation_networks(observation_key)
+    return Task(name=name, make_env=checked_env, max_steps=max_steps, metric=metric, q_network=q_network, ppo_network=ppo_network)
+
+
 TASKS: dict[str, Callable[..., Task]] = {"cliff": cliff_task, "doom": doom_task, "grasp": grasp_task}
 
 
 def make_task(name: str, **kwargs) -> Task:
-    """The task of env ``name`` (``cliff``, ``doom``, ``grasp``) built with the config's keyword arguments."""
+    """The task of env ``name`` built with its config's keyword arguments: a built-in env (:data:`TASKS`), or a user's
+    env whose ``kwargs`` name its factory, ``make_env: {_target_: ..., _partial_: true}`` (see :func:`env_task`)."""
+    if "make_env" in kwargs:
+        make_env = kwargs.pop("make_env")
+        return env_task(name, make_env=instantiate(make_env) if isinstance(make_env, Mapping) else make_env, **kwargs)
     if name not in TASKS:
         raise ValueError(UNKNOWN_TASK_ERR.format(name=name, choices=sorted(TASKS)))
     return TASKS[name](**kwargs)
