@@ -1,0 +1,197 @@
+"""The recipes as a user runs them: a run directory per override set, a finished run never touched by a rerun,
+``compare.py`` on folders above runs, ``--help``, ``evaluate.py`` with a video on each real env, a user's own env."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from torchrl_lp.training import train
+from torchrl_lp.training.evaluation import EVALUATION, evaluate_run
+from torchrl_lp.training.run_dir import claim_run_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = str(ROOT / "recipes" / "conf")
+SMALL = ["train.episodes=8", "train.num_envs=4", "eval.every=2", "eval.final_episodes=20", "eval.final_num_envs=10",
+         "progress=false", "plots=false"]
+ENGINE_TINY = {
+    "doom": ["env=doom", "env.kwargs.max_steps=20", "algo=ppo_lp"],
+    "grasp": ["env=grasp", "env.kwargs.max_steps=8", "algo=ppo_lp"],
+}
+ENGINE_COMMON = ["train.episodes=1", "train.num_envs=1", "eval.every=1", "eval.episodes=1", "eval.num_envs=1",
+                 "eval.final_episodes=1", "eval.final_num_envs=1", "progress=false", "plots=false"]
+
+
+def config(*overrides):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def recipe(script, *args, cwd, env=None):
+    return subprocess.run([sys.executable, str(ROOT / "recipes" / script), *args], cwd=cwd, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *(env or [])])})
+
+
+def test_the_same_command_twice_keeps_the_first_result_and_says_what_to_do(tmp_path):
+    first = recipe("train.py", *SMALL, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr[-2000:]
+    (results,) = tmp_path.glob("outputs/**/results.json")
+    run_dir = results.parent
+    assert run_dir.relative_to(tmp_path).parts[:3] == ("outputs", "cliff", "ql_lp_gamma1.0") and run_dir.name == "seed0"
+    assert f"run dir: {run_dir}" in first.stdout and f"-> {results}" in first.stdout
+    before = {path: path.read_bytes() for path in run_dir.rglob("*") if path.is_file()}
+    second = recipe("train.py", *SMALL, cwd=tmp_path)
+    assert second.returncode != 0
+    assert "is not empty" in second.stderr and "resume=true" in second.stderr and "overwrite=true" in second.stderr
+    assert {path: path.read_bytes() for path in run_dir.rglob("*") if path.is_file()} == before, "the refused run touched a file"
+    again = recipe("train.py", *SMALL, "overwrite=true", "seed=0", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert json.loads(results.read_text())["seed"] == 0 and len(list(run_dir.glob("*/scalars/loss.csv"))) == 1
+
+
+def test_each_override_set_gets_its_own_directory_and_compare_reads_the_folder_above(tmp_path):
+    sweep = recipe("train.py", "-m", "algo=mc_lp", "algo.lr=0.1,0.05", "gamma=0.9,1.0", *SMALL, cwd=tmp_path)
+    assert sweep.returncode == 0, sweep.stderr[-2000:]
+    runs = sorted(path.parent.relative_to(tmp_path / "outputs").as_posix() for path in tmp_path.glob("outputs/**/results.json"))
+    suffix = "eval.every:2+eval.final_episodes:20+eval.final_num_envs:10+train.episodes:8+train.num_envs:4/seed0"
+    assert runs == [f"cliff/mc_lp_gamma{g}/algo.lr:{lr}+{suffix}" for g in ("0.9", "1.0") for lr in ("0.05", "0.1")]
+    compare = recipe("compare.py", "outputs/cliff", "outputs/cliff/mc_lp_gamma1.0", "--out", "cmp.png", cwd=tmp_path)
+    assert compare.returncode == 0, compare.stderr[-2000:]
+    assert compare.stdout.count("seed=0") == 4, "each run once, though two arguments hold the gamma-1 runs"
+    missing = recipe("compare.py", "outputs/nothing", cwd=tmp_path)
+    assert missing.returncode != 0 and "no results.json in or below: outputs/nothing" in missing.stderr
+
+
+def test_help_lists_the_real_choices_of_each_group(tmp_path):
+    result = recipe("train.py", "--help", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "env: cliff | doom | grasp" in result.stdout and "algo: mc | mc_lp | ppo | ppo_lp | ql | ql_lp" in result.stdout
+    assert "logger: csv | tensorboard | wandb" in result.stdout and "collector: multisync | ray | sync" in result.stdout
+    assert "_shared" not in result.stdout and "env_algo" not in result.stdout
+
+
+def test_claim_run_dir_refuses_resumes_and_overwrites_only_runs(tmp_path):
+    run_dir = claim_run_dir(tmp_path / "run", resume=False, overwrite=False)
+    (run_dir / "checkpoint.pt").write_bytes(b"x")
+    with pytest.raises(FileExistsError, match=r"is not empty \(it holds checkpoint.pt\); nothing in it was changed"):
+        claim_run_dir(run_dir, resume=False, overwrite=False)
+    assert claim_run_dir(run_dir, resume=True, overwrite=False) == run_dir and (run_dir / "checkpoint.pt").read_bytes() == b"x"
+    with pytest.raises(ValueError, match="resume=true and overwrite=true contradict each other"):
+        claim_run_dir(run_dir, resume=True, overwrite=True)
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "mine.txt").write_text("keep")
+    with pytest.raises(FileExistsError, match="overwrite=true refuses to delete .*notes: it holds none of a run's files"):
+        claim_run_dir(tmp_path / "notes", resume=False, overwrite=True)
+    assert (tmp_path / "notes" / "mine.txt").read_text() == "keep"
+
+
+def test_train_refuses_a_finished_run_directory_before_building_anything(tmp_path):
+    train(config(*SMALL, "algo=ql"), tmp_path)
+    before = (tmp_path / "results.json").read_bytes()
+    with pytest.raises(FileExistsError, match="resume=true to continue"):
+        train(config(*SMALL, "algo=mc"), tmp_path)
+    assert (tmp_path / "results.json").read_bytes() == before
+    hparams = next(tmp_path.glob("*/texts/hparams0.txt")).read_text()
+    assert "algo.lr: 0.1" in hparams and "env.name: cliff" in hparams, "the resolved config is logged as hyper-parameters"
+
+
+def video_frames(evaluation):
+    video = torch.load(evaluation["video"], weights_only=True)
+    assert video.dtype == torch.uint8 and video.ndim == 5 and video.shape[:1] == (1,) and video.shape[2] == 3
+    return video
+
+
+def test_evaluate_recipe_on_the_cliff_writes_evaluate_json_and_a_video(tmp_path):
+    run_dir = tmp_path / "run"
+    train(config(*SMALL, "algo=ql_lp", "train.episodes=200"), run_dir)
+    result = recipe("evaluate.py", f"run_dir={run_dir}", "episodes=30", "num_envs=5", "video=true", "video_episodes=2", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    evaluation = json.loads((run_dir / EVALUATION).read_text())
+    assert evaluation["episodes"] == 30 and evaluation["checkpoint_episodes"] == 200 and evaluation["env"] == "cliff"
+    assert evaluation["ci_low"] <= evaluation["success_rate"] <= evaluation["ci_high"]
+    assert evaluation["successes"] == round(evaluation["success_rate"] * 30)
+    video = video_frames(evaluation)
+    assert video.shape[3:] == (80, 96) and video.shape[1] >= 2, "two episodes of at least one step each"
+    assert (video[0, 1:] != video[0, :-1]).any(), "the agent moves between frames"
+    assert f"success {evaluation['success_rate']:.3f}" in result.stdout
+
+
+@pytest.mark.parametrize("env_name", ["doom", "grasp"])
+def test_evaluate_records_a_video_on_each_engine_env(env_name, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # ViZDoom writes _vizdoom.ini into the working directory
+    train(config(*ENGINE_TINY[env_name], *ENGINE_COMMON), tmp_path / "run")
+    evaluation = evaluate_run(tmp_path / "run", episodes=2, num_envs=1, seed=0, video_episodes=1)
+    assert evaluation["episodes"] == 2 and 0.0 <= evaluation["success_rate"] <= 1.0
+    video = video_frames(evaluation)
+    assert video.shape[3:] == (64, 64) and video.shape[1] >= 1 and video.float().std() > 0, "real rendered frames"
+
+
+CORRIDOR = textwrap.dedent('''
+    """A 5-cell corridor: start in cell 0, action 1 moves right, 0 left; reaching cell 4 succeeds."""
+    import torch
+    from tensordict import TensorDict
+    from torchrl.data import Binary, Bounded, Categorical, Composite
+    from torchrl.envs import EnvBase
+
+
+    class Corridor(EnvBase):
+        def __init__(self, num_envs, seed):
+            super().__init__(batch_size=torch.Size([num_envs]))
+            self.cell = torch.zeros(num_envs, dtype=torch.long)
+            flag = Binary(n=1, shape=(num_envs, 1), dtype=torch.bool)
+            self.observation_spec = Composite(
+                observation=Bounded(0.0, 1.0, shape=(num_envs, 5)), cell=Categorical(5, shape=(num_envs,)),
+                success=flag.clone(), shape=(num_envs,))
+            self.action_spec = Categorical(2, shape=(num_envs,))
+            self.reward_spec = Bounded(0.0, 1.0, shape=(num_envs, 1))
+            self.done_spec = Composite(done=flag.clone(), terminated=flag.clone(), shape=(num_envs,))
+
+        def _observe(self, success):
+            return {"observation": torch.nn.functional.one_hot(self.cell, 5).float(), "cell": self.cell.clone(), "success": success}
+
+        def _reset(self, tensordict, **kwargs):
+            reset = None if tensordict is None else tensordict.get("_reset", None)
+            self.cell = torch.where(reset.reshape(-1), 0, self.cell) if reset is not None else torch.zeros_like(self.cell)
+            done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
+            return TensorDict({**self._observe(done), "done": done, "terminated": done.clone()}, self.batch_size)
+
+        def _step(self, tensordict):
+            self.cell = (self.cell + 2 * tensordict["action"] - 1).clamp(0, 4)
+            success = (self.cell == 4).unsqueeze(-1)
+            return TensorDict({**self._observe(success), "reward": success.float(), "done": success, "terminated": success.clone()},
+                              self.batch_size)
+
+        def _set_seed(self, seed):
+            pass
+
+
+    def make_env(num_envs, seed):
+        return Corridor(num_envs, seed)
+''')
+CORRIDOR_CONFIG = textwrap.dedent('''
+    name: corridor
+    kwargs:
+      make_env: {_target_: corridor_env.make_env, _partial_: true}
+      observation_key: observation
+      max_steps: 12
+    metric: {_target_: torchrl_lp.transforms.ExactMatch, key: cell}
+''')
+
+
+def test_a_users_own_env_trains_through_the_recipe(tmp_path):
+    (tmp_path / "corridor_env.py").write_text(CORRIDOR)
+    (tmp_path / "conf" / "env").mkdir(parents=True)
+    (tmp_path / "conf" / "env" / "corridor.yaml").write_text(CORRIDOR_CONFIG)
+    result = recipe("train.py", "--config-dir", str(tmp_path / "conf"), "env=corridor", "algo=ppo_lp", *SMALL,
+                    f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, env=[str(tmp_path)])
+    assert result.returncode == 0, result.stderr[-3000:]
+    saved = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert saved["env"] == "corridor" and saved["eval_episodes"] == 20 and saved["train_episodes"] == 8
+    assert all(row["frames"] <= row["episodes"] * 12 for row in saved["history"]), "the StepCounter(max_steps) limit holds"
+    assert 0.0 < saved["history"][0]["loop_rate"] < 1.0, "the loop mask read the user's privileged cell"
