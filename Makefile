@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export RL_LOGGING_LEVEL ?= WARNING
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test docs bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,12 +21,17 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) recipes/reproduce.py --envs cliff --out outputs/demo --docs outputs/demo
 
-test: $(STAMP)
+test: $(STAMP) docs
 	$(PY) -m pytest -q
+
+# The documentation site (MkDocs-Material + mkdocstrings) into site/; --strict: any warning fails the build.
+docs: $(STAMP)
+	$(PY) -m pip install -q -e ".[docs]"
+	$(PY) -m mkdocs build --strict --site-dir site
 
 bench: $(STAMP)
 	$(PY) -m pip install -q -e ".[bench]"  # Stable-Baselines3 for bench_vs_sb3.py
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info outputs
+	rm -rf $(VENV) build dist *.egg-info outputs site

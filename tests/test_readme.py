@@ -1,19 +1,24 @@
-"""Every ```python block of the README runs as written (in a scratch directory)."""
+"""Every code block of the README runs as written, and the output it shows is the output it prints (see
+``code_blocks.py``). The README stays a landing page: under 12,000 characters, with the status-table markers."""
 
 import pathlib
-import re
 
 import pytest
 
-README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
-BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+from code_blocks import ROOT, blocks, run_block
+
+README = ROOT / "README.md"
+BLOCKS = blocks(README)
 
 
-def test_readme_has_snippets():
-    assert len(BLOCKS) >= 3
+def test_readme_is_a_landing_page():
+    text = README.read_text()
+    assert len(text) <= 12_000, f"README.md has {len(text)} characters; move detail to docs/"
+    assert text.count("<!-- status:start -->") == 1 and text.index("<!-- status:start -->") < text.index("<!-- status:end -->")
+    assert sum(b.kind == "python" for b in BLOCKS) >= 1 and any(b.expected_output for b in BLOCKS)
 
 
-@pytest.mark.parametrize("index", range(len(BLOCKS)))
-def test_readme_snippet_runs(index, tmp_path, monkeypatch):
+@pytest.mark.parametrize("block", BLOCKS, ids=lambda b: b.name)
+def test_readme_block_runs(block, tmp_path: pathlib.Path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    exec(compile(BLOCKS[index], f"README.md block {index}", "exec"), {"__name__": "__readme__"})
+    run_block(block)
