@@ -50,9 +50,8 @@ def test_the_same_command_twice_keeps_the_first_result_and_says_what_to_do(tmp_p
     assert second.returncode != 0
     assert "is not empty" in second.stderr and "resume=true" in second.stderr and "overwrite=true" in second.stderr
     assert {path: path.read_bytes() for path in run_dir.rglob("*") if path.is_file()} == before, "the refused run touched a file"
-    again = recipe("train.py", *SMALL, "overwrite=true", "seed=0", cwd=tmp_path)
-    assert again.returncode == 0, again.stderr[-2000:]
-    assert json.loads(results.read_text())["seed"] == 0 and len(list(run_dir.glob("*/scalars/loss.csv"))) == 1
+    train(config(*SMALL, "overwrite=true", "algo=mc"), run_dir)  # overwrite: the old run is deleted, not mixed in
+    assert json.loads(results.read_text())["algo"] == "mc" and len(list(run_dir.glob("*/scalars/loss.csv"))) == 1
 
 
 def test_each_override_set_gets_its_own_directory_and_compare_reads_the_folder_above(tmp_path):
