@@ -29,6 +29,7 @@ __all__ = ["EVALUATION", "VIDEO_TAG", "evaluate_run"]
 EVALUATION = "evaluate.json"
 VIDEO_TAG = "episodes"
 NOT_A_RUN_ERR = "No config.yaml in {run_dir}: run_dir must be a run directory of recipes/train.py (it holds config.yaml and checkpoint.pt)."
+EXPLORATION_ERR = "exploration must be one of {choices} (or null: the run's eval.exploration), got {value!r}."
 NO_PIXELS_ERR = ("video=true needs a 'pixels' observation, and env {name!r} emits none here (its keys: {keys}); for the "
                  "grasp env train with env.kwargs.env_kwargs.obs_mode=pixels.")
 
@@ -58,7 +59,7 @@ def evaluate_run(run_dir: str | Path, *, episodes: int, num_envs: int, seed: int
     checkpoint = load_checkpoint(run_dir / CHECKPOINT)
     exploration = exploration or cfg.eval.exploration
     if exploration not in EVAL_EXPLORATION:
-        raise ValueError(f"exploration must be one of {list(EVAL_EXPLORATION)}, got {exploration!r}.")
+        raise ValueError(EXPLORATION_ERR.format(choices=list(EVAL_EXPLORATION), value=exploration))
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(seed)
     task = build_task(cfg)
