@@ -10,6 +10,7 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_lp.training import train
@@ -29,9 +30,15 @@ OmegaConf.register_new_resolver("recipe_choices", recipe_choices, replace=True)
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
     print(f"run dir: {run_dir}")
-    results = train(cfg, run_dir)
+    try:
+        results = train(cfg, run_dir)
+    except FileExistsError as refused:
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            raise  # hydra runs the sweep's other jobs, then reports this one
+        raise SystemExit(f"error: {refused}") from None  # its message says what to do: no traceback
     print(f"{cfg.env.name}/{cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}: success {results['success_rate']:.3f} "
           f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes -> {run_dir / 'results.json'}")
     return results["success_rate"]

@@ -60,9 +60,14 @@ def test_each_override_set_gets_its_own_directory_and_compare_reads_the_folder_a
     runs = sorted(path.parent.relative_to(tmp_path / "outputs").as_posix() for path in tmp_path.glob("outputs/**/results.json"))
     suffix = "eval.every:2+eval.final_episodes:20+eval.final_num_envs:10+train.episodes:8+train.num_envs:4/seed0"
     assert runs == [f"cliff/mc_lp_gamma{g}/algo.lr:{lr}+{suffix}" for g in ("0.9", "1.0") for lr in ("0.05", "0.1")]
+    before = {path: path.read_bytes() for path in tmp_path.glob("outputs/**/results.json")}
+    overlapping = recipe("train.py", "-m", "algo=mc_lp", "algo.lr=0.1,0.02", "gamma=1.0", *SMALL, cwd=tmp_path)
+    assert overlapping.returncode != 0 and "is not empty" in overlapping.stderr, "the finished lr=0.1 run is refused"
+    assert (tmp_path / f"outputs/cliff/mc_lp_gamma1.0/algo.lr:0.02+{suffix}/results.json").is_file(), "the sweep's new run ran"
+    assert all(path.read_bytes() == content for path, content in before.items())
     compare = recipe("compare.py", "outputs/cliff", "outputs/cliff/mc_lp_gamma1.0", "--out", "cmp.png", cwd=tmp_path)
     assert compare.returncode == 0, compare.stderr[-2000:]
-    assert compare.stdout.count("seed=0") == 4, "each run once, though two arguments hold the gamma-1 runs"
+    assert compare.stdout.count("seed=0") == 5, "each run once, though two arguments hold the gamma-1 runs"
     missing = recipe("compare.py", "outputs/nothing", cwd=tmp_path)
     assert missing.returncode != 0 and "no results.json in or below: outputs/nothing" in missing.stderr
 

@@ -24,7 +24,7 @@ from torchrl_lp.training.checkpoint import load_checkpoint, seed_everything
 from torchrl_lp.training.logging import make_logger
 from torchrl_lp.training.loop import CHECKPOINT, EVAL_EXPLORATION, algo_config, build_task
 
-__all__ = ["EVALUATION", "VIDEO_TAG", "evaluate_run"]
+__all__ = ["EVALUATION", "VIDEO_TAG", "as_uint8_frames", "evaluate_run", "record_video"]
 
 EVALUATION = "evaluate.json"
 VIDEO_TAG = "episodes"
@@ -86,6 +86,16 @@ def evaluate_run(run_dir: str | Path, *, episodes: int, num_envs: int, seed: int
     return evaluation
 
 
+def as_uint8_frames(pixels: torch.Tensor) -> torch.Tensor:
+    """Float frames in [0, 1] (``ToTensorImage``'s) as the uint8 frames ``VideoRecorder`` stores (it casts, not scales).
+
+    Examples:
+        >>> as_uint8_frames(torch.tensor([0.0, 0.5, 1.0]))
+        tensor([  0, 128, 255], dtype=torch.uint8)
+    """
+    return (pixels * 255).round().clamp(0, 255).to(torch.uint8)
+
+
 def record_video(task, learner, logger, *, episodes: int, seed: int, exploration: str) -> str | None:
     """Records ``episodes`` episodes of the greedy policy on the task's video env into one video of ``logger``;
     returns the video file (CSV logger) or None (the logger keeps it in its own files)."""
@@ -95,8 +105,7 @@ def record_video(task, learner, logger, *, episodes: int, seed: int, exploration
         if "pixels" not in keys:
             raise KeyError(NO_PIXELS_ERR.format(name=task.name, keys=sorted(map(str, keys))))
         if env.observation_spec["pixels"].dtype.is_floating_point:  # ToTensorImage's [0, 1] floats: VideoRecorder wants uint8
-            env = env.append_transform(UnaryTransform(in_keys=["pixels"], out_keys=["video_frames"],
-                                                      fn=lambda pixels: (pixels * 255).round().to(torch.uint8)))
+            env = env.append_transform(UnaryTransform(in_keys=["pixels"], out_keys=["video_frames"], fn=as_uint8_frames))
             in_key = "video_frames"
         else:
             in_key = "pixels"
