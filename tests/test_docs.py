@@ -4,8 +4,9 @@ output it prints (see ``code_blocks.py``)."""
 import pathlib
 
 import pytest
+from hydra.errors import HydraException
 
-from code_blocks import ROOT, blocks, run_block
+from code_blocks import ROOT, Block, blocks, run_block
 
 PAGES = sorted((ROOT / "docs").rglob("*.md"))
 BLOCKS = [block for page in PAGES for block in blocks(page)]
@@ -20,3 +21,23 @@ def test_the_pages_show_code_and_its_output():
 def test_docs_block_runs(block, tmp_path: pathlib.Path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     run_block(block)
+
+
+@pytest.mark.parametrize(
+    "block",
+    [
+        Block("page.md", 0, "python", "print(1 + 1)\n", "3\n"),
+        Block("page.md", 1, "bash", "python recipes/train.py algo=nope\n", None),
+        Block("page.md", 2, "bash", "python recipes/train.py train.epsiodes=3\n", None),
+        Block("page.md", 3, "bash", "python recipes/compare.py runs --no-such-option\n", None),
+        Block("page.md", 4, "bash", "make no-such-target\n", None),
+    ],
+    ids=["wrong output", "unknown choice", "unknown key", "unknown option", "unknown target"],
+)
+def test_a_wrong_block_fails(block):
+    with pytest.raises((AssertionError, HydraException)):  # a mismatch, or hydra naming the key / choice
+        run_block(block)
+
+
+def test_output_is_matched_with_ellipsis():
+    run_block(Block("page.md", 0, "python", "print('loop rate', 0.123456)\n", "loop rate ...\n"))
