@@ -2,36 +2,41 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
+TORCH_INDEX ?=
 STAMP := $(VENV)/.installed
 export RL_LOGGING_LEVEL ?= WARNING
 
-.PHONY: install demo test docs bench clean
+.PHONY: install demo test bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip setuptools wheel
-	# torch first and pinned: an unpinned torch makes pip fetch a multi-GB CUDA build.
-	$(PY) -m pip install -q torch==2.13.0
+	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
+	# gets the CPU one.
+	$(PY) -m pip install -q torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	$(PY) -m pip install -q -e ".[test,ray]"
 	touch $(STAMP)
 
 install: $(STAMP)
 
+# The documentation site (MkDocs-Material + mkdocstrings) into site/; --strict: any warning fails the build.
+# `make test` builds it too (its second prerequisite line).
+.PHONY: docs
+docs: $(STAMP)
+	$(PY) -m pip install -q -e ".[docs]"
+	$(PY) -m mkdocs build --strict --site-dir site
+test: docs
+
 # The cliff-walk comparison (6 rows x 5 seeds, 2 runs at a time): table, results.md and figures in outputs/demo/.
 demo: $(STAMP)
 	$(PY) recipes/reproduce.py --envs cliff --out outputs/demo --docs outputs/demo
 
-test: $(STAMP) docs
+test: $(STAMP)
 	$(PY) -m pytest -q
-
-# The documentation site (MkDocs-Material + mkdocstrings) into site/; --strict: any warning fails the build.
-docs: $(STAMP)
-	$(PY) -m pip install -q -e ".[docs]"
-	$(PY) -m mkdocs build --strict --site-dir site
 
 bench: $(STAMP)
 	$(PY) -m pip install -q -e ".[bench]"  # Stable-Baselines3 for bench_vs_sb3.py
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info outputs site
+	rm -rf $(VENV) build dist *.egg-info outputs

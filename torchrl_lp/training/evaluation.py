@@ -21,7 +21,7 @@ from torchrl.record import VideoRecorder
 from torchrl_lp.eval import evaluate_success
 from torchrl_lp.training.algorithms import make_learner
 from torchrl_lp.training.checkpoint import load_checkpoint, seed_everything
-from torchrl_lp.training.logging import make_logger
+from torchrl_lp.training.logging import flat_hparams, make_logger
 from torchrl_lp.training.loop import CHECKPOINT, EVAL_EXPLORATION, algo_config, build_task
 
 __all__ = ["EVALUATION", "VIDEO_TAG", "as_uint8_frames", "evaluate_run", "record_video"]
@@ -80,7 +80,8 @@ def evaluate_run(run_dir: str | Path, *, episodes: int, num_envs: int, seed: int
         "exploration": exploration, "eval_seed": seed, "video": None,
     }
     if video_episodes > 0:
-        experiment = make_logger(logger, run_dir, "evaluate", hparams={"evaluate": {k: v for k, v in evaluation.items() if k != "video"}})
+        experiment = make_logger(logger, run_dir, "evaluate")
+        experiment.log_hparams(flat_hparams({"evaluate": {k: v for k, v in evaluation.items() if k != "video"}}))
         evaluation["video"] = record_video(task, learner, experiment, episodes=video_episodes, seed=seed, exploration=exploration)
     (run_dir / EVALUATION).write_text(json.dumps(evaluation, indent=2))
     return evaluation

@@ -45,9 +45,9 @@ def flat_hparams(cfg: DictConfig | Mapping[str, Any]) -> dict[str, bool | int | 
     return flat
 
 
-def make_logger(name: str, run_dir: str | Path, experiment: str, *, hparams: DictConfig | Mapping[str, Any] | None = None,
-                video_format: str = "pt") -> Logger:
-    """A TorchRL logger writing under ``run_dir``, with ``hparams`` (the run's config) logged once.
+def make_logger(name: str, run_dir: str | Path, experiment: str, *, video_format: str = "pt") -> Logger:
+    """A TorchRL logger writing under ``run_dir``; log the run's config with
+    ``logger.log_hparams(flat_hparams(cfg))``.
 
     Args:
         name: ``csv``, ``tensorboard`` or ``wandb`` (offline, into ``run_dir``).
@@ -55,7 +55,6 @@ def make_logger(name: str, run_dir: str | Path, experiment: str, *, hparams: Dic
         experiment: the experiment's name (the CSV and TensorBoard sub-folder).
 
     Keyword Args:
-        hparams: the config to log as hyper-parameters (flattened by :func:`flat_hparams`); None: none.
         video_format: the CSV logger's video files, ``pt`` (default, no extra package) or ``mp4`` (torchcodec).
     """
     if name not in LOGGERS:
@@ -68,6 +67,4 @@ def make_logger(name: str, run_dir: str | Path, experiment: str, *, hparams: Dic
     if name == "csv":
         # get_logger fixes the CSV videos to MP4; the experiment's writer reads this attribute per video.
         logger.video_format = logger.experiment.video_format = video_format
-    if hparams is not None:
-        logger.log_hparams(flat_hparams(hparams))
     return logger

@@ -22,7 +22,7 @@ from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
 from torchrl_lp.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
 from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.episodes import first_episodes
-from torchrl_lp.training.logging import make_logger
+from torchrl_lp.training.logging import flat_hparams, make_logger
 from torchrl_lp.training.report import cliff_analysis, cliff_references, plot_learning_curve
 from torchrl_lp.training.run_dir import claim_run_dir
 from torchrl_lp.training.tasks import Task, make_task
@@ -70,12 +70,14 @@ def build_task(cfg: DictConfig) -> Task:
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Trains one (env, algo, gamma, seed) run in ``run_dir`` and returns its ``results.json`` content."""
     validate_config(cfg)
+    claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite)  # a finished run is never touched by a rerun
     run_dir = Path(run_dir)
     if cfg.resume and not (run_dir / CHECKPOINT).is_file():
         load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
-    claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite)  # a finished run is never touched by a rerun
-    logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}", hparams=cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
+    logger.log_hparams(flat_hparams(cfg))
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
     task = build_task(cfg)
