@@ -19,14 +19,6 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# The documentation site (MkDocs-Material + mkdocstrings) into site/; --strict: any warning fails the build.
-# `make test` builds it too (its second prerequisite line).
-.PHONY: docs
-docs: $(STAMP)
-	$(PY) -m pip install -q -e ".[docs]"
-	$(PY) -m mkdocs build --strict --site-dir site
-test: docs
-
 # The cliff-walk comparison (6 rows x 5 seeds, 2 runs at a time): table, results.md and figures in outputs/demo/.
 demo: $(STAMP)
 	$(PY) recipes/reproduce.py --envs cliff --out outputs/demo --docs outputs/demo
@@ -37,6 +29,14 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m pip install -q -e ".[bench]"  # Stable-Baselines3 for bench_vs_sb3.py
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+# The documentation site (MkDocs-Material + mkdocstrings) into site/; --strict: any warning fails the build.
+# `make test` builds it too (its second prerequisite line).
+.PHONY: docs
+docs: $(STAMP)
+	$(PY) -m pip install -q -e ".[docs]"
+	$(PY) -m mkdocs build --strict --site-dir site
+test: docs
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info outputs
