@@ -39,7 +39,7 @@ plugins:
 validation:
   nav:
     omitted_files: info   # other pages (docs/runs/) may exist outside the nav
-    not_found: info       # frozenlake.md arrives with issue #15's branch
+    not_found: warn
   links:
     not_found: warn
     anchors: warn

@@ -75,7 +75,7 @@ def test_each_override_set_gets_its_own_directory_and_compare_reads_the_folder_a
 def test_help_lists_the_real_choices_of_each_group(tmp_path):
     result = recipe("train.py", "--help", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
-    assert "env: cliff | doom | grasp" in result.stdout and "algo: mc | mc_lp | ppo | ppo_lp | ql | ql_lp" in result.stdout
+    assert "env: cliff | doom | frozenlake | grasp" in result.stdout and "algo: mc | mc_lp | ppo | ppo_lp | ql | ql_lp" in result.stdout
     assert "logger: csv | tensorboard | wandb" in result.stdout and "collector: multisync | ray | sync" in result.stdout
     assert "_shared" not in result.stdout and "env_algo" not in result.stdout
 
