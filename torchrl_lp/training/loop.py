@@ -31,8 +31,9 @@ from torchrl_lp.training.checkpoint import (
     set_rng_state,
 )
 from torchrl_lp.training.collectors import DevicePolicy, check_collector, make_collector
-from torchrl_lp.training.logging import make_logger
+from torchrl_lp.training.logging import flat_hparams, make_logger
 from torchrl_lp.training.report import plot_learning_curve
+from torchrl_lp.training.run_dir import claim_run_dir
 from torchrl_lp.training.tasks import Task, make_task
 from torchrl_lp.transforms import LoopMaskTransform
 
@@ -112,6 +113,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     the same directory is refused. An unwritable directory fails here, before anything is built.
     """
     validate_config(cfg)
+    claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite)  # a finished run is never touched by a rerun
     run_dir = Path(run_dir)
     if cfg.resume and not (run_dir / CHECKPOINT).is_file() and not previous_checkpoint(run_dir / CHECKPOINT).is_file():
         load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
@@ -130,6 +132,7 @@ def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """:func:`train`'s body, run while the run directory's lock is held."""
     logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
+    logger.log_hparams(flat_hparams(cfg))
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device)
