@@ -66,6 +66,11 @@ def test_second_run_on_a_directory_is_refused_and_a_killed_runs_lock_is_taken_ov
         with pytest.raises(RuntimeError, match=rf"in use by another run \(pid {holder.pid} on host .*\)"):
             train(config(*ARGS), tmp_path)
         assert not (tmp_path / "checkpoint.pt").exists()
+        (tmp_path / "results.json").write_text("the other run's")
+        with pytest.raises(RuntimeError, match="in use by another run"):  # overwrite=true deletes nothing under a live lock
+            train(config(*ARGS, "overwrite=true"), tmp_path)
+        assert (tmp_path / "results.json").read_text() == "the other run's"
+        (tmp_path / "results.json").unlink()
     finally:
         os.kill(holder.pid, signal.SIGKILL)
         holder.wait()

@@ -113,12 +113,11 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     the same directory is refused. An unwritable directory fails here, before anything is built.
     """
     validate_config(cfg)
-    claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite)  # a finished run is never touched by a rerun
-    run_dir = Path(run_dir)
-    if cfg.resume and not (run_dir / CHECKPOINT).is_file() and not previous_checkpoint(run_dir / CHECKPOINT).is_file():
-        load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
-    check_writable(run_dir)
-    with RunDirLock(run_dir):
+    run_dir = check_writable(run_dir)
+    with RunDirLock(run_dir):  # before the claim, so that overwrite=true cannot delete a directory another run is using
+        claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite)  # a finished run is never touched by a rerun
+        if cfg.resume and not (run_dir / CHECKPOINT).is_file() and not previous_checkpoint(run_dir / CHECKPOINT).is_file():
+            load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
         try:
             return train_locked(cfg, run_dir)
         except Exception as error:  # an engine that died, a full disk...: say which run stopped and how to go on

@@ -10,6 +10,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+from torchrl_lp.training.checkpoint import RunDirLock
+
 __all__ = ["RUN_MARKERS", "claim_run_dir"]
 
 RUN_MARKERS = ("config.yaml", "checkpoint.pt", "results.json")  # the files every run writes first or last
@@ -50,11 +52,12 @@ def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool) -> Path
     run_dir = Path(run_dir)
     if resume and overwrite:
         raise ValueError(BOTH_ERR.format(run_dir=run_dir))
-    entries = sorted(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else []
+    # The run's own lock file is not a result: it is held by the caller (train() claims the dir under its lock).
+    entries = sorted(p.name for p in run_dir.iterdir() if p.name != RunDirLock.FILE) if run_dir.is_dir() else []
     if entries and overwrite:
         if not any((run_dir / marker).exists() for marker in RUN_MARKERS):
             raise FileExistsError(NOT_A_RUN_ERR.format(run_dir=run_dir, markers=", ".join(RUN_MARKERS)))
-        for entry in run_dir.iterdir():
+        for entry in (run_dir / name for name in entries):
             shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
     elif entries and not resume:
         shown = ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5 else "")
