@@ -114,11 +114,11 @@ class DoomTwoRoutesEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 35 // 4}
     ENGINE_CRASH_MESSAGE = (
-        "{env}: the ViZDoom engine process is gone ({error}); it crashed or was killed. Create a new env."
+        "{env!r}: the ViZDoom engine process is gone ({error}); it crashed or was killed. Create a new env."
     )
-    CLOSED_MESSAGE = "{env}: the env is closed."
+    CLOSED_MESSAGE = "{env!r}: the env is closed."
     BAD_CONFIG_MESSAGE = "DoomTwoRoutesEnv: config must be a DoomMapConfig, a mapping of its fields or None, got {config!r}."
-    BAD_ACTION_MESSAGE = "{env}: action must be an int in [0, {n}), got {action!r}."
+    BAD_ACTION_MESSAGE = "{env!r}: action must be an int in [0, {n}), got {action!r}."
 
     def __init__(
         self,
