@@ -26,6 +26,7 @@ smoke run (2 engines, few steps, a tiny ``--e2e``): its figures mean nothing.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
@@ -53,6 +54,17 @@ E2E_TARGETS = {"doom mc_lp": 240.0, "grasp ppo_lp": 360.0}
 def load() -> str:
     one, five, _ = os.getloadavg()
     return f"load average {one:.2f} (5 min {five:.2f}) on {os.cpu_count()} cores"
+
+
+@contextlib.contextmanager
+def kept_torch_threads():
+    """Restores this process's torch thread count: starting a ``ParallelEnv`` changes it (1 -> 2 here), and two
+    intra-op threads on loaded cores made a later conv-net evaluation ~30x slower (measured)."""
+    threads = torch.get_num_threads()
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def collector_rate(env, frames_per_batch: int, batches: int) -> float:
@@ -137,13 +149,14 @@ def doom_collection(num_envs: int, steps: int, rounds: int, seed: int) -> None:
     finally:
         batched.close()
         sequential.close()
-    today = TransformedEnv(make_doom_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True,
-                                         max_steps=DOOM_MAX_STEPS), StepCounter())
+    with kept_torch_threads():
+        today = TransformedEnv(make_doom_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True,
+                                             max_steps=DOOM_MAX_STEPS), StepCounter())
+        try:
+            theirs = rounds_best(lambda: collector_rate(today, num_envs * steps, 1), rounds)
+        finally:
+            today.close(raise_if_closed=False)
     path = "GymEnv" if num_envs == 1 else f"ParallelEnv({num_envs})"
-    try:
-        theirs = rounds_best(lambda: collector_rate(today, num_envs * steps, 1), rounds)
-    finally:
-        today.close(raise_if_closed=False)  # a ParallelEnv its Collector already shut down
     pool = envpool_rate(num_envs, steps, rng)
     report(f"Doom collection, {num_envs} engines, random policy, {steps} steps per engine, best of {rounds}", {
         f"raw ViZDoom loop over the same {num_envs} engines": raw,
@@ -169,13 +182,14 @@ def grasp_collection(num_envs: int, steps: int, rounds: int, seed: int) -> None:
     rates = {f"BatchedGraspEnv({num_envs}) + Collector": ours,
              f"BatchedGraspEnv({num_envs}, threads=2) + Collector": two_threads}
     for workers in sorted({1, num_envs}):
-        today = TransformedEnv(make_grasp_env(num_workers=workers, seed=seed, categorical_action_encoding=True,
-                                              mp_start_method="fork", max_steps=30, **GRASP_KWARGS), StepCounter())
-        try:
-            name = "GymEnv" if workers == 1 else f"ParallelEnv({workers})"
-            rates[f"today: {name} + Collector"] = rounds_best(lambda: collector_rate(today, workers * steps, 1), rounds)
-        finally:
-            today.close(raise_if_closed=False)  # a ParallelEnv its Collector already shut down
+        with kept_torch_threads():
+            today = TransformedEnv(make_grasp_env(num_workers=workers, seed=seed, categorical_action_encoding=True,
+                                                  mp_start_method="fork", max_steps=30, **GRASP_KWARGS), StepCounter())
+            try:
+                name = "GymEnv" if workers == 1 else f"ParallelEnv({workers})"
+                rates[f"today: {name} + Collector"] = rounds_best(lambda: collector_rate(today, workers * steps, 1), rounds)
+            finally:
+                today.close(raise_if_closed=False)
     report(f"Grasp collection (64x64 pixels), random policy, {steps} steps per env, best of {rounds}", rates,
            f"BatchedGraspEnv({num_envs}) + Collector")
 
