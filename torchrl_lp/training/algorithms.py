@@ -13,15 +13,16 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.envs import EnvBase
-from torchrl.objectives import HardUpdate, ValueEstimators
+from torchrl.objectives import HardUpdate
+from torchrl.objectives.value import GAE
 
-from torchrl_lp.models import QTable, make_ppo_actor_critic, make_q_value_actor
+from torchrl_lp.models import QTable, make_ppo_actor_critic, make_q_value_actor, split_ppo_actor_critic
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss, MCLPLoss
 from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.tasks import Task, num_actions
 from torchrl_lp.transforms.functional import episode_ids
 
-__all__ = ["AlgoConfig", "Learner", "ValueLearner", "PPOLearner", "make_learner", "FAMILIES"]
+__all__ = ["AlgoConfig", "Learner", "ValueLearner", "PPOLearner", "make_learner", "write_gae", "FAMILIES"]
 
 FAMILIES = ("ql", "mc", "ppo")
 UNKNOWN_FAMILY_ERR = "Unknown algorithm family {family!r}; choose one of {choices}."
@@ -140,40 +141,96 @@ class ValueLearner(Learner):
 
 
 class PPOLearner(Learner):
-    """PPO / PPO-LP (Eq. 11): GAE over whole episodes, then clipped-surrogate epochs over minibatches."""
+    """PPO / PPO-LP (Eq. 11): GAE over whole episodes, then clipped-surrogate epochs over minibatches.
+
+    TorchRL's ``ClipPPOLoss`` and ``GAE``, fed so that nothing is computed twice: the exploring policy also writes the
+    critic's ``state_value`` (one head on the torso it ran anyway), which the first epoch's GAE takes as it is (the
+    weights have not changed since collection); a next state's value is the following step's value within an episode
+    (GAE's own pass over ``("next", ...)`` would recompute them), only an episode's last next state needs the critic;
+    and the loss works on the heads, from a torso output computed once per minibatch for both.
+    """
 
     def __init__(self, task: Task, env: EnvBase, config: AlgoConfig):
         super().__init__()
         net, in_key = task.ppo_network(env)
-        self.policy, self.critic = make_ppo_actor_critic(net, num_actions=num_actions(env), in_key=in_key)
-        self.greedy = self.policy  # evaluation runs it under ExplorationType.DETERMINISTIC: the mode of the policy
+        actor, self.critic = make_ppo_actor_critic(net, num_actions=num_actions(env), in_key=in_key)
+        self.torso, actor_head, critic_head = split_ppo_actor_critic(actor, self.critic)
+        self.policy = TensorDictSequential(actor, critic_head)  # also writes the value the first GAE pass reuses
+        self.greedy = actor  # evaluation runs it under ExplorationType.DETERMINISTIC: the mode of the policy
+        self.in_key = in_key
         self.loss = ClipPPOLPLoss(
-            self.policy,
-            self.critic,
+            actor_head,
+            critic_head,
             loop_penalty=config.loop_penalty,
             mask_value_target=config.mask_value_target,
             clip_epsilon=config.clip_epsilon,
             entropy_coeff=config.entropy_coeff,
             normalize_advantage=config.normalize_advantage,
         )
-        self.loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
+        self.advantage = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)  # reads the values we set
         self.config = config
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.lr)
+        self.trained = list(net.parameters())  # the torso's and both heads' (the loss holds the heads' own tensors)
+        self.optimizer = torch.optim.Adam(self.trained, lr=config.lr)
+
+    def write_advantages(self, episodes: TensorDictBase, *, values_from_rollout: bool) -> None:
+        """GAE's ``advantage`` and ``value_target`` over a flat batch of whole episodes, with the current critic (or,
+        with ``values_from_rollout``, the ``state_value`` the exploring policy wrote)."""
+        value = episodes.get("state_value", None) if values_from_rollout else None
+        write_gae(episodes, self.critic, self.advantage, in_key=self.in_key, value=value)
 
     def update(self, episodes: TensorDictBase) -> dict[str, float]:
         totals = []
-        for _ in range(self.config.epochs):
-            with torch.no_grad():
-                self.loss.value_estimator(episodes, params=self.loss.critic_network_params, target_params=self.loss.target_critic_network_params)
+        for epoch in range(self.config.epochs):
+            self.write_advantages(episodes, values_from_rollout=epoch == 0)
             for batch in self.minibatches(episodes, self.config.minibatch_size):
-                parts = self.loss(batch)
+                parts = self.loss(self.torso(batch))
                 total = parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"]
                 self.optimizer.zero_grad()
                 total.backward()
-                nn.utils.clip_grad_norm_(self.loss.parameters(), self.config.max_grad_norm)
+                nn.utils.clip_grad_norm_(self.trained, self.config.max_grad_norm)
                 self.optimizer.step()
                 totals.append(total.detach())
         return {"loss": float(torch.stack(totals).mean())}
+
+
+@torch.no_grad()
+def write_gae(batch: TensorDictBase, critic, estimator: GAE, *, in_key, value: torch.Tensor | None = None) -> TensorDictBase:
+    """Writes GAE's ``advantage`` and ``value_target`` into a flat batch of consecutive transitions: whole episodes one
+    after the other, the last of which may be cut at the batch's end (one env's rollout).
+
+    ``critic`` runs on the states (unless their ``value`` is given, e.g. from the rollout) and on the next state of
+    each episode's last transition only: inside an episode, a next state's value is the following transition's value.
+    TorchRL's ``GAE`` with a value network would run the critic over every state and every next state.
+
+    Args:
+        batch: ``[N]`` transitions with ``in_key``, ``("next", in_key)``, ``("next", "reward" / "done" / "terminated")``.
+        critic: writes ``"state_value"`` from ``in_key``.
+        estimator: a ``GAE(..., value_network=None)``: it reads the values written here.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.modules import ValueOperator
+        >>> critic = ValueOperator(nn.Linear(1, 1), in_keys=["x"])
+        >>> nn.init.ones_(critic.module.weight), nn.init.zeros_(critic.module.bias)  # doctest: +ELLIPSIS
+        (...)
+        >>> flags = torch.tensor([[False], [True], [False]])  # an episode of 2 steps, then one cut after 1 step
+        >>> batch = TensorDict({"x": torch.tensor([[0.0], [1.0], [0.0]]), ("next", "x"): torch.tensor([[1.0], [2.0], [5.0]]),
+        ...                     ("next", "reward"): torch.tensor([[0.0], [1.0], [0.0]]), ("next", "done"): flags,
+        ...                     ("next", "terminated"): flags}, [3])
+        >>> write_gae(batch, critic, GAE(gamma=1.0, lmbda=1.0, value_network=None), in_key="x")["advantage"].squeeze(-1)
+        tensor([1., 0., 5.])
+    """
+    if value is None:
+        value = critic(batch.select(in_key)).get("state_value")
+    ends = batch.get(("next", "done")).reshape(-1).clone()
+    ends[-1] = True
+    ends = ends.nonzero().squeeze(-1)
+    next_value = torch.empty_like(value)
+    next_value[:-1] = value[1:]
+    next_value[ends] = critic(batch.get("next")[ends].select(in_key)).get("state_value")
+    batch.set("state_value", value)
+    batch.set(("next", "state_value"), next_value)
+    return estimator(batch)
 
 
 def make_learner(task: Task, env: EnvBase, config: AlgoConfig) -> Learner:
