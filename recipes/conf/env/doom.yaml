@@ -2,8 +2,8 @@
 name: doom
 kwargs:
   # 262 actions = 1048 tics = 30 s of game time: 3.6x the scripted detour's 72 steps, and a uniformly random policy
-  # still succeeds 3.5 % of the time (README, "The ViZDoom two-route env"). Every training episode costs max_steps agent steps
-  # (the collector runs each env max_steps steps to hold one whole episode), so this limit sets a run's wall time.
+  # still succeeds 3.5 % of the time (docs/envs/doom.md). An episode that times out costs max_steps agent steps (the
+  # collector steps an env only while its episode runs), so this limit bounds a run's wall time.
   max_steps: 262
   observation_key: pixels  # the policy reads only the RGB frame; position feeds the loop mask alone
   env_kwargs:

@@ -2,7 +2,7 @@
 name: grasp
 kwargs:
   # 30 actions: 2.7x the safe route's 11 steps (the risky one takes 5); a truncated episode is a failure. Every training
-  # episode costs max_steps agent steps (the collector runs each env max_steps steps to hold one whole episode).
+  # episode costs at most max_steps agent steps (the collector steps an env only while its episode runs).
   max_steps: 30
   observation_key: pixels  # the policy reads only the 64x64 RGB camera frame (Fig. 7 left); ee_pose feeds the loop mask alone
   env_kwargs:
@@ -12,7 +12,7 @@ kwargs:
     width: 64
     height: 64
     # A uniformly random policy succeeds 4.4 % from random starts against 0.1 % from the fixed start
-    # (README, "Robot grasping env"), so PPO finds the sparse reward at all.
+    # (docs/envs/grasp.md), so PPO finds the sparse reward at all.
     start: random
   eval_env_kwargs:     # evaluation (every check and the final 1000 episodes) starts where the task starts
     start: fixed

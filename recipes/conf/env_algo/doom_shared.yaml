@@ -1,6 +1,6 @@
 # @package _global_
 # Run-level settings shared by every algorithm on env=doom (each doom_<algo>.yaml includes this file), sized so that
-# one run fits in 60 minutes on this 2-core CPU machine. Measured (README, "Training on ViZDoom"): a training
+# one run fits in 60 minutes on this 2-core CPU machine. Measured before whole-episode collection (docs/benchmarks.md): a training
 # iteration (262 collected steps + the update) takes 0.9 s on a quiet machine and 2.7 s under the other agents' load;
 # greedy evaluation runs 150-390 steps/s.
 train:

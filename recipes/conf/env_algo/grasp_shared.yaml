@@ -1,7 +1,7 @@
 # @package _global_
 # Run-level settings shared by every algorithm on env=grasp (each grasp_<algo>.yaml includes this file and sizes its
-# own budget), so that one run fits in 60 minutes on the 2-core CPU machine: the README ("Training on the grasp env") has the
-# measured figures. An episode costs max_steps = 30 agent steps (the collector runs every env 30 steps per iteration).
+# own budget), so that one run fits in 60 minutes on the 2-core CPU machine: docs/benchmarks.md has the
+# measured figures. An episode costs at most max_steps = 30 agent steps (the collector stops an env at its episode's end).
 train:
   num_envs: 1         # one episode per update (PPO sets 4); N > 1 runs N PyBullet clients in one BatchedGraspEnv
 eval:

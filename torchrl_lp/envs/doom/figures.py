@@ -1,4 +1,4 @@
-"""README figures of the Doom two-route env: a top-down map sketch and sample observations.
+"""Documentation figures of the Doom two-route env: a top-down map sketch and sample observations.
 
 Run ``python -m torchrl_lp.envs.doom.figures docs`` to write ``docs/doom_map.png`` and ``docs/doom_observation.png``.
 """

@@ -1,4 +1,4 @@
-"""The README figure of the grasping env: what the policy sees along the risky route, and the layout from the side.
+"""The documentation figure of the grasping env: what the policy sees along the risky route, and the layout from the side.
 
 ``python -m torchrl_lp.envs.grasp.figure docs/grasp_observation.png`` writes it (the only file it writes).
 """
