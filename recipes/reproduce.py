@@ -1,27 +1,33 @@
-"""The paper's comparisons over seeds in one command: hydra multiruns of ``recipes/train.py``, then ``docs/results.md``.
+"""The success-rate study over seeds, resumable across sessions: named rows (``torchrl_lp.training.reproduce.ROWS``),
+hydra multiruns of ``recipes/train.py``, published runs and one report.
 
-    python recipes/reproduce.py                    # cliff, doom, grasp: 5 seeds each, 2 runs at a time (joblib)
-    python recipes/reproduce.py --envs cliff --out outputs/demo --docs outputs/demo   # `make demo`
-    python recipes/reproduce.py --aggregate-only   # rewrite the report from the runs already under --out
-    python recipes/reproduce.py --envs doom train.episodes=800   # trailing hydra overrides reach every run
+    python recipes/reproduce.py --envs cliff                         # the paper's cliff rows, 5 seeds, into outputs/reproduce/
+    python recipes/reproduce.py --envs doom --rows study --seeds 5 --docs docs   # continue the doom study; publish to docs/
+    python recipes/reproduce.py --envs cliff --rows ql_time_aware ql_lp --seeds 3 train.episodes=2000   # rows + overrides
+    python recipes/reproduce.py --aggregate-only --docs docs          # rebuild docs/results.md from docs/runs/ alone
+
+A run that finished with the same resolved config is skipped, an interrupted one (a checkpoint) resumed, and a new one
+started; every finished run's results.json (history thinned) is published as ``<docs>/runs/<env>/<row>/seed<k>.json``.
+Without ``--docs`` everything stays under ``--out`` (``outputs/reproduce``: runs, published copies, results.md).
+``--also`` adds other published-run trees to the report; a seed found twice counts once. ``--readme README.md`` writes
+the reproduction-status table between its ``<!-- status:start -->`` / ``<!-- status:end -->`` markers.
 
 On SLURM: ``pip install hydra-submitit-launcher`` and pass ``--launcher submitit_slurm`` plus its settings as overrides
 (e.g. ``hydra.launcher.partition=cpu hydra.launcher.timeout_min=120``): the same sweeps, one job per run.
 """
 
 import argparse
-import json
 import os
 import platform
 import subprocess
-import time
 from pathlib import Path
 
-from torchrl_lp.training.reproduce import (COMPARISONS, format_markdown_table, load_results, summarise, sweep_commands, write_heatmaps,
-                                          write_results_markdown)
+from torchrl_lp.training.report import write_results_markdown, write_status
+from torchrl_lp.training.reproduce import ROWS, ROW_SETS, load_runs, plan_runs, publish_run, resolve_rows, sweep_commands
 
-TRAIN = Path(__file__).resolve().parent / "train.py"
-SWEEP_TIME = "sweep_time.json"  # the last sweep's wall time, kept for --aggregate-only
+HERE = Path(__file__).resolve().parent
+TRAIN = HERE / "train.py"
+CONFIG_DIR = HERE / "conf"
 
 
 def machine() -> str:
@@ -31,33 +37,44 @@ def machine() -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--envs", nargs="+", default=list(COMPARISONS), choices=list(COMPARISONS))
-    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--envs", nargs="+", default=list(ROWS), choices=list(ROWS))
+    parser.add_argument("--rows", nargs="+", default=["paper"],
+                        help="row or row-set names (" + "; ".join(f"{e}: {', '.join(s)}" for e, s in ROW_SETS.items()) + ")")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1 of every row")
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time (joblib launcher)")
     parser.add_argument("--launcher", default="joblib", help="hydra launcher: joblib (local) or e.g. submitit_slurm")
-    parser.add_argument("--out", type=Path, default=Path("multirun/reproduce"), help="the sweeps' run directories")
-    parser.add_argument("--docs", type=Path, default=Path("docs"), help="where results.md and its figures go")
-    parser.add_argument("--also", nargs="*", type=Path, default=[], help="more finished runs to report (e.g. outputs/doom)")
-    parser.add_argument("--aggregate-only", action="store_true", help="only rebuild the report from finished runs")
+    parser.add_argument("--out", type=Path, default=Path("outputs/reproduce"), help="the runs' directories")
+    parser.add_argument("--docs", type=Path, default=None, help="where runs/ and results.md go (default: --out); e.g. docs")
+    parser.add_argument("--also", nargs="*", type=Path, default=[], help="more published-run trees (<root>/<env>/<row>/seed<k>.json)")
+    parser.add_argument("--readme", type=Path, default=None, help="write the reproduction-status table into this README")
+    parser.add_argument("--aggregate-only", action="store_true", help="only rebuild the report from the published runs")
     parser.add_argument("overrides", nargs="*", help="hydra overrides for every run, e.g. train.episodes=2000")
     args = parser.parse_args()
+    unknown = [n for n in args.rows if not any(n in ROW_SETS[e] or n in ROWS[e] for e in args.envs)]
+    if unknown:
+        parser.error(f"--rows {unknown} name no row or row set of --envs {args.envs}")
+    docs = args.docs or args.out
+    runs_root = docs / "runs"
     if not args.aggregate_only:
         for env in args.envs:
-            started = time.perf_counter()
-            for command in sweep_commands(env, seeds=args.seeds, jobs=args.jobs, out_dir=args.out, train_script=TRAIN,
-                                          launcher=args.launcher, overrides=args.overrides):
+            rows = resolve_rows(env, [name for name in args.rows if name in ROW_SETS[env] or name in ROWS[env]])
+            plan = plan_runs(env, rows, range(args.seeds), out_dir=args.out, config_dir=CONFIG_DIR, overrides=args.overrides)
+            counts = {state: sum(run.state == state for run in plan) for state in ("finished", "resume", "new")}
+            print(f"{env}: {len(rows)} rows x {args.seeds} seeds: {counts['finished']} finished, {counts['resume']} to resume, {counts['new']} new", flush=True)
+            for command in sweep_commands(plan, jobs=args.jobs, out_dir=args.out, train_script=TRAIN, launcher=args.launcher,
+                                          overrides=args.overrides):
                 print("$", " ".join(command[1:]), flush=True)
                 subprocess.run(command, check=True)
-            (args.out / env / SWEEP_TIME).write_text(json.dumps({"seconds": time.perf_counter() - started, "jobs": args.jobs}))
-    times = {env: args.out / env / SWEEP_TIME for env in args.envs}
-    durations = {env: json.loads(path.read_text())["seconds"] for env, path in times.items() if path.is_file()}
-    results = [r for root in [args.out, *args.also] for r in load_results(root) if r["env"] in args.envs]
-    report = write_results_markdown(results, args.docs / "results.md", machine=machine(), durations=durations)
-    figures = write_heatmaps(results, args.docs)
-    for env in args.envs:
-        print(f"\n## {env}\n{format_markdown_table(summarise(results, env))}")
-    print(f"\nreport: {report}; heatmaps: {', '.join(str(f) for f in figures) or '-'}; "
-          + ", ".join(f"{env} {seconds / 60:.1f} min" for env, seconds in durations.items()))
+            for run in plan_runs(env, rows, range(args.seeds), out_dir=args.out, config_dir=CONFIG_DIR, overrides=args.overrides):
+                if run.state == "finished":
+                    publish_run(run, runs_root)
+    runs = load_runs(runs_root, *args.also)
+    report, verdicts = write_results_markdown(runs, docs / "results.md", machine=machine())
+    for verdict in verdicts:
+        print(f"{verdict['env']}: {verdict['claim']}: {verdict['verdict']} ({verdict['figures']})")
+    if args.readme is not None:
+        write_status(args.readme, verdicts, link=os.path.relpath(report, args.readme.parent))
+    print(f"report: {report} ({len(runs)} runs)")
 
 
 if __name__ == "__main__":

@@ -1,51 +1,136 @@
-"""``recipes/reproduce.py``: hydra multiruns on the joblib launcher over (algo, gamma) rows and seeds, then one report;
-and the statistics it reports (Student-t intervals over seeds, checked against closed forms)."""
+"""``recipes/reproduce.py``: named rows over seeds through hydra's joblib launcher, finished runs skipped, interrupted
+ones resumed, published runs, the report and its claims rebuilt from them alone; and the statistics it reports
+(Student-t intervals over seeds, checked against closed forms)."""
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from conftest import without_wall_time
 from torchrl_lp.eval import mean_interval, student_t_quantile
-from torchrl_lp.training.reproduce import COMPARISONS, summarise, sweep_commands
+from torchrl_lp.training.report import STATUS_END, STATUS_START, Claim, judge_claim, status_table, write_status
+from torchrl_lp.training.reproduce import ROWS, ROW_SETS, load_runs, plan_runs, resolve_rows, thin_history
 
 ROOT = Path(__file__).resolve().parents[1]
+REPRODUCE = [sys.executable, str(ROOT / "recipes" / "reproduce.py")]
+TINY = ["train.episodes=16", "train.num_envs=4", "eval.final_episodes=20", "eval.final_num_envs=10", "plots=false"]
 
 
-def test_reproduce_runs_the_cliff_rows_over_seeds_and_writes_results_md(tmp_path):
-    out, docs = tmp_path / "runs", tmp_path / "docs"
-    tiny = ["train.episodes=16", "train.num_envs=4", "eval.final_episodes=20", "eval.final_num_envs=10", "plots=false"]
-    result = subprocess.run([sys.executable, str(ROOT / "recipes" / "reproduce.py"), "--envs", "cliff", "--seeds", "2", "--jobs", "2",
-                             "--out", str(out), "--docs", str(docs), *tiny], capture_output=True, text=True)
+def reproduce(*args):
+    result = subprocess.run([*REPRODUCE, *args], capture_output=True, text=True, cwd=ROOT)
     assert result.returncode == 0, result.stderr[-3000:]
-    runs = sorted(out.glob("cliff/*/seed*/results.json"))
-    assert len(runs) == 2 * len(COMPARISONS["cliff"]), "every (algo, gamma) row x every seed, through hydra's joblib launcher"
-    results = [json.loads(p.read_text()) for p in runs]
-    assert {(r["algo"], r["gamma"], r["seed"]) for r in results} == {(a, g, s) for a, g in COMPARISONS["cliff"] for s in (0, 1)}
-    assert all(r["train_episodes"] == 16 for r in results), "the trailing overrides reached every run"
+    return result.stdout
+
+
+def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_runs_alone(tmp_path):
+    out, docs = tmp_path / "runs", tmp_path / "docs"
+    # --jobs 1: joblib runs the seeds in the multirun's own process (no worker start-up: a faster test)
+    sweep = ["--envs", "cliff", "--rows", "ql_lp", "--seeds", "2", "--jobs", "1", "--out", str(out), "--docs", str(docs), *TINY]
+    first = reproduce(*sweep)
+    assert "0 finished, 0 to resume, 2 new" in first
+    published = sorted(docs.glob("runs/cliff/*/seed*.json"))
+    assert [p.relative_to(docs / "runs").as_posix() for p in published] == ["cliff/ql_lp/seed0.json", "cliff/ql_lp/seed1.json"]
+    runs = [json.loads(p.read_text()) for p in published]
+    assert {(r["algo"], r["seed"], r["train_episodes"]) for r in runs} == {("ql_lp", s, 16) for s in (0, 1)}
     report = (docs / "results.md").read_text()
-    assert "## cliff" in report and "CPU cores" in report and "The sweep took" in report
-    for row in summarise(results, "cliff"):
-        per_seed = ", ".join(f"{v:.3f}" for v in row["per_seed"])
-        assert per_seed in report and f"{row['success_mean']:.3f}" in report
-    assert (docs / "results_cliff.png").stat().st_size > 0 and (docs / "q_values_ql_lp_gamma1.0.png").is_file()
-    # --aggregate-only rebuilds the same report from the finished runs, sweep time included.
-    again = subprocess.run([sys.executable, str(ROOT / "recipes" / "reproduce.py"), "--envs", "cliff", "--out", str(out), "--docs",
-                            str(tmp_path / "docs2"), "--aggregate-only"], capture_output=True, text=True)
-    assert again.returncode == 0, again.stderr[-3000:]
-    assert (tmp_path / "docs2" / "results.md").read_text().replace("docs2", "docs") == report
+    for run in runs:
+        assert f"{run['exact_greedy_success']:.3f}" in report, "per-seed values are the exact greedy success"
+    assert "## cliff" in report and "QL-LP beats QL" in report and (docs / "results_cliff.png").stat().st_size > 0
+
+    # An interrupted run (results.json gone, checkpoint kept) is resumed; finished ones are skipped.
+    reference = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
+    (out / "cliff" / "ql_lp" / "seed1" / "results.json").unlink()
+    second = reproduce(*sweep)
+    assert "1 finished, 1 to resume, 0 new" in second and "resume=true" in second
+    resumed = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
+    assert without_wall_time(resumed["history"]) == without_wall_time(reference["history"])
+    assert resumed["q_table"] == reference["q_table"]
+
+    # Another config in the same run directories is refused, never overwritten.
+    with pytest.raises(ValueError, match=r"holds a run of another config \(differing keys: \['train.episodes'\]\)"):
+        plan_runs("cliff", ["ql_lp"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",
+                  overrides=[*TINY, "train.episodes=32"])
+
+    # --aggregate-only reads docs/runs alone: the run directories are not needed.
+    shutil.rmtree(out)
+    again = tmp_path / "again"
+    shutil.copytree(docs / "runs", again / "runs")
+    reproduce("--aggregate-only", "--docs", str(again))
+    assert (again / "results.md").read_text().split("\n", 3)[3] == report.split("\n", 3)[3]
 
 
-def test_sweep_commands_group_rows_by_algorithm_and_pass_the_launcher():
-    commands = sweep_commands("grasp", seeds=5, jobs=3, out_dir="m", train_script="t.py", launcher="submitit_slurm",
-                              overrides=["hydra.launcher.partition=cpu"])
-    assert [c[4:7] for c in commands] == [["env=grasp", "algo=ppo", "gamma=0.7,1.0"], ["env=grasp", "algo=ppo_lp", "gamma=1.0"]]
-    assert all(c[3] == "hydra/launcher=submitit_slurm" and c[-1] == "hydra.launcher.partition=cpu" for c in commands)
-    with pytest.raises(ValueError, match=r"No comparison for env 'atari'"):
-        sweep_commands("atari", seeds=1, jobs=1, out_dir="m", train_script="t.py")
+def test_a_seed_found_under_two_roots_counts_once(tmp_path):
+    for root, value in (("a", 0.25), ("b", 0.75)):
+        for seed in (0, 1) if root == "a" else (1, 2):
+            path = tmp_path / root / "doom" / "mc_lp" / f"seed{seed}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps({"success_rate": value}))
+    runs = load_runs(tmp_path / "a", tmp_path / "b")
+    assert [(r["seed"], r["success_rate"]) for r in runs] == [(0, 0.25), (1, 0.25), (2, 0.75)]
+    with pytest.raises(FileNotFoundError, match="No published runs under"):
+        load_runs(tmp_path / "nothing")
+
+
+def test_row_sets_name_rows_of_the_table_and_unknown_rows_are_named():
+    for env, sets in ROW_SETS.items():
+        for rows in sets.values():
+            assert set(rows) <= set(ROWS[env])
+    assert resolve_rows("grasp", ["study"])[:3] == ["ppo_gamma0.7", "ppo_gamma1.0", "ppo_lp_eq11"]
+    with pytest.raises(ValueError, match=r"Unknown row 'ppo_lp' for env 'grasp'"):
+        resolve_rows("grasp", ["ppo_lp"])
+    with pytest.raises(ValueError, match=r"No rows for env 'atari'"):
+        resolve_rows("atari", ["paper"])
+
+
+def test_thin_history_keeps_the_ends_and_at_most_the_points():
+    history = [{"episodes": e} for e in range(1, 1001)]
+    thinned = thin_history(history, points=50)
+    assert len(thinned) == 50 and thinned[0] == history[0] and thinned[-1] == history[-1]
+    assert thin_history(history[:10], points=50) == history[:10]
+
+
+def summary(name, values):
+    low, high = mean_interval(values)
+    return {"row": name, "mean": sum(values) / len(values), "low": low, "high": high, "seeds": len(values), "per_seed": values,
+            "worst": min(values), "optimum": 1.0}
+
+
+@pytest.mark.parametrize("lp, baseline, verdict", [
+    ([0.9, 0.92, 0.94], [0.5, 0.52, 0.54], "holds"),          # intervals apart
+    ([0.9, 0.5, 0.94], [0.5, 0.52, 0.54], "partly holds"),    # higher mean, overlapping intervals
+    ([0.9], [0.5, 0.52], "partly holds"),                     # one seed: no interval
+    ([0.5, 0.52, 0.54], [0.9, 0.92, 0.94], "does not hold"),
+])
+def test_claim_verdicts_follow_the_stated_rule(lp, baseline, verdict):
+    rows = [summary("lp", lp), summary("base", baseline), summary("other", [0.1, 0.1])]
+    assert judge_claim(Claim("x", "LP wins", "lp", ("base",)), rows)["verdict"] == verdict
+    assert judge_claim(Claim("x", "LP wins", "lp", ("base", "other")), rows)["verdict"] == verdict, "the worst verdict of several"
+    assert judge_claim(Claim("x", "LP wins", "lp", ("missing",)), rows)["verdict"] == "not run yet"
+
+
+def test_reaching_the_optimum_needs_every_seed_within_0_01():
+    assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [1.0, 0.995])])["verdict"] == "holds"
+    assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [1.0, 1.0, 0.98])])["verdict"] == "partly holds"
+    assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [0.9, 0.95])])["verdict"] == "does not hold"
+
+
+def test_status_table_goes_between_the_markers_and_nowhere_else(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Title\n\nintro\n\n{STATUS_START}\nold table\n{STATUS_END}\n\n## Rest\n")
+    verdicts = [{"claim": "LP wins", "env": "doom", "verdict": "holds", "figures": "`mc_lp` 0.9"}]
+    write_status(readme, verdicts, link="docs/results.md")
+    write_status(readme, verdicts, link="docs/results.md")  # idempotent
+    text = readme.read_text()
+    assert text == f"# Title\n\nintro\n\n{STATUS_START}\n{status_table(verdicts, 'docs/results.md')}\n{STATUS_END}\n\n## Rest\n"
+    assert "| LP wins | doom | holds | `mc_lp` 0.9 | [doom](docs/results.md#doom) |" in text
+    (tmp_path / "plain.md").write_text("no markers\n")
+    with pytest.raises(ValueError, match="has no reproduction-status block"):
+        write_status(tmp_path / "plain.md", verdicts)
 
 
 @pytest.mark.parametrize("p", [0.9, 0.975, 0.995])

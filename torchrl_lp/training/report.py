@@ -1,7 +1,11 @@
-"""What a run writes besides its scalars: the learning-curve figure and, on the cliff, the exact analysis of its Q-table."""
+"""What a run writes besides its scalars (the learning-curve figure and, on the cliff, the exact analysis of its
+Q-table), and the study's report over published runs: ``docs/results.md`` with the paper's claims judged from the data,
+and the README's reproduction-status table."""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -9,6 +13,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from torchrl_lp.analysis import (  # noqa: E402
@@ -21,7 +26,9 @@ from torchrl_lp.analysis import (  # noqa: E402
 )
 from torchrl_lp.envs.cliff_layout import parse_layout  # noqa: E402
 
-__all__ = ["algo_label", "cliff_references", "cliff_analysis", "compare_table", "plot_learning_curve", "plot_runs"]
+__all__ = ["CLAIMS", "Claim", "algo_label", "cliff_references", "cliff_analysis", "compare_table", "judge_claim", "plot_learning_curve",
+           "plot_row_bands", "plot_runs", "rows_table", "status_table", "summarise_rows", "table_greedy_policy", "write_results_markdown",
+           "write_status"]
 
 
 def cliff_references(task, gamma: float) -> dict[str, Any]:
@@ -122,3 +129,227 @@ def plot_runs(runs: list[dict[str, Any]], path: Path, *, key: str = "eval_succes
     figure.savefig(path, dpi=110)
     plt.close(figure)
     return path
+
+
+# -- The study's report (docs/results.md) and the README's reproduction status, from published runs alone -------------
+
+VERDICTS = ("does not hold", "partly holds", "holds")  # worst to best
+NOT_RUN = "not run yet"
+STATUS_START, STATUS_END = "<!-- status:start -->", "<!-- status:end -->"
+MARKERS_ERR = "{path} has no reproduction-status block: put the markers {start} and {end} (each on its own line) where the table goes."
+VERDICT_RULE = (
+    "A claim \"A beats B\" **holds** when A's 95 % interval across seeds lies entirely above B's, **partly holds** when "
+    "A's mean is higher but the intervals overlap (or a row has one seed, so no interval), and **does not hold** when "
+    "A's mean is not higher; a claim against several rows takes its worst verdict. \"Reaches the optimum\" holds when "
+    "every seed is within 0.01 of the exact optimum, partly when the mean is, and does not otherwise."
+)
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A claim of the paper, checked on one env: ``row`` beats every row of ``baselines`` (or, with ``baselines``
+    empty, reaches the exact optimum on every seed)."""
+
+    env: str
+    text: str
+    row: str
+    baselines: tuple[str, ...] = ()
+
+
+CLAIMS = (
+    Claim("cliff", "At gamma 1, LP cures looping: QL-LP beats QL", "ql_lp", ("ql_gamma1.0",)),
+    Claim("cliff", "LP beats discounting: QL-LP beats QL at gamma < 1", "ql_lp", ("ql_gamma0.6", "ql_gamma0.9", "ql_gamma0.99", "ql_gamma0.999")),
+    Claim("cliff", "MC-LP beats MC at gamma 1", "mc_lp", ("mc_gamma1.0",)),
+    Claim("cliff", "QL-LP reaches the optimal success rate", "ql_lp"),
+    Claim("doom", "MC-LP beats MC at gamma 1", "mc_lp", ("mc_gamma1.0",)),
+    Claim("doom", "MC-LP beats discounted MC", "mc_lp", ("mc_gamma0.9",)),
+    Claim("grasp", "PPO-LP (Eq. 11) beats PPO at gamma 1", "ppo_lp_eq11", ("ppo_gamma1.0",)),
+    Claim("grasp", "PPO-LP (Eq. 11) beats discounted PPO", "ppo_lp_eq11", ("ppo_gamma0.7",)),
+)
+
+
+def summarise_rows(runs: list[dict[str, Any]], env: str) -> list[dict[str, Any]]:
+    """One summary per row of ``env`` that has runs (table order, then rows of other producers by name).
+
+    Examples:
+        >>> runs = [{"env": "doom", "row": "mc_lp", "seed": s, "success_rate": p} for s, p in enumerate([0.5, 0.7])]
+        >>> row = summarise_rows(runs, "doom")[0]
+        >>> row["seeds"], round(row["mean"], 2), [round(v, 2) for v in row["per_seed"]]
+        (2, 0.6, [0.5, 0.7])
+    """
+    from torchrl_lp.training.reproduce import ROWS, run_success, seed_interval
+
+    names = [r["row"] for r in runs if r["env"] == env]
+    order = [n for n in ROWS.get(env, {}) if n in names] + sorted(set(names) - set(ROWS.get(env, {})))
+    out = []
+    for name in order:
+        rows = sorted((r for r in runs if r["env"] == env and r["row"] == name), key=lambda r: r["seed"])
+        values = [run_success(r) for r in rows]
+        low, high = seed_interval(values)
+        spec = ROWS.get(env, {}).get(name)
+
+        def mean_of(key):
+            present = [r[key] for r in rows if r.get(key) is not None]
+            return float(np.mean(present)) if present else None
+
+        out.append({"row": name, "what": spec.what if spec else rows[0].get("what", ""), "seeds": len(rows), "seed_ids": [r["seed"] for r in rows],
+                    "per_seed": values, "mean": float(np.mean(values)), "low": low, "high": high, "worst": min(values),
+                    "exact": any(r.get("exact_greedy_success") is not None for r in rows),
+                    "optimum": rows[0].get("optimal_success_rate"), "episodes": mean_of("train_episodes"),
+                    "frames": mean_of("train_frames"), "wall_s": mean_of("wall_time_s")})
+    return out
+
+
+def _num(value, spec=".3f", missing="-"):
+    return missing if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, spec)
+
+
+def _interval(row: dict[str, Any]) -> str:
+    return f"[{_num(row['low'])}, {_num(row['high'])}]" if row["seeds"] > 1 else "- (1 seed)"
+
+
+def rows_table(rows: list[dict[str, Any]]) -> str:
+    """A markdown table of :func:`summarise_rows` rows."""
+    header = ["row", "what it runs", "seeds", "success, mean", "95 % interval across seeds", "per seed", "exact optimum",
+              "training episodes", "frames / run", "wall s / run"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in rows:
+        lines.append("| " + " | ".join([
+            f"`{r['row']}`", r["what"], str(r["seeds"]), _num(r["mean"]) + (" (exact)" if r["exact"] else ""), _interval(r),
+            ", ".join(_num(v) for v in r["per_seed"]), _num(r["optimum"], ".4f", "unknown"), _num(r["episodes"], ",.0f"),
+            _num(r["frames"], ",.0f"), _num(r["wall_s"], ".0f")]) + " |")
+    return "\n".join(lines)
+
+
+def _beats(a: dict[str, Any], b: dict[str, Any]) -> int:
+    if a["mean"] <= b["mean"]:
+        return 0
+    both = a["seeds"] > 1 and b["seeds"] > 1
+    return 2 if both and a["low"] > b["high"] else 1
+
+
+def judge_claim(claim: Claim, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The verdict of ``claim`` on the summaries ``rows`` (:data:`VERDICT_RULE`), with the figures it rests on.
+
+    Examples:
+        >>> rows = [{"row": "mc_lp", "mean": 0.9, "low": 0.85, "high": 0.95, "seeds": 5, "per_seed": [0.9] * 5, "optimum": None},
+        ...         {"row": "mc_gamma1.0", "mean": 0.5, "low": 0.4, "high": 0.6, "seeds": 5, "per_seed": [0.5] * 5, "optimum": None}]
+        >>> judge_claim(Claim("doom", "MC-LP beats MC", "mc_lp", ("mc_gamma1.0",)), rows)["verdict"]
+        'holds'
+    """
+    by_name = {r["row"]: r for r in rows}
+    needed = [claim.row, *claim.baselines]
+    missing = [n for n in needed if n not in by_name]
+    if missing:
+        return {"verdict": NOT_RUN, "figures": "missing rows: " + ", ".join(f"`{n}`" for n in missing)}
+    row = by_name[claim.row]
+    figures = [f"`{claim.row}` {_num(row['mean'])} {_interval(row)}, {row['seeds']} seeds"]
+    if claim.baselines:
+        level = min(_beats(row, by_name[b]) for b in claim.baselines)
+        figures += [f"`{b}` {_num(by_name[b]['mean'])} {_interval(by_name[b])}" for b in claim.baselines]
+    else:
+        optimum = row["optimum"]
+        if optimum is None:
+            return {"verdict": NOT_RUN, "figures": "no exact optimum known"}
+        level = 2 if all(v >= optimum - 0.01 for v in row["per_seed"]) else 1 if row["mean"] >= optimum - 0.01 else 0
+        figures.append(f"worst seed {_num(row['worst'])}, optimum {_num(optimum, '.4f')}")
+    return {"verdict": VERDICTS[level], "figures": "; ".join(figures)}
+
+
+def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, Any]], path: str | Path) -> Path:
+    """One panel per row: each seed's learning curve (thin), their mean (thick) and its 95 % band across seeds (grey;
+    the min-max band for one seed), against training episodes. The exact greedy success where logged (the cliff),
+    else the periodic greedy evaluation; the dashed line is the exact optimum where known."""
+    from torchrl_lp.training.reproduce import seed_interval
+
+    columns = min(3, len(rows))
+    height = math.ceil(len(rows) / columns)
+    figure, panels = plt.subplots(height, columns, figsize=(3.9 * columns, 2.9 * height), sharey=True, squeeze=False)
+    for axes in panels.flat[len(rows):]:
+        axes.set_visible(False)
+    for axes, row in zip(panels.flat, rows):
+        seeds = [r for r in runs if r["env"] == env and r["row"] == row["row"] and r.get("history")]
+        key = "exact_success" if seeds and any("exact_success" in h for h in seeds[0]["history"]) else "eval_success"
+        curves = [c for c in (history_points(r["history"], key) for r in seeds) if c]
+        if curves:
+            length = min(len(c) for c in curves)
+            episodes = np.array([e for e, _ in curves[0][:length]])
+            values = np.array([[v for _, v in c[:length]] for c in curves])
+            for curve in values:
+                axes.plot(episodes, curve, lw=0.6, alpha=0.5)
+            bands = [seed_interval(list(column)) for column in values.T] if len(values) > 1 else list(zip(values.min(0), values.max(0)))
+            axes.fill_between(episodes, [b[0] for b in bands], [b[1] for b in bands], color="grey", alpha=0.25, lw=0)
+            axes.plot(episodes, values.mean(0), color="k", lw=1.6)
+        if row["optimum"] is not None:
+            axes.axhline(row["optimum"], color="k", ls="--", lw=0.8)
+        axes.set_title(f"{row['row']} ({row['seeds']} seed{'s' if row['seeds'] != 1 else ''})", fontsize=9)
+        axes.set_ylim(-0.02, 1.05)
+        axes.set_xlabel("training episodes", fontsize=8)
+        axes.set_ylabel("exact greedy success" if key == "exact_success" else "greedy eval success", fontsize=8)
+    figure.suptitle(f"{env}: per seed (thin), mean (thick), 95 % interval across seeds (grey)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return Path(path)
+
+
+HEATMAP_ROWS = ("ql_gamma0.6", "ql_gamma1.0", "ql_lp")  # the paper's Fig. 9, seed 0
+
+
+def write_results_markdown(runs: list[dict[str, Any]], path: str | Path, *, machine: str) -> tuple[Path, list[dict[str, Any]]]:
+    """``path`` (``docs/results.md``) from published runs alone: per env its rows' table, learning-curve bands and the
+    paper's claims judged by :data:`VERDICT_RULE`; the figures go next to it. Returns the path and every claim's verdict."""
+    from torchrl_lp.training.reproduce import ROWS
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lines = ["# Results", "", "Generated by `python recipes/reproduce.py --aggregate-only` from the published runs in `runs/<env>/<row>/seed<k>.json` "
+             f"(do not edit by hand). Machine of the last sweep: {machine}.", "",
+             "Success of a run: the exact success probability of its greedy policy where the env has an exact model (the cliff's "
+             "tabular rows, marked *exact*), else its final greedy evaluation (1000 episodes). The interval is a Student-t 95 % "
+             "interval of the mean over seeds, clipped to [0, 1]. Frames / run: the training transitions learnt from.", "",
+             "Verdicts: " + VERDICT_RULE, ""]
+    verdicts = []
+    envs = [e for e in ROWS if any(r["env"] == e for r in runs)] + sorted({r["env"] for r in runs} - set(ROWS))
+    for env in envs:
+        rows = summarise_rows(runs, env)
+        figure = plot_row_bands(runs, env, rows, path.parent / f"results_{env}.png")
+        best = max(rows, key=lambda r: r["mean"])
+        lines += [f"## {env}", "", rows_table(rows), "",
+                  f"Best row: `{best['row']}`, mean {_num(best['mean'])}, worst seed {_num(best['worst'])} ({best['seeds']} seeds).", "",
+                  f"![{env} learning curves]({figure.name})", "", f"### {env}: the paper's claims", "",
+                  "| claim | verdict | figures |", "|---|---|---|"]
+        for claim in (c for c in CLAIMS if c.env == env):
+            judged = judge_claim(claim, rows)
+            verdicts.append({"claim": claim.text, "env": env, **judged})
+            lines.append(f"| {claim.text} | {judged['verdict']} | {judged['figures']} |")
+        if env == "cliff":
+            for name in HEATMAP_ROWS:
+                run = next((r for r in runs if r["env"] == env and r["row"] == name and r["seed"] == 0 and r.get("q_table") and r.get("layout")), None)
+                if run is not None:
+                    heatmap = plot_value_heatmap(run["layout"], torch.tensor(run["q_table"]), path.parent / f"q_values_{name}.png",
+                                                 show_q_values=True, title=f"{name}, seed 0")
+                    lines += ["", f"![{name} Q-values, seed 0]({heatmap.name})"]
+        lines.append("")
+    path.write_text("\n".join(lines))
+    return path, verdicts
+
+
+def status_table(verdicts: list[dict[str, Any]], link: str) -> str:
+    """The README's short "reproduction status" table: claim, env, verdict, figures, link."""
+    lines = ["| claim | env | status | figures | details |", "|---|---|---|---|---|"]
+    lines += [f"| {v['claim']} | {v['env']} | {v['verdict']} | {v['figures']} | [{v['env']}]({link}#{v['env']}) |" for v in verdicts]
+    return "\n".join(lines)
+
+
+def write_status(readme: str | Path, verdicts: list[dict[str, Any]], *, link: str = "docs/results.md") -> Path:
+    """Replaces what lies between ``<!-- status:start -->`` and ``<!-- status:end -->`` in ``readme`` by
+    :func:`status_table` (the markers stay; the rest of the file is untouched)."""
+    readme = Path(readme)
+    text = readme.read_text()
+    start, end = text.find(STATUS_START), text.find(STATUS_END)
+    if start < 0 or end < start:
+        raise ValueError(MARKERS_ERR.format(path=readme, start=STATUS_START, end=STATUS_END))
+    body = f"{STATUS_START}\n{status_table(verdicts, link)}\n"
+    readme.write_text(text[:start] + body + text[end:])
+    return readme

@@ -1,11 +1,21 @@
-"""The paper's comparisons over seeds: hydra multiruns of ``recipes/train.py`` on the joblib launcher, then one report.
+"""The success-rate study over seeds, in sweeps that span sessions: named rows, resumable runs, one report.
 
-:data:`COMPARISONS` lists the (algo, gamma) rows of each env (the paper's Table 1 and Fig. 6). :func:`sweep_commands`
-turns an env's rows into hydra multirun command lines (one per algorithm: its gammas x the seeds, run ``jobs`` at a
-time by ``hydra/launcher=joblib``); every run writes ``<out>/<env>/<algo>_gamma<gamma>/seed<seed>/results.json``.
-:func:`summarise` and :func:`write_results_markdown` turn those files into tables (mean success over seeds with a 95 %
-interval across seeds, the exact optimum where one is known, frames and wall time per run) and learning-curve figures
-with bands over seeds.
+:data:`ROWS` names every row of every env once: ``<row>`` is the directory of its runs everywhere
+(``<out>/<env>/<row>/seed<k>/`` while running, ``<docs>/runs/<env>/<row>/seed<k>.json`` once finished) and each
+:class:`Row` says which ``algo``, ``gamma`` and overrides it runs and what it changes. :data:`ROW_SETS` groups them
+(``paper``: the paper's comparison; ``study``: the issue's rows; ``gamma``: the discount sweep).
+
+:func:`plan_runs` decides, per (row, seed), whether a run is finished (its ``results.json`` exists and its saved
+``config.yaml`` is the config the row resolves to now), interrupted (a checkpoint of the same config: resumed) or new;
+a run directory holding another config is refused, never overwritten. :func:`sweep_commands` turns the pending runs
+into hydra multiruns of ``recipes/train.py``; :func:`publish_run` copies a finished run's ``results.json`` (history
+thinned) to ``runs/<env>/<row>/seed<k>.json``; :func:`load_runs` reads such a tree back, one run per (env, row, seed).
+
+A published run is a JSON object with at least ``seed`` and ``success_rate`` (the final greedy evaluation); the report
+also reads, where present, ``exact_greedy_success`` (the cliff's exact success of the greedy policy, used instead of
+``success_rate`` where present), ``optimal_success_rate``, ``train_frames``, ``train_episodes``, ``wall_time_s`` and
+``history`` (rows with ``episodes`` and ``exact_success`` or ``eval_success``). Other producers (the seed-batched
+cliff engine) write the same files.
 """
 
 from __future__ import annotations
@@ -13,195 +23,249 @@ from __future__ import annotations
 import json
 import math
 import sys
-from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
-import matplotlib
+from omegaconf import OmegaConf
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+__all__ = ["Row", "ROWS", "ROW_SETS", "PlannedRun", "load_runs", "plan_runs", "publish_run", "resolve_rows", "row_config",
+           "run_success", "sweep_commands", "thin_history"]
 
-from torchrl_lp.analysis import plot_value_heatmap  # noqa: E402
-from torchrl_lp.eval import mean_interval  # noqa: E402
-from torchrl_lp.training.report import algo_label, history_points  # noqa: E402
+TRAIN_DIR_CONFIG = "config.yaml"  # what train() saves in its run directory (the resolved config)
+RESULTS = "results.json"
+CHECKPOINT = "checkpoint.pt"
+HISTORY_POINTS = 200  # a published run keeps at most this many history rows (evenly spaced, the last included)
+SMALL_TABLE_ROWS = 64  # a published run keeps a Q-table of at most this many states (the cliff's 30 cells)
+NOT_COMPARED = ("resume", "progress")  # keys that do not change what a run computes
 
-__all__ = ["COMPARISONS", "HEATMAP_ROWS", "format_markdown_table", "load_results", "plot_seed_bands", "summarise", "sweep_commands",
-           "write_heatmaps", "write_results_markdown"]
+UNKNOWN_ENV_ERR = "No rows for env {env!r}; choose from {choices}."
+UNKNOWN_ROW_ERR = "Unknown row {row!r} for env {env!r}; rows: {rows}; row sets: {sets}."
+OTHER_CONFIG_ERR = ("{path} holds a run of another config (differing keys: {keys}); a sweep never overwrites a run: "
+                    "pass another --out, or delete that directory to rerun it.")
+NO_RUNS_ERR = "No published runs under {root}: run the sweeps first (recipes/reproduce.py without --aggregate-only)."
 
-COMPARISONS: dict[str, tuple[tuple[str, float], ...]] = {
-    "cliff": (("ql", 0.6), ("ql", 0.9), ("ql", 1.0), ("ql_lp", 1.0), ("mc", 1.0), ("mc_lp", 1.0)),
-    "doom": (("mc", 1.0), ("mc", 0.9), ("mc_lp", 1.0)),
-    "grasp": (("ppo", 0.7), ("ppo", 1.0), ("ppo_lp", 1.0)),
+
+@dataclass(frozen=True)
+class Row:
+    """One row of the study: ``algo`` at ``gamma`` with hydra ``overrides``; ``what`` says what it changes."""
+
+    algo: str
+    gamma: float = 1.0
+    overrides: tuple[str, ...] = ()
+    what: str = ""
+
+
+def _gammas(algo: str, what: str, gammas=(0.6, 0.9, 0.99, 0.999, 1.0)) -> dict[str, Row]:
+    return {f"{algo}_gamma{g}": Row(algo, g, what=f"{what}, gamma {g}") for g in gammas}
+
+
+TIME_AWARE = ("algo.time_aware=true",)
+NEW_DOOM_METRIC = ("env.metric._target_=torchrl_lp.transforms.GridCellRevisits",)
+ROWS: dict[str, dict[str, Row]] = {
+    "cliff": {
+        **_gammas("ql", "tabular Q-learning (episode-mean update)"),
+        "ql_lp": Row("ql_lp", what="QL-LP, the paper's Eq. 10 (episode-mean update)"),
+        "ql_sequential": Row("ql", overrides=("algo.update=sequential",), what="QL, Algorithm 1's update literally (one step per transition)"),
+        "ql_lp_sequential": Row("ql_lp", overrides=("algo.update=sequential",), what="QL-LP, Algorithm 1 literally (one step per transition)"),
+        "ql_time_aware": Row("ql", overrides=TIME_AWARE, what="QL at gamma 1 on a table indexed by (cell, steps left) (Pardo et al. 2018)"),
+        "ql_lp_time_aware": Row("ql_lp", overrides=TIME_AWARE, what="QL-LP on the (cell, steps left) table"),
+        "ql_living_penalty": Row("ql", overrides=("algo.living_penalty=0.01",), what="QL at gamma 1, reward - 0.01 per step"),
+        "ql_revisit_penalty": Row("ql", overrides=("algo.revisit_penalty=0.05",), what="QL at gamma 1, reward - 0.05 per return to a visited cell"),
+        "ql_lp_greedy_loops": Row("ql_lp", overrides=("algo.loop_mask_actions=greedy",), what="QL-LP masking only loops of greedy actions"),
+        "ql_lp_epsilon_decay": Row("ql_lp", overrides=("algo.epsilon_decay_episodes=${train.episodes}",),
+                                   what="QL-LP with epsilon falling linearly 0.3 -> 0 over the run"),
+        "mc_gamma1.0": Row("mc", what="Monte-Carlo control, gamma 1"),
+        "mc_lp": Row("mc_lp", what="MC-LP, the paper's Eq. 9"),
+    },
+    "doom": {
+        **_gammas("mc", "MC on pixels", gammas=(0.9, 0.99, 1.0)),
+        "mc_lp": Row("mc_lp", what="MC-LP, loop metric: the 32-unit cell (turns in place count as loops)"),
+        "mc_lp_revisit": Row("mc_lp", overrides=NEW_DOOM_METRIC, what="MC-LP, loop metric: a cell entered again after leaving it"),
+        "mc_time_aware": Row("mc", overrides=TIME_AWARE, what="MC at gamma 1, the fraction of steps left as a 4th image channel"),
+        "mc_living_penalty": Row("mc", overrides=("algo.living_penalty=0.002",), what="MC at gamma 1, reward - 0.002 per step"),
+    },
+    "grasp": {
+        **_gammas("ppo", "PPO on pixels", gammas=(0.7, 0.9, 0.99, 1.0)),
+        "ppo_lp_eq11": Row("ppo_lp", overrides=("algo.mask_value_target=false",), what="PPO-LP, the paper's Eq. 11 alone (advantage x phi)"),
+        "ppo_lp_masked_critic": Row("ppo_lp", overrides=("algo.mask_value_target=true",),
+                                    what="PPO-LP with the critic's target masked too (this project's extension)"),
+        "ppo_time_aware": Row("ppo", overrides=TIME_AWARE, what="PPO at gamma 1, the fraction of steps left as a 4th image channel"),
+        "ppo_living_penalty": Row("ppo", overrides=("algo.living_penalty=0.01",), what="PPO at gamma 1, reward - 0.01 per step"),
+    },
+}
+ROW_SETS: dict[str, dict[str, tuple[str, ...]]] = {
+    "cliff": {
+        "paper": ("ql_gamma0.6", "ql_gamma0.9", "ql_gamma1.0", "ql_lp", "mc_gamma1.0", "mc_lp"),
+        "gamma": tuple(f"ql_gamma{g}" for g in (0.6, 0.9, 0.99, 0.999, 1.0)),
+        "study": ("ql_gamma0.6", "ql_gamma0.9", "ql_gamma1.0", "ql_lp", "ql_sequential", "ql_lp_sequential", "ql_time_aware",
+                  "ql_lp_time_aware", "ql_living_penalty", "ql_revisit_penalty", "ql_lp_greedy_loops", "ql_lp_epsilon_decay",
+                  "mc_gamma1.0", "mc_lp"),
+    },
+    "doom": {
+        "paper": ("mc_gamma1.0", "mc_gamma0.9", "mc_lp"),
+        "gamma": ("mc_gamma0.9", "mc_gamma0.99", "mc_gamma1.0"),
+        "study": ("mc_gamma1.0", "mc_gamma0.9", "mc_lp", "mc_lp_revisit", "mc_time_aware"),
+    },
+    "grasp": {
+        "paper": ("ppo_gamma0.7", "ppo_gamma1.0", "ppo_lp_eq11"),
+        "gamma": ("ppo_gamma0.7", "ppo_gamma0.9", "ppo_gamma0.99", "ppo_gamma1.0"),
+        "study": ("ppo_gamma0.7", "ppo_gamma1.0", "ppo_lp_eq11", "ppo_lp_masked_critic", "ppo_time_aware"),
+    },
 }
 # The cliff curves plot the exact greedy success, logged after every update, so its 10-episode Monte-Carlo check runs
 # only every 10th update; the other envs keep their env_algo settings.
-SWEEP_OVERRIDES: dict[str, tuple[str, ...]] = {"cliff": ("eval.every=10",)}
-HEATMAP_ROWS = (("ql", 0.6), ("ql", 1.0), ("ql_lp", 1.0))  # the paper's Fig. 9
-UNKNOWN_ENV_ERR = "No comparison for env {env!r}; choose from {choices}."
-NO_RESULTS_ERR = "No results.json under {root}: run the sweeps first (recipes/reproduce.py without --aggregate-only)."
+ENV_OVERRIDES: dict[str, tuple[str, ...]] = {"cliff": ("eval.every=10",)}
 
 
-def sweep_commands(env: str, *, seeds: int, jobs: int, out_dir: str | Path, train_script: str | Path, launcher: str = "joblib",
-                   overrides: Iterable[str] = ()) -> list[list[str]]:
-    """The hydra multirun command lines of ``env``'s comparison, one per algorithm (its gammas x the seeds).
-
-    ``launcher="joblib"`` runs ``jobs`` runs at a time on this machine; another hydra launcher (e.g. ``submitit_slurm``)
-    gets the runs as its jobs, configured by ``overrides``.
+def resolve_rows(env: str, names: Iterable[str]) -> list[str]:
+    """Row names from row and row-set names, in order, without repeats.
 
     Examples:
-        >>> cmds = sweep_commands("doom", seeds=5, jobs=2, out_dir="multirun", train_script="recipes/train.py")
-        >>> [c[5:8] for c in cmds]
-        [['env=doom', 'algo=mc', 'gamma=1.0,0.9'], ['env=doom', 'algo=mc_lp', 'gamma=1.0']]
-        >>> cmds[0][8], cmds[0][3]
-        ('seed=0,1,2,3,4', 'hydra/launcher=joblib')
+        >>> resolve_rows("doom", ["paper", "mc_lp_revisit", "mc_lp"])
+        ['mc_gamma1.0', 'mc_gamma0.9', 'mc_lp', 'mc_lp_revisit']
     """
-    if env not in COMPARISONS:
-        raise ValueError(UNKNOWN_ENV_ERR.format(env=env, choices=sorted(COMPARISONS)))
-    gammas_of: dict[str, list[float]] = defaultdict(list)
-    for algo, gamma in COMPARISONS[env]:
-        gammas_of[algo].append(gamma)
-    launch = ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else [f"hydra/launcher={launcher}"]
-    return [
-        [sys.executable, str(train_script), "-m", *launch, f"env={env}",
-         f"algo={algo}", "gamma=" + ",".join(str(g) for g in gammas), "seed=" + ",".join(str(s) for s in range(seeds)),
-         "progress=false", f"hydra.sweep.dir={Path(out_dir) / env}", "hydra.sweep.subdir=${algo.name}_gamma${gamma}/seed${seed}",
-         *SWEEP_OVERRIDES.get(env, ()), *overrides]
-        for algo, gammas in gammas_of.items()
-    ]
-
-
-def load_results(root: str | Path) -> list[dict[str, Any]]:
-    """Every ``results.json`` below ``root``, in path order."""
-    paths = sorted(Path(root).glob("**/results.json"))
-    if not paths:
-        raise FileNotFoundError(NO_RESULTS_ERR.format(root=root))
-    return [json.loads(p.read_text()) for p in paths]
-
-
-def _runs_of(results: list[dict[str, Any]], env: str, algo: str, gamma: float) -> list[dict[str, Any]]:
-    """The runs of one comparison row, by seed."""
-    return sorted((r for r in results if r["env"] == env and r["algo"] == algo and r["gamma"] == gamma), key=lambda r: r["seed"])
-
-
-def summarise(results: list[dict[str, Any]], env: str) -> list[dict[str, Any]]:
-    """One row per (algo, gamma) of ``env``'s comparison that has runs: success over seeds and the run budget.
-
-    Examples:
-        >>> runs = [{"env": "doom", "algo": "mc", "gamma": 1.0, "seed": s, "success_rate": p, "train_frames": 10,
-        ...          "train_episodes": 4, "wall_time_s": 2.0, "risky_success_fraction": None} for s, p in enumerate([0.5, 0.7])]
-        >>> row = summarise(runs, "doom")[0]
-        >>> row["seeds"], round(row["success_mean"], 2), [round(v, 2) for v in row["per_seed"]]
-        (2, 0.6, [0.5, 0.7])
-    """
-    rows = []
-    for algo, gamma in COMPARISONS[env]:
-        runs = _runs_of(results, env, algo, gamma)
-        if not runs:
-            continue
-        success = [r["success_rate"] for r in runs]
-        low, high = mean_interval(success)  # Student t over seeds, clipped to [0, 1] below (NaN for one seed)
-        risky = [r["risky_success_fraction"] for r in runs if r.get("risky_success_fraction") is not None]
-        rows.append({
-            "algo": algo, "gamma": gamma, "seeds": len(runs), "per_seed": success,
-            "success_mean": float(np.mean(success)), "seed_ci_low": low if math.isnan(low) else max(0.0, low),
-            "seed_ci_high": high if math.isnan(high) else min(1.0, high),
-            "optimal_success_rate": runs[0].get("optimal_success_rate"),
-            "exact_greedy_success_mean": float(np.mean([r["exact_greedy_success"] for r in runs])) if "exact_greedy_success" in runs[0] else None,
-            "risky_success_fraction": float(np.mean(risky)) if risky else None,
-            "train_episodes": runs[0]["train_episodes"],
-            "frames_per_run": float(np.mean([r["train_frames"] for r in runs])),
-            "wall_time_s_per_run": float(np.mean([r["wall_time_s"] for r in runs])),
-        })
+    if env not in ROWS:
+        raise ValueError(UNKNOWN_ENV_ERR.format(env=env, choices=sorted(ROWS)))
+    rows: list[str] = []
+    for name in names:
+        expanded = ROW_SETS[env].get(name, (name,))
+        for row in expanded:
+            if row not in ROWS[env]:
+                raise ValueError(UNKNOWN_ROW_ERR.format(row=row, env=env, rows=sorted(ROWS[env]), sets=sorted(ROW_SETS[env])))
+            if row not in rows:
+                rows.append(row)
     return rows
 
 
-def _fmt(value, spec=".3f", missing="-"):
-    return missing if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, spec)
+def row_overrides(env: str, row: str, overrides: Iterable[str] = ()) -> list[str]:
+    """The hydra overrides of one run of ``row`` (seed excluded): env, algo, gamma, the row's and the user's."""
+    spec = ROWS[env][row]
+    return [f"env={env}", f"algo={spec.algo}", f"gamma={spec.gamma}", "progress=false", *ENV_OVERRIDES.get(env, ()), *spec.overrides, *overrides]
 
 
-def format_markdown_table(rows: list[dict[str, Any]]) -> str:
-    """A markdown table of :func:`summarise` rows."""
-    exact = any(r["exact_greedy_success_mean"] is not None for r in rows)
-    header = ["run", "seeds", "success, mean", "95 % interval across seeds", "per seed", "exact optimum"]
-    header += ["exact greedy success, mean"] if exact else []
-    header += ["successes via the risk area", "frames / run", "wall s / run"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for r in rows:
-        cells = [algo_label(r["algo"], r["gamma"]), str(r["seeds"]), _fmt(r["success_mean"]),
-                 f"[{_fmt(r['seed_ci_low'])}, {_fmt(r['seed_ci_high'])}]" if r["seeds"] > 1 else "- (1 seed)",
-                 ", ".join(_fmt(v) for v in r["per_seed"]), _fmt(r["optimal_success_rate"], ".4f", "unknown")]
-        cells += [_fmt(r["exact_greedy_success_mean"])] if exact else []
-        cells += [_fmt(r["risky_success_fraction"], ".2f"), f"{r['frames_per_run']:,.0f}", f"{r['wall_time_s_per_run']:.0f}"]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+def row_config(config_dir: str | Path, env: str, row: str, seed: int, overrides: Iterable[str] = ()) -> dict[str, Any]:
+    """The resolved config that a run of ``row`` at ``seed`` trains with (what ``train()`` saves as config.yaml)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(Path(config_dir).resolve()), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[*row_overrides(env, row, overrides), f"seed={seed}"])
+    return OmegaConf.to_container(cfg, resolve=True)
 
 
-def plot_seed_bands(results: list[dict[str, Any]], env: str, path: str | Path) -> Path:
-    """One panel per row of ``env``'s comparison: each seed's curve (thin), their mean (thick) and min-max band.
+def _differing_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [k for key in sorted(set(a) | set(b)) if not (not prefix and key in NOT_COMPARED)
+                for k in _differing_keys(a.get(key), b.get(key), f"{prefix}{key}.")]
+    return [] if a == b else [prefix.rstrip(".")]
 
-    The curve is the exact success of the greedy policy where the env has one (the cliff), else the periodic greedy
-    evaluation (``eval_success``); the dashed line is the exact optimum where known (the paper's Fig. 6).
+
+@dataclass(frozen=True)
+class PlannedRun:
+    env: str
+    row: str
+    seed: int
+    run_dir: Path
+    state: str  # "finished" | "resume" | "new"
+
+
+def plan_runs(env: str, rows: Iterable[str], seeds: Iterable[int], *, out_dir: str | Path, config_dir: str | Path,
+              overrides: Iterable[str] = ()) -> list[PlannedRun]:
+    """Every (row, seed) run's state: ``finished`` (results.json of the same config), ``resume`` (a checkpoint of the
+    same config) or ``new``. A directory that holds another config raises a ValueError naming the differing keys."""
+    overrides = list(overrides)
+    plan = []
+    for row in rows:
+        for seed in seeds:
+            run_dir = Path(out_dir) / env / row / f"seed{seed}"
+            state = "new"
+            if (run_dir / TRAIN_DIR_CONFIG).is_file() and ((run_dir / RESULTS).is_file() or (run_dir / CHECKPOINT).is_file()):
+                saved = OmegaConf.to_container(OmegaConf.load(run_dir / TRAIN_DIR_CONFIG), resolve=True)
+                differing = _differing_keys(saved, row_config(config_dir, env, row, seed, overrides))
+                if differing:
+                    raise ValueError(OTHER_CONFIG_ERR.format(path=run_dir, keys=differing))
+                state = "finished" if (run_dir / RESULTS).is_file() else "resume"
+            plan.append(PlannedRun(env, row, seed, run_dir, state))
+    return plan
+
+
+def sweep_commands(plan: Iterable[PlannedRun], *, jobs: int, out_dir: str | Path, train_script: str | Path, launcher: str = "joblib",
+                   overrides: Iterable[str] = ()) -> list[list[str]]:
+    """Hydra multiruns of the pending runs of ``plan``: per row, one over its new seeds and one (``resume=true``) over
+    its interrupted ones. ``launcher="joblib"`` runs ``jobs`` runs at a time here; another hydra launcher (e.g.
+    ``submitit_slurm``) gets them as its jobs.
+
+    Examples:
+        >>> plan = [PlannedRun("doom", "mc_lp", s, Path("o/doom/mc_lp/seed%d" % s), state) for s, state in
+        ...         enumerate(["finished", "resume", "new", "new"])]
+        >>> [(c[4], c[-2], c[-1]) for c in sweep_commands(plan, jobs=2, out_dir="o", train_script="t.py")]
+        [('env=doom', 'seed=2,3', 'hydra.sweep.subdir=seed${seed}'), ('env=doom', 'seed=1', 'hydra.sweep.subdir=seed${seed}')]
     """
-    rows = [(algo, gamma) for algo, gamma in COMPARISONS[env] if _runs_of(results, env, algo, gamma)]
-    columns = min(3, len(rows))
-    figure, panels = plt.subplots(math.ceil(len(rows) / columns), columns, figsize=(3.7 * columns, 2.9 * math.ceil(len(rows) / columns)),
-                                  sharex=True, sharey=True, squeeze=False)
-    for axes in panels.flat[len(rows):]:
-        axes.set_visible(False)
-    for axes, (algo, gamma) in zip(panels.flat, rows):
-        runs = _runs_of(results, env, algo, gamma)
-        key = "exact_success" if "exact_success" in runs[0]["history"][0] else "eval_success"
-        curves = [history_points(r["history"], key) for r in runs]
-        length = min(len(c) for c in curves)
-        episodes = np.array([e for e, _ in curves[0][:length]])
-        values = np.array([[v for _, v in c[:length]] for c in curves])
-        for curve in values:
-            axes.plot(episodes, curve, lw=0.6, alpha=0.5)
-        axes.fill_between(episodes, values.min(0), values.max(0), color="grey", alpha=0.2, lw=0)
-        axes.plot(episodes, values.mean(0), color="k", lw=1.6)
-        if runs[0].get("optimal_success_rate") is not None:
-            axes.axhline(runs[0]["optimal_success_rate"], color="k", ls="--", lw=0.8)
-        axes.set_title(f"{algo_label(algo, gamma)} ({len(runs)} seed{'s' if len(runs) != 1 else ''})", fontsize=10)
-        axes.set_ylim(-0.02, 1.05)
-        axes.set_ylabel("exact greedy success" if key == "exact_success" else "greedy eval success", fontsize=9)
-    for axes in panels[-1]:
-        axes.set_xlabel("training episodes")
-    figure.suptitle(f"{env}: per seed (thin), mean (thick), min-max band (grey)")
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return Path(path)
+    launch = ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else [f"hydra/launcher={launcher}"]
+    groups: dict[tuple[str, str, str], list[int]] = {}
+    for run in plan:
+        if run.state != "finished":
+            groups.setdefault((run.env, run.row, run.state), []).append(run.seed)
+    commands = []
+    for (env, row, state), seeds in groups.items():
+        resume = ["resume=true"] if state == "resume" else []
+        commands.append([sys.executable, str(train_script), "-m", *launch, *row_overrides(env, row, overrides), *resume,
+                         f"hydra.sweep.dir={Path(out_dir) / env / row}", "seed=" + ",".join(map(str, seeds)), "hydra.sweep.subdir=seed${seed}"])
+    return commands
 
 
-def write_heatmaps(results: list[dict[str, Any]], out_dir: str | Path) -> list[Path]:
-    """The cliff's greedy-value heatmaps of seed 0 for :data:`HEATMAP_ROWS` (the paper's Fig. 9)."""
-    paths = []
-    for algo, gamma in HEATMAP_ROWS:
-        run = next((r for r in _runs_of(results, "cliff", algo, gamma) if r["seed"] == 0), None)
-        if run is not None:
-            paths.append(plot_value_heatmap(run["layout"], torch.tensor(run["q_table"]), Path(out_dir) / f"q_values_{algo}_gamma{gamma}.png",
-                                            show_q_values=True, title=f"{algo_label(algo, gamma)}, seed 0"))
-    return paths
+def thin_history(history: list[dict[str, Any]], points: int = HISTORY_POINTS) -> list[dict[str, Any]]:
+    """At most ``points`` rows of ``history``, evenly spaced, the last one kept; rows with an evaluation are preferred
+    only through the spacing (every row keeps all its keys).
+
+    Examples:
+        >>> [row["episodes"] for row in thin_history([{"episodes": e} for e in range(1, 11)], points=4)]
+        [1, 4, 7, 10]
+    """
+    if len(history) <= points:
+        return list(history)
+    step = (len(history) - 1) / (points - 1)
+    return [history[round(i * step)] for i in range(points)]
 
 
-def write_results_markdown(results: list[dict[str, Any]], path: str | Path, *, machine: str, durations: dict[str, float]) -> Path:
-    """``path`` (e.g. ``docs/results.md``): per env a table, its seed-band figure (written next to it) and notes."""
-    path = Path(path)
+def publish_run(run: PlannedRun, runs_root: str | Path) -> Path:
+    """Copies the finished run's results.json, its history thinned (and a large Q-table dropped), to ``<runs_root>/<env>/<row>/seed<k>.json``."""
+    results = json.loads((run.run_dir / RESULTS).read_text())
+    results["history"] = thin_history(results.get("history", []))
+    if len(results.get("q_table", [])) > SMALL_TABLE_ROWS:
+        del results["q_table"]  # a time-indexed table: kilobytes per seed, and no heatmap reads it
+    results["row"] = run.row
+    path = Path(runs_root) / run.env / run.row / f"seed{run.seed}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    lines = ["# Results", "", f"Machine: {machine}.", "",
-             "Success: each run's final evaluation (1000 episodes, greedy policy; `eval.exploration`). The interval is a Student-t 95 % interval of the mean over seeds, clipped to [0, 1]. "
-             "Frames / run: the training transitions learnt from (one whole episode per env per iteration).", ""]
-    for env in COMPARISONS:
-        rows = summarise(results, env)
-        if not rows:
-            continue
-        figure = plot_seed_bands(results, env, path.parent / f"results_{env}.png")
-        took = (f" The sweep took {durations[env] / 60:.1f} min." if env in durations else
-                " No sweep of this env is recorded for this report: its rows are earlier finished runs (see the seeds column).")
-        lines += [f"## {env}", "", f"Success over the final evaluation of each run, {rows[0]['train_episodes']} training episodes per run.{took}",
-                  "", format_markdown_table(rows), "", f"![{env} learning curves]({figure.name})", ""]
-    path.write_text("\n".join(lines))
+    temporary = path.with_suffix(".json.tmp")
+    temporary.write_text(json.dumps(results, indent=1))
+    temporary.replace(path)
     return path
+
+
+def run_success(run: dict[str, Any]) -> float:
+    """A run's success: the exact success of its greedy policy where known (the cliff), else its final evaluation."""
+    exact = run.get("exact_greedy_success")
+    return float(run["success_rate"] if exact is None else exact)
+
+
+def load_runs(*roots: str | Path) -> list[dict[str, Any]]:
+    """Every published run ``<root>/<env>/<row>/seed<k>.json`` of ``roots``, one per (env, row, seed): a seed found
+    under several roots counts once (the first root wins). Each run gets ``env``, ``row`` and ``seed`` from its path."""
+    seen: dict[tuple[str, str, int], dict[str, Any]] = {}
+    for root in roots:
+        for path in sorted(Path(root).glob("*/*/seed*.json")):
+            env, row, seed = path.parent.parent.name, path.parent.name, int(path.stem.removeprefix("seed"))
+            if (env, row, seed) not in seen:
+                seen[env, row, seed] = {**json.loads(path.read_text()), "env": env, "row": row, "seed": seed}
+    if not seen:
+        raise FileNotFoundError(NO_RUNS_ERR.format(root=", ".join(map(str, roots))))
+    return [seen[key] for key in sorted(seen, key=lambda k: (k[0], k[1], k[2]))]
+
+
+def seed_interval(values: list[float]) -> tuple[float, float]:
+    """The Student-t 95 % interval of the mean over seeds, clipped to [0, 1] (NaN for one seed)."""
+    from torchrl_lp.eval import mean_interval
+
+    low, high = mean_interval(values)
+    return (low, high) if math.isnan(low) else (max(0.0, low), min(1.0, high))
