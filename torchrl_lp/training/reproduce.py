@@ -153,11 +153,13 @@ def row_config(config_dir: str | Path, env: str, row: str, seed: int, overrides:
     return OmegaConf.to_container(cfg, resolve=True)
 
 
-def _differing_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
-    if isinstance(a, dict) and isinstance(b, dict):
-        return [k for key in sorted(set(a) | set(b)) if not (not prefix and key in NOT_COMPARED)
-                for k in _differing_keys(a.get(key), b.get(key), f"{prefix}{key}.")]
-    return [] if a == b else [prefix.rstrip(".")]
+def _differing_keys(saved: Any, wanted: Any, prefix: str = "") -> list[str]:
+    """The keys whose values differ. Only keys both configs hold are compared: a key added to the configs since the
+    run was made (a new option, off by default) or removed from them does not make a finished run another one."""
+    if isinstance(saved, dict) and isinstance(wanted, dict):
+        return [k for key in sorted(set(saved) & set(wanted)) if not (not prefix and key in NOT_COMPARED)
+                for k in _differing_keys(saved[key], wanted[key], f"{prefix}{key}.")]
+    return [] if saved == wanted else [prefix.rstrip(".")]
 
 
 @dataclass(frozen=True)
