@@ -293,7 +293,7 @@ def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, An
     return Path(path)
 
 
-HEATMAP_ROWS = ("ql_gamma0.6", "ql_gamma1.0", "ql_lp")  # the paper's Fig. 9, seed 0
+HEATMAP_ROWS = ("ql_gamma0.6", "ql_gamma1.0", "ql_lp")  # the paper's Fig. 9, seed 0 (q_values_<algo>_gamma<gamma>.png)
 
 
 def write_results_markdown(runs: list[dict[str, Any]], path: str | Path, *, machine: str) -> tuple[Path, list[dict[str, Any]]]:
@@ -327,7 +327,7 @@ def write_results_markdown(runs: list[dict[str, Any]], path: str | Path, *, mach
             for name in HEATMAP_ROWS:
                 run = next((r for r in runs if r["env"] == env and r["row"] == name and r["seed"] == 0 and r.get("q_table") and r.get("layout")), None)
                 if run is not None:
-                    heatmap = plot_value_heatmap(run["layout"], torch.tensor(run["q_table"]), path.parent / f"q_values_{name}.png",
+                    heatmap = plot_value_heatmap(run["layout"], torch.tensor(run["q_table"]), path.parent / f"q_values_{run['algo']}_gamma{run['gamma']}.png",
                                                  show_q_values=True, title=f"{name}, seed 0")
                     lines += ["", f"![{name} Q-values, seed 0]({heatmap.name})"]
         lines.append("")
