@@ -160,3 +160,10 @@ def test_mean_interval_of_one_value_is_undefined_and_bad_confidence_is_named():
         mean_interval([0.1, 0.2], confidence=1.5)
     with pytest.raises(ValueError, match=r"p=0.2"):
         student_t_quantile(0.2, 3)
+
+
+def test_a_claim_takes_the_first_alternative_row_that_has_runs():
+    rows = [summary("recipe_lp", [0.2, 0.3]), summary("engine_lp", [0.9, 0.95, 0.92]), summary("base", [0.5, 0.52, 0.51])]
+    judged = judge_claim(Claim("x", "LP wins", ("engine_lp", "recipe_lp"), (("engine_base", "base"),)), rows)
+    assert judged["verdict"] == "holds" and judged["figures"].startswith("`engine_lp` 0.923")
+    assert "missing rows: `a or b`" in judge_claim(Claim("x", "LP wins", ("a", "b")), rows)["figures"]

@@ -148,19 +148,26 @@ VERDICT_RULE = (
 @dataclass(frozen=True)
 class Claim:
     """A claim of the paper, checked on one env: ``row`` beats every row of ``baselines`` (or, with ``baselines``
-    empty, reaches the exact optimum on every seed)."""
+    empty, reaches the exact optimum on every seed). Each is a row name or a tuple of alternatives, the first one with
+    runs taken: on the cliff the seed-batched engine's rows (``torchrl_lp.tabular``, Algorithm 1's sequential update,
+    20 seeds), else the recipe path's."""
 
     env: str
     text: str
-    row: str
-    baselines: tuple[str, ...] = ()
+    row: str | tuple[str, ...]
+    baselines: tuple[str | tuple[str, ...], ...] = ()
+
+
+def _cliff(algo: str, gamma: float, recipe_row: str) -> tuple[str, str]:
+    return (f"{algo}_gamma{gamma}_eps0.3_ep1000", recipe_row)
 
 
 CLAIMS = (
-    Claim("cliff", "At gamma 1, LP cures looping: QL-LP beats QL", "ql_lp", ("ql_gamma1.0",)),
-    Claim("cliff", "LP beats discounting: QL-LP beats QL at gamma < 1", "ql_lp", ("ql_gamma0.6", "ql_gamma0.9", "ql_gamma0.99", "ql_gamma0.999")),
-    Claim("cliff", "MC-LP beats MC at gamma 1", "mc_lp", ("mc_gamma1.0",)),
-    Claim("cliff", "QL-LP reaches the optimal success rate", "ql_lp"),
+    Claim("cliff", "At gamma 1, LP cures looping: QL-LP beats QL", _cliff("ql_lp", 1.0, "ql_lp"), (_cliff("ql", 1.0, "ql_gamma1.0"),)),
+    Claim("cliff", "LP beats discounting: QL-LP beats QL at gamma < 1", _cliff("ql_lp", 1.0, "ql_lp"),
+          tuple(_cliff("ql", g, f"ql_gamma{g}") for g in (0.6, 0.9, 0.99, 0.999))),
+    Claim("cliff", "MC-LP beats MC at gamma 1", _cliff("mc_lp", 1.0, "mc_lp"), (_cliff("mc", 1.0, "mc_gamma1.0"),)),
+    Claim("cliff", "QL-LP reaches the optimal success rate", _cliff("ql_lp", 1.0, "ql_lp")),
     Claim("doom", "MC-LP beats MC at gamma 1", "mc_lp", ("mc_gamma1.0",)),
     Claim("doom", "MC-LP beats discounted MC", "mc_lp", ("mc_gamma0.9",)),
     Claim("grasp", "PPO-LP (Eq. 11) beats PPO at gamma 1", "ppo_lp_eq11", ("ppo_gamma1.0",)),
@@ -238,15 +245,16 @@ def judge_claim(claim: Claim, rows: list[dict[str, Any]]) -> dict[str, Any]:
         'holds'
     """
     by_name = {r["row"]: r for r in rows}
-    needed = [claim.row, *claim.baselines]
-    missing = [n for n in needed if n not in by_name]
+    wanted = [(name,) if isinstance(name, str) else tuple(name) for name in (claim.row, *claim.baselines)]
+    chosen = [next((n for n in alternatives if n in by_name), None) for alternatives in wanted]
+    missing = [" or ".join(alternatives) for alternatives, name in zip(wanted, chosen) if name is None]
     if missing:
         return {"verdict": NOT_RUN, "figures": "missing rows: " + ", ".join(f"`{n}`" for n in missing)}
-    row = by_name[claim.row]
-    figures = [f"`{claim.row}` {_num(row['mean'])} {_interval(row)}, {row['seeds']} seeds"]
-    if claim.baselines:
-        level = min(_beats(row, by_name[b]) for b in claim.baselines)
-        figures += [f"`{b}` {_num(by_name[b]['mean'])} {_interval(by_name[b])}" for b in claim.baselines]
+    row, baselines = by_name[chosen[0]], chosen[1:]
+    figures = [f"`{chosen[0]}` {_num(row['mean'])} {_interval(row)}, {row['seeds']} seeds"]
+    if baselines:
+        level = min(_beats(row, by_name[b]) for b in baselines)
+        figures += [f"`{b}` {_num(by_name[b]['mean'])} {_interval(by_name[b])} ({by_name[b]['seeds']} seeds)" for b in baselines]
     else:
         optimum = row["optimum"]
         if optimum is None:
