@@ -40,6 +40,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=6)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--controllers", nargs="+", default=["short_route", "detour", "random"], choices=["short_route", "detour", "random"])
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f}")
     env = DoomTwoRoutesEnv()
@@ -49,7 +50,8 @@ def main() -> None:
                        "random": RandomController(seed=args.seed)}
         metrics = {"GridCell (old)": GridCell("position", cell_size=CELL), "GridCellRevisits (new)": GridCellRevisits("position", cell_size=CELL)}
         print(f"{'controller':<12} {'steps/ep':>8} " + " ".join(f"{name:>24}" for name in metrics))
-        for name, controller in controllers.items():
+        for name in args.controllers:
+            controller = controllers[name]
             steps = positions(env, controller, episodes=args.episodes, seed=args.seed)
             done = steps["next", "done"].squeeze(-1)
             masked = [1.0 - metric_loop_mask(metric, steps, done).float().mean().item() for metric in metrics.values()]

@@ -170,3 +170,18 @@ def test_epsilon_decays_linearly_to_zero_over_the_episodes_learnt_from():
     assert not value_learner.explore(td)["explored"].any(), "epsilon 0: every action greedy"
     value_learner.explore.scale = 1.0
     assert value_learner.explore(td)["explored"].float().mean() == pytest.approx(0.3, abs=0.07)
+
+
+def test_doom_loop_metric_script_runs_the_scripted_routes(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "doom_loop_metric.py"
+    result = subprocess.run([sys.executable, str(script), "--episodes", "1", "--controllers", "short_route", "detour"], capture_output=True, text=True, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = {line.split()[0]: line.split() for line in result.stdout.splitlines() if line.startswith(("short_route", "detour"))}
+    # The scripted routes never come back to a cell: the new metric masks nothing of them, the old one their turns.
+    for route in ("short_route", "detour"):
+        old, new = (float(v.rstrip("%")) for v in lines[route][2:4])
+        assert new == 0.0 and old > 0.0

@@ -15,6 +15,14 @@ Each is an ``algo`` key, off by default (the plain algorithm and the paper's LP 
   under the exploring policy, which charges a route for each exploratory detour on it (more on a longer route).
 - ``epsilon_decay_episodes`` (in :class:`~torchrl_lp.training.algorithms.ValueLearner`): epsilon falls linearly to 0
   over that many training episodes, so the exploring policy that LP's target is measured under becomes the greedy one.
+
+Why these (shared/notes/study.md, a literal Algorithm 1 on the cliff, epsilon 0.3, 1000 episodes, 10 seeds): QL-LP
+ends on the risky route on 10 of 10 seeds (0.656) while the safe route succeeds with probability 1; a time-indexed
+table reaches 0.997 at 10000 episodes; masking only greedy loops gives 0.734, decaying epsilon 0.726. The last two
+test the hypothesis that LP's penalty on exploratory detours, not its penalty on cycling, keeps the long route
+unattractive; the time-aware row tests whether the finite-horizon value is what makes it learnable. On doom the
+scripted detour loses 22 % of its steps to the cell metric's mask against 8 % for the short route, all of it turns
+in place (``benchmarks/doom_loop_metric.py``): :class:`~torchrl_lp.transforms.GridCellRevisits` masks 0 % of both.
 """
 
 from __future__ import annotations
