@@ -200,8 +200,8 @@ def sweep_commands(plan: Iterable[PlannedRun], *, jobs: int, out_dir: str | Path
     Examples:
         >>> plan = [PlannedRun("doom", "mc_lp", s, Path("o/doom/mc_lp/seed%d" % s), state) for s, state in
         ...         enumerate(["finished", "resume", "new", "new"])]
-        >>> [(c[4], c[-2], c[-1]) for c in sweep_commands(plan, jobs=2, out_dir="o", train_script="t.py")]
-        [('env=doom', 'seed=2,3', 'hydra.sweep.subdir=seed${seed}'), ('env=doom', 'seed=1', 'hydra.sweep.subdir=seed${seed}')]
+        >>> [(c[5], "resume=true" in c, c[-2]) for c in sweep_commands(plan, jobs=2, out_dir="o", train_script="t.py")]
+        [('env=doom', True, 'seed=1'), ('env=doom', False, 'seed=2,3')]
     """
     launch = ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else [f"hydra/launcher={launcher}"]
     groups: dict[tuple[str, str, str], list[int]] = {}
