@@ -199,7 +199,9 @@ def summarise_rows(runs: list[dict[str, Any]], env: str) -> list[dict[str, Any]]
             present = [r[key] for r in rows if r.get(key) is not None]
             return float(np.mean(present)) if present else None
 
-        out.append({"row": name, "what": spec.what if spec else rows[0].get("what", ""), "seeds": len(rows), "seed_ids": [r["seed"] for r in rows],
+        engine = rows[0].get("engine")
+        what = spec.what if spec else rows[0].get("what") or (f"`{engine}` (see its row name)" if engine else "")
+        out.append({"row": name, "what": what, "seeds": len(rows), "seed_ids": [r["seed"] for r in rows],
                     "per_seed": values, "mean": float(np.mean(values)), "low": low, "high": high, "worst": min(values),
                     "exact": any(r.get("exact_greedy_success") is not None for r in rows),
                     "optimum": rows[0].get("optimal_success_rate"), "episodes": mean_of("train_episodes"),
@@ -268,11 +270,11 @@ def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, An
     """One panel per row: each seed's learning curve (thin), their mean (thick) and its 95 % band across seeds (grey;
     the min-max band for one seed), against training episodes. The exact greedy success where logged (the cliff),
     else the periodic greedy evaluation; the dashed line is the exact optimum where known."""
-    from torchrl_lp.training.reproduce import seed_interval
+    from torchrl_lp.eval import student_t_quantile
 
-    columns = min(3, len(rows))
+    columns = min(4, len(rows))
     height = math.ceil(len(rows) / columns)
-    figure, panels = plt.subplots(height, columns, figsize=(3.9 * columns, 2.9 * height), sharey=True, squeeze=False)
+    figure, panels = plt.subplots(height, columns, figsize=(3.4 * columns, 2.5 * height), sharey=True, squeeze=False)
     for axes in panels.flat[len(rows):]:
         axes.set_visible(False)
     for axes, row in zip(panels.flat, rows):
@@ -285,18 +287,22 @@ def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, An
             values = np.array([[v for _, v in c[:length]] for c in curves])
             for curve in values:
                 axes.plot(episodes, curve, lw=0.6, alpha=0.5)
-            bands = [seed_interval(list(column)) for column in values.T] if len(values) > 1 else list(zip(values.min(0), values.max(0)))
-            axes.fill_between(episodes, [b[0] for b in bands], [b[1] for b in bands], color="grey", alpha=0.25, lw=0)
+            if len(values) > 1:  # the Student-t interval of every point's mean: one quantile for the row's seed count
+                half = student_t_quantile(0.975, len(values) - 1) * values.std(0, ddof=1) / math.sqrt(len(values))
+                low, high = np.clip(values.mean(0) - half, 0, 1), np.clip(values.mean(0) + half, 0, 1)
+            else:
+                low, high = values.min(0), values.max(0)
+            axes.fill_between(episodes, low, high, color="grey", alpha=0.25, lw=0)
             axes.plot(episodes, values.mean(0), color="k", lw=1.6)
         if row["optimum"] is not None:
             axes.axhline(row["optimum"], color="k", ls="--", lw=0.8)
-        axes.set_title(f"{row['row']} ({row['seeds']} seed{'s' if row['seeds'] != 1 else ''})", fontsize=9)
+        axes.set_title(f"{row['row']} ({row['seeds']} seed{'s' if row['seeds'] != 1 else ''})", fontsize=7)
         axes.set_ylim(-0.02, 1.05)
         axes.set_xlabel("training episodes", fontsize=8)
         axes.set_ylabel("exact greedy success" if key == "exact_success" else "greedy eval success", fontsize=8)
     figure.suptitle(f"{env}: per seed (thin), mean (thick), 95 % interval across seeds (grey)")
     figure.tight_layout()
-    figure.savefig(path, dpi=100)
+    figure.savefig(path, dpi=80)
     plt.close(figure)
     return Path(path)
 
