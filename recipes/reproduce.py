@@ -5,6 +5,7 @@ hydra multiruns of ``recipes/train.py``, published runs and one report.
     python recipes/reproduce.py --envs doom --rows study --seeds 5 --docs docs   # continue the doom study; publish to docs/
     python recipes/reproduce.py --envs cliff --rows ql_time_aware ql_lp --seeds 3 train.episodes=2000   # rows + overrides
     python recipes/reproduce.py --aggregate-only --docs docs          # rebuild docs/results.md from docs/runs/ alone
+    python recipes/reproduce.py --envs cliff --rows study --docs docs --publish-only   # publish what a killed sweep finished
 
 A run that finished with the same resolved config is skipped, an interrupted one (a checkpoint) resumed, and a new one
 started; every finished run's results.json (history thinned) is published as ``<docs>/runs/<env>/<row>/seed<k>.json``.
@@ -48,6 +49,7 @@ def main() -> None:
     parser.add_argument("--also", nargs="*", type=Path, default=[], help="more published-run trees (<root>/<env>/<row>/seed<k>.json)")
     parser.add_argument("--readme", type=Path, default=None, help="write the reproduction-status table into this README")
     parser.add_argument("--aggregate-only", action="store_true", help="only rebuild the report from the published runs")
+    parser.add_argument("--publish-only", action="store_true", help="publish the finished runs under --out and report; start nothing")
     parser.add_argument("overrides", nargs="*", help="hydra overrides for every run, e.g. train.episodes=2000")
     args = parser.parse_args()
     unknown = [n for n in args.rows if not any(n in ROW_SETS[e] or n in ROWS[e] for e in args.envs)]
@@ -58,16 +60,25 @@ def main() -> None:
     if not args.aggregate_only:
         for env in args.envs:
             rows = resolve_rows(env, [name for name in args.rows if name in ROW_SETS[env] or name in ROWS[env]])
-            plan = plan_runs(env, rows, range(args.seeds), out_dir=args.out, config_dir=CONFIG_DIR, overrides=args.overrides)
+
+            def publish(rows_done):  # a killed sweep keeps every row it finished published
+                plan = plan_runs(env, rows_done, range(args.seeds), out_dir=args.out, config_dir=CONFIG_DIR, overrides=args.overrides)
+                for run in plan:
+                    if run.state == "finished":
+                        publish_run(run, runs_root)
+                return plan
+
+            plan = publish(rows)
             counts = {state: sum(run.state == state for run in plan) for state in ("finished", "resume", "new")}
             print(f"{env}: {len(rows)} rows x {args.seeds} seeds: {counts['finished']} finished, {counts['resume']} to resume, {counts['new']} new", flush=True)
-            for command in sweep_commands(plan, jobs=args.jobs, out_dir=args.out, train_script=TRAIN, launcher=args.launcher,
-                                          overrides=args.overrides):
-                print("$", " ".join(command[1:]), flush=True)
-                subprocess.run(command, check=True)
-            for run in plan_runs(env, rows, range(args.seeds), out_dir=args.out, config_dir=CONFIG_DIR, overrides=args.overrides):
-                if run.state == "finished":
-                    publish_run(run, runs_root)
+            if args.publish_only:
+                continue
+            for row in rows:
+                for command in sweep_commands([run for run in plan if run.row == row], jobs=args.jobs, out_dir=args.out, train_script=TRAIN,
+                                              launcher=args.launcher, overrides=args.overrides):
+                    print("$", " ".join(command[1:]), flush=True)
+                    subprocess.run(command, check=True)
+                publish([row])
     runs = load_runs(runs_root, *args.also)
     report, verdicts = write_results_markdown(runs, docs / "results.md", machine=machine())
     for verdict in verdicts:

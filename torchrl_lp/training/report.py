@@ -302,7 +302,7 @@ def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, An
         axes.set_ylabel("exact greedy success" if key == "exact_success" else "greedy eval success", fontsize=8)
     figure.suptitle(f"{env}: per seed (thin), mean (thick), 95 % interval across seeds (grey)")
     figure.tight_layout()
-    figure.savefig(path, dpi=80)
+    figure.savefig(path, dpi=60)
     plt.close(figure)
     return Path(path)
 
