@@ -9,11 +9,10 @@ from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_lp.analysis import evaluate_policy
+from torchrl_lp.analysis import evaluate_policy, greedy_table_policy
 from torchrl_lp.envs import SlipCliffEnv
 from torchrl_lp.training import train
 from torchrl_lp.training.loop import algo_config, build_task
-from torchrl_lp.training.report import table_greedy_policy
 from torchrl_lp.training.variants import episode_shaping
 from torchrl_lp.transforms import (ExactMatch, GreedyLoops, GridCellRevisits, LivingPenalty, RemainingStepsFeature, RevisitPenalty,
                                    TimeIndexedState)
@@ -119,7 +118,7 @@ def test_time_indexed_greedy_policy_is_scored_per_step_left():
     policy = torch.randint(0, 4, (30, 30), generator=torch.Generator().manual_seed(0))  # [time, cell]
     for t in range(30):
         table[torch.arange(30) * 31 + (30 - t), policy[t]] = 1.0
-    assert torch.equal(table_greedy_policy(task, table), policy)
+    assert torch.equal(greedy_table_policy(task.layout, table, p_slip=0.1, max_steps=30), policy)
     assert evaluate_policy(task.layout, policy, p_slip=0.1, max_steps=30).success_rate >= 0
 
 

@@ -1,6 +1,6 @@
-"""What a run writes besides its scalars (the learning-curve figure and, on the cliff, the exact analysis of its
-Q-table), and the study's report over published runs: ``docs/results.md`` with the paper's claims judged from the data,
-and the README's reproduction-status table."""
+"""What a run writes besides its scalars (the learning-curve figure and the comparison table; the exact analysis of a
+Q-table, where the env's model is known, is the task's ``final_analysis``), and the study's report over published
+runs: ``docs/results.md`` with the paper's claims judged from the data, and the README's reproduction-status table."""
 
 from __future__ import annotations
 
@@ -16,60 +16,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from torchrl_lp.analysis import (  # noqa: E402
-    discounted_optimal_policy,
-    evaluate_policy,
-    greedy_loop_cells,
-    greedy_policy,
-    plot_value_heatmap,
-    value_plateaus,
-)
-from torchrl_lp.envs.cliff_layout import parse_layout  # noqa: E402
+from torchrl_lp.analysis import plot_value_heatmap  # noqa: E402
 
-__all__ = ["CLAIMS", "Claim", "algo_label", "cliff_references", "cliff_analysis", "compare_table", "judge_claim", "plot_learning_curve",
-           "plot_row_bands", "plot_runs", "rows_table", "status_table", "summarise_rows", "table_greedy_policy", "write_results_markdown",
-           "write_status"]
-
-
-def cliff_references(task, gamma: float) -> dict[str, Any]:
-    """The exact yardsticks of a cliff run: the optimum and the success of the policy optimal for the gamma-discounted
-    binary return."""
-    discounted = discounted_optimal_policy(task.layout, p_slip=task.p_slip, gamma=gamma)
-    return {
-        "layout": task.layout,
-        "optimal_success_rate": task.optimal_success_rate,
-        "discounted_optimal_success": float(evaluate_policy(task.layout, discounted.policy, p_slip=task.p_slip, max_steps=task.max_steps).success_rate),
-    }
-
-
-def table_greedy_policy(task, q_table: torch.Tensor) -> torch.Tensor:
-    """The greedy policy of a cliff Q-table: ``[n_cells]`` actions, or ``[max_steps, n_cells]`` for a time-indexed
-    table (rows ``cell * (max_steps + 1) + steps left``, :class:`~torchrl_lp.transforms.TimeIndexedState`)."""
-    n_cells = parse_layout(task.layout).n_cells
-    if q_table.shape[0] == n_cells:
-        return greedy_policy(q_table)
-    by_steps_left = q_table.reshape(n_cells, task.max_steps + 1, -1)
-    steps_left = torch.arange(task.max_steps, 0, -1)  # at time t, max_steps - t steps are left
-    return greedy_policy(by_steps_left[:, steps_left].transpose(0, 1).reshape(-1, q_table.shape[1])).reshape(task.max_steps, n_cells)
-
-
-def cliff_analysis(task, q_table: torch.Tensor, *, exact_only: bool = False, plot_path: Path | None = None) -> dict[str, Any]:
-    """Exact success of the greedy policy of ``q_table`` and, unless ``exact_only``, its uniformity measures (of a
-    time-blind table; a time-indexed one gets its exact success and the table only)."""
-    policy = table_greedy_policy(task, q_table)
-    exact = evaluate_policy(task.layout, policy, p_slip=task.p_slip, max_steps=task.max_steps).success_rate
-    out: dict[str, Any] = {"exact_greedy_success": float(exact)}
-    if exact_only:
-        return out
-    if policy.ndim == 2:
-        return {**out, "q_table": q_table.tolist()}
-    plateaus = value_plateaus(task.layout, q_table)
-    out["value_plateau_max_spread"] = plateaus.max_spread
-    out["greedy_loop_cells"] = greedy_loop_cells(task.layout, q_table, p_slip=task.p_slip).tolist()
-    out["q_table"] = q_table.tolist()
-    if plot_path is not None:
-        plot_value_heatmap(task.layout, q_table, plot_path, show_q_values=True, title=plot_path.parent.name)
-    return out
+__all__ = ["CLAIMS", "Claim", "algo_label", "compare_table", "judge_claim", "plot_learning_curve", "plot_row_bands", "plot_runs", "rows_table",
+           "status_table", "summarise_rows", "write_results_markdown", "write_status"]
 
 
 def history_points(history: list[dict[str, float]], key: str) -> list[tuple[int, float]]:
