@@ -35,7 +35,7 @@ __all__ = ["Row", "ROWS", "ROW_SETS", "PlannedRun", "load_runs", "plan_runs", "p
 TRAIN_DIR_CONFIG = "config.yaml"  # what train() saves in its run directory (the resolved config)
 RESULTS = "results.json"
 CHECKPOINT = "checkpoint.pt"
-HISTORY_POINTS = 200  # a published run keeps at most this many history rows (evenly spaced, the last included)
+HISTORY_POINTS = 100  # a published run keeps at most this many history rows (evenly spaced, the last included)
 SMALL_TABLE_ROWS = 64  # a published run keeps a Q-table of at most this many states (the cliff's 30 cells)
 NOT_COMPARED = ("resume", "progress")  # keys that do not change what a run computes
 
@@ -240,7 +240,7 @@ def publish_run(run: PlannedRun, runs_root: str | Path) -> Path:
     path = Path(runs_root) / run.env / run.row / f"seed{run.seed}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_suffix(".json.tmp")
-    temporary.write_text(json.dumps(results, indent=1))
+    temporary.write_text(json.dumps(results, separators=(",", ":")))
     temporary.replace(path)
     return path
 
