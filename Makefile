@@ -2,16 +2,18 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
+TORCH_INDEX ?=
 STAMP := $(VENV)/.installed
 export RL_LOGGING_LEVEL ?= WARNING
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test mutate bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip setuptools wheel
-	# torch first and pinned: an unpinned torch makes pip fetch a multi-GB CUDA build.
-	$(PY) -m pip install -q torch==2.13.0
+	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
+	# gets the CPU one.
+	$(PY) -m pip install -q torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	$(PY) -m pip install -q -e ".[test,ray]"
 	touch $(STAMP)
 
@@ -21,12 +23,27 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) recipes/reproduce.py --envs cliff --out outputs/demo --docs outputs/demo
 
+# Everything, on 2 workers; a subset: $(PY) -m pytest -m "not engine and not ray and not slow".
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2
+
+# Mutation testing of transforms/ and torchrl_lp/objectives/ (config: [tool.mutmut] in pyproject.toml), niced.
+mutate: $(STAMP)
+	$(PY) -m pip install -q -e ".[dev]"
+	test -e torchrl_lp/transforms || ln -s ../transforms torchrl_lp/transforms
+	nice -n 10 $(VENV)/bin/mutmut run --max-children 2; $(VENV)/bin/mutmut results
 
 bench: $(STAMP)
 	$(PY) -m pip install -q -e ".[bench]"  # Stable-Baselines3 for bench_vs_sb3.py
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
+# The documentation site (MkDocs-Material + mkdocstrings) into site/; --strict: any warning fails the build.
+# `make test` builds it too (its second prerequisite line).
+.PHONY: docs
+docs: $(STAMP)
+	$(PY) -m pip install -q -e ".[docs]"
+	$(PY) -m mkdocs build --strict --site-dir site
+test: docs
+
 clean:
-	rm -rf $(VENV) build dist *.egg-info outputs
+	rm -rf $(VENV) build dist *.egg-info outputs mutants
