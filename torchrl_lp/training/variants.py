@@ -95,7 +95,20 @@ def apply_variants(task: Task, config) -> Task:
 
 
 def episode_shaping(task: Task, config) -> Callable[[TensorDictBase], TensorDictBase]:
-    """The reward costs of ``config`` (living, revisit), applied to collected whole episodes; the identity if none."""
+    """The reward costs of ``config`` (living, revisit), applied to collected whole episodes; the identity if none.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_lp.training import AlgoConfig, make_task
+        >>> from torchrl_lp.transforms import ExactMatch
+        >>> task = make_task("cliff", metric=ExactMatch("observation"))
+        >>> config = AlgoConfig(family="ql", loop_penalty=False, gamma=1.0, lr=0.1, living_penalty=0.01, revisit_penalty=0.1)
+        >>> episode = TensorDict({"observation": torch.tensor([18, 12, 18]), ("next", "reward"): torch.tensor([[0.0], [0.0], [1.0]]),
+        ...                       ("next", "done"): torch.tensor([[False], [False], [True]])}, [3])
+        >>> episode_shaping(task, config)(episode)["next", "reward"].squeeze(-1)  # 12 -> 18 returns to the start
+        tensor([-0.0100, -0.1100,  0.9900])
+    """
     transforms = []
     if config.living_penalty:
         transforms.append(LivingPenalty(cost=config.living_penalty))
