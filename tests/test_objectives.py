@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 
 import pytest
 import torch
@@ -594,3 +595,198 @@ def test_losses_read_the_loop_mask_transform_output():
         reference = batch.clone()
         reference["loop_mask"] = brute
         torch.testing.assert_close(loss(masked)["loss"], loss(reference)["loss"])
+
+
+# ------------------------------------------------------------------------------------------------- surprises removed
+
+
+@pytest.mark.parametrize("loss_class", [DQNLPLoss, MCLPLoss])
+def test_make_value_estimator_without_gamma_keeps_the_gamma(loss_class):
+    actor, _ = q_table_actor()
+    loss = loss_class(actor, gamma=0.7)
+    loss.make_value_estimator()
+    assert float(loss.value_estimator.gamma) == pytest.approx(0.7)
+    loss.make_value_estimator(gamma=0.4)
+    loss.make_value_estimator()
+    assert float(loss.value_estimator.gamma) == pytest.approx(0.4)
+
+
+def test_td0_estimator_reads_terminated_only():
+    from torchrl_lp.objectives import LoopPenaltyTD0Estimator
+
+    td = distinct_transitions()
+    next_value = torch.full((5, 1), 0.5)
+    estimator = LoopPenaltyTD0Estimator(gamma=0.9, value_network=None)
+    with_done = estimator.value_estimate(td.clone(), next_value=next_value)
+    without_done = estimator.value_estimate(td.clone().exclude(("next", "done")), next_value=next_value)
+    torch.testing.assert_close(without_done, with_done)
+    # By hand: terminal -> r; else (r + 0.9 * 0.5) * phi (truncated steps bootstrap).
+    torch.testing.assert_close(with_done.squeeze(-1), torch.tensor([0.45, 0.0, 1.0, 0.45, 0.0]))
+    # done stands in for a missing terminated (TorchRL's convention); both missing is a clear error.
+    only_done = estimator.value_estimate(td.clone().exclude(("next", "terminated")), next_value=next_value)
+    torch.testing.assert_close(only_done.squeeze(-1), torch.tensor([0.45, 0.0, 1.0, 0.0, 0.0]))
+    with pytest.raises(KeyError, match=r"needs \('next', 'terminated'\) \(or, without it, \('next', 'done'\)\)"):
+        estimator.value_estimate(td.clone().exclude(("next", "terminated"), ("next", "done")), next_value=next_value)
+
+
+# The TorchRL hooks the LP losses override have no public equivalent. If this test fails after a TorchRL upgrade, the
+# message says which hook changed; move the LP code to wherever TorchRL now does that step.
+TORCHRL_HOOKS = [
+    (ClipPPOLoss, "_maybe_normalize_advantage", ["self", "advantage", "tensordict", "update_norm"],
+     "ClipPPOLPLoss multiplies the advantage by phi right after TorchRL's normalisation in this hook"),
+    (DQNLoss, "_forward_value_estimator_keys", ["self", "kwargs"],
+     "DQNLPLoss / MCLPLoss forward the loop_mask / return_to_go keys to their estimator in this hook"),
+    (DQNLoss, "_set_in_keys", ["self"], "the LP losses add the loop-mask key to in_keys in this hook"),
+    (ClipPPOLoss, "_set_in_keys", ["self"], "the LP losses add the loop-mask key to in_keys in this hook"),
+]
+
+
+@pytest.mark.parametrize("base, name, params, why", TORCHRL_HOOKS, ids=[f"{b.__name__}.{n}" for b, n, _, _ in TORCHRL_HOOKS])
+def test_torchrl_private_hooks_are_unchanged(base, name, params, why):
+    import inspect
+
+    import torchrl
+
+    hook = getattr(base, name, None)
+    assert hook is not None, f"TorchRL {torchrl.__version__} removed {base.__name__}.{name}; {why}."
+    found = list(inspect.signature(hook).parameters)
+    assert found == params, f"TorchRL {torchrl.__version__} changed {base.__name__}.{name}{found} (was {params}); {why}."
+
+
+def test_torchrl_clip_ppo_forward_calls_the_normalisation_hook_once():
+    import torchrl
+
+    actor, critic, data = ppo_setup(seed=2)
+    calls = []
+
+    class Spy(ClipPPOLoss):
+        def _maybe_normalize_advantage(self, advantage, tensordict, **kwargs):
+            calls.append(advantage.shape)
+            return super()._maybe_normalize_advantage(advantage, tensordict, **kwargs)
+
+    Spy(actor, critic, **PPO_KWARGS)(data)
+    assert calls == [data["loop_mask"].shape], (
+        f"TorchRL {torchrl.__version__}'s ClipPPOLoss.forward called _maybe_normalize_advantage {len(calls)} times (was "
+        "once, with the [*batch, 1] advantage): ClipPPOLPLoss would apply its loop mask wrongly or not at all."
+    )
+
+
+# ------------------------------------------------------------- assertions that mutation testing (make mutate) asked for
+
+
+@pytest.mark.parametrize("shape, done_shape", [((1,), (1,)), ((4, 2), (4, 2)), ((4, 1), (4,))])
+def test_monte_carlo_returns_shape_error_names_both_shapes(shape, done_shape):
+    with pytest.raises(ValueError, match=rf"got {re.escape(str(shape))} and {re.escape(str(done_shape))}"):
+        monte_carlo_returns(torch.zeros(shape), torch.ones(done_shape, dtype=torch.bool))
+
+
+def test_monte_carlo_returns_incomplete_error_names_the_keys():
+    with pytest.raises(ValueError, match=r"1 episode\(s\) do not end with \('next', 'done'\) = True .*\('collector', 'traj_ids'\)"):
+        monte_carlo_returns(torch.zeros(3, 1), torch.tensor([[True], [False], [False]]))
+
+
+@pytest.mark.parametrize("gamma", [1.0, 0.5])
+def test_monte_carlo_returns_zero_padding_and_stop_at_it(gamma):
+    reward = torch.tensor([[1.0, 0.0, 1.0, 5.0, 5.0]]).unsqueeze(-1)
+    done = torch.tensor([[False, True, True, False, False]]).unsqueeze(-1)  # padding (valid False) is not done
+    valid = torch.tensor([[True, True, True, False, False]])
+    returns = monte_carlo_returns(reward, done, gamma=gamma, valid=valid).squeeze(-1)
+    torch.testing.assert_close(returns, torch.tensor([[1.0, 0.0, 1.0, 0.0, 0.0]]))
+    cut = done.clone()
+    cut[0, 2] = False  # the second episode now runs into the padding without ending
+    with pytest.raises(ValueError, match="1 episode"):
+        monte_carlo_returns(reward, cut, gamma=gamma, valid=valid)
+
+
+def test_monte_carlo_estimator_defaults_and_what_it_reads_from_the_input():
+    from torchrl_lp.objectives import MonteCarloReturnEstimator
+
+    est = MonteCarloReturnEstimator()
+    assert (est.gamma, est.loop_penalty) == (1.0, True)
+    assert (est.loop_mask_key, est.return_key, est.traj_ids_key, est.valid_key) == (
+        "loop_mask", "return_to_go", ("collector", "traj_ids"), ("collector", "mask"))
+    td = TensorDict({"next": {"reward": torch.tensor([[1.0], [0.0], [1.0]]), "done": torch.tensor([[False], [True], [True]])},
+                     "loop_mask": torch.tensor([[True], [False], [True]])}, [3])
+    torch.testing.assert_close(est.value_estimate(td.clone()).squeeze(-1), torch.tensor([1.0, 0.0, 1.0]))
+    padded = td.clone()
+    padded["collector", "mask"] = torch.tensor([True, True, False])
+    assert est.returns(padded).squeeze(-1).tolist() == [1.0, 0.0, 0.0]  # the padding mask is read
+    changing = td.clone()
+    changing["collector", "traj_ids"] = torch.tensor([0, 1, 1])  # step 0's episode ends without done
+    with pytest.raises(ValueError, match="1 episode"):
+        est.returns(changing)
+    stored = td.clone()
+    stored["return_to_go"] = torch.full((3, 1), 7.0)
+    assert est.returns(stored).squeeze(-1).tolist() == [7.0, 7.0, 7.0]
+
+
+def test_mc_lp_is_dqn_without_target_network_and_keeps_its_options():
+    generator = torch.Generator().manual_seed(12)
+    data = mc_batch(generator).reshape(-1).exclude("loop_mask")
+    data["priority_weight"] = torch.rand(data.shape, generator=generator)
+    actor, _ = q_table_actor(generator)
+    ours = MCLPLoss(copy.deepcopy(actor), loop_penalty=False, action_space="categorical")
+    base = DQNLoss(copy.deepcopy(actor), delay_value=False, action_space="categorical")
+    base.make_value_estimator(ValueEstimators.TD1, gamma=1.0)
+    torch.testing.assert_close(ours(data.clone())["loss"], base(data.clone())["loss"])  # priority weights used alike
+    assert ours.delay_value is False and ours.action_space == "categorical"
+    assert {("next", "reward"), ("next", "done"), "action", "observation"} <= set(ours.in_keys)
+
+
+def test_monte_carlo_estimator_forward_writes_returns_and_masked_target():
+    from torchrl_lp.objectives import MonteCarloReturnEstimator
+
+    td = TensorDict({"next": {"reward": torch.tensor([[0.0], [1.0], [1.0]]), "done": torch.tensor([[False], [True], [True]])},
+                     "loop_mask": torch.tensor([[False], [True], [True]])}, [3])
+    out = MonteCarloReturnEstimator(gamma=0.5)(td)
+    assert out is td
+    assert td["return_to_go"].squeeze(-1).tolist() == [0.5, 1.0, 1.0]
+    assert td["value_target"].squeeze(-1).tolist() == [0.0, 1.0, 1.0]
+
+
+def test_loop_mask_errors_name_the_shapes_dtype_and_values():
+    from torchrl_lp.objectives import get_loop_mask
+
+    like = torch.zeros(3, 1)
+    td = TensorDict({"m": torch.ones(3, dtype=torch.bool)}, [3])
+    with pytest.raises(ValueError, match=re.escape("'m' must have shape (3, 1) ([*batch, 1]), got (3,).")):
+        get_loop_mask(td, "m", like=like)
+    td["m"] = torch.ones(3, 1, dtype=torch.int64)
+    with pytest.raises(ValueError, match=re.escape("bool or floating point, got dtype torch.int64.")):
+        get_loop_mask(td, "m", like=like)
+    td["m"] = torch.tensor([[0.5], [-0.25], [1.5]])
+    with pytest.raises(ValueError, match=re.escape("values in [0, 1], got values from -0.25 to 1.5.")):
+        get_loop_mask(td, "m", like=like)
+    td["m"] = torch.tensor([[True], [False], [True]])
+    mask = get_loop_mask(td, "m", like=like.double())
+    assert mask.dtype == torch.float64 and mask.squeeze(-1).tolist() == [1.0, 0.0, 1.0]
+
+
+def test_td0_estimator_defaults_and_passes_options_to_torchrl():
+    from torchrl_lp.objectives import LoopPenaltyTD0Estimator
+
+    assert float(LoopPenaltyTD0Estimator(value_network=None).gamma) == 1.0
+    assert LoopPenaltyTD0Estimator(value_network=None, average_rewards=True).average_rewards is True
+    with pytest.raises(ValueError, match=r"gamma must lie in \(0, 1\], got 1.5\."):
+        LoopPenaltyTD0Estimator(gamma=1.5, value_network=None)
+
+
+@pytest.mark.parametrize("loss_class", [DQNLPLoss, MCLPLoss])
+def test_priority_weights_are_used_by_default_and_off_on_request(loss_class):
+    generator = torch.Generator().manual_seed(13)
+    data = mc_batch(generator).reshape(-1)
+    actor, _ = q_table_actor(generator)
+    kwargs = {"delay_value": False} if loss_class is DQNLPLoss else {}
+    plain = loss_class(copy.deepcopy(actor), **kwargs)(data.clone())["loss"]
+    weighted = data.clone()
+    weighted["priority_weight"] = torch.rand(data.shape, generator=generator)
+    assert not torch.allclose(loss_class(copy.deepcopy(actor), **kwargs)(weighted.clone())["loss"], plain)
+    off = loss_class(copy.deepcopy(actor), use_prioritized_weights=False, **kwargs)(weighted.clone())["loss"]
+    torch.testing.assert_close(off, plain)
+
+
+def test_other_estimators_get_their_hyperparameters_without_loop_penalty():
+    actor, _ = q_table_actor()
+    loss = DQNLPLoss(actor, loop_penalty=False)
+    loss.make_value_estimator(ValueEstimators.TD1, gamma=0.5)
+    assert float(loss.value_estimator.gamma) == 0.5

@@ -9,11 +9,10 @@ from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_lp.analysis import evaluate_policy
+from torchrl_lp.analysis import evaluate_policy, greedy_table_policy
 from torchrl_lp.envs import SlipCliffEnv
 from torchrl_lp.training import train
 from torchrl_lp.training.loop import algo_config, build_task
-from torchrl_lp.training.report import table_greedy_policy
 from torchrl_lp.training.variants import episode_shaping
 from torchrl_lp.transforms import (ExactMatch, GreedyLoops, GridCellRevisits, LivingPenalty, RemainingStepsFeature, RevisitPenalty,
                                    TimeIndexedState)
@@ -119,7 +118,7 @@ def test_time_indexed_greedy_policy_is_scored_per_step_left():
     policy = torch.randint(0, 4, (30, 30), generator=torch.Generator().manual_seed(0))  # [time, cell]
     for t in range(30):
         table[torch.arange(30) * 31 + (30 - t), policy[t]] = 1.0
-    assert torch.equal(table_greedy_policy(task, table), policy)
+    assert torch.equal(greedy_table_policy(task.layout, table, p_slip=0.1, max_steps=30), policy)
     assert evaluate_policy(task.layout, policy, p_slip=0.1, max_steps=30).success_rate >= 0
 
 
@@ -170,3 +169,18 @@ def test_epsilon_decays_linearly_to_zero_over_the_episodes_learnt_from():
     assert not value_learner.explore(td)["explored"].any(), "epsilon 0: every action greedy"
     value_learner.explore.scale = 1.0
     assert value_learner.explore(td)["explored"].float().mean() == pytest.approx(0.3, abs=0.07)
+
+
+def test_doom_loop_metric_script_runs_the_scripted_routes(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "doom_loop_metric.py"
+    result = subprocess.run([sys.executable, str(script), "--episodes", "1", "--controllers", "short_route", "detour"], capture_output=True, text=True, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = {line.split()[0]: line.split() for line in result.stdout.splitlines() if line.startswith(("short_route", "detour"))}
+    # The scripted routes never come back to a cell: the new metric masks nothing of them, the old one their turns.
+    for route in ("short_route", "detour"):
+        old, new = (float(v.rstrip("%")) for v in lines[route][2:4])
+        assert new == 0.0 and old > 0.0

@@ -17,9 +17,11 @@ import torch
 
 from torchrl_lp.envs.cliff_layout import CliffLayout, parse_layout, validate_max_steps, validate_p_slip
 
-__all__ = ["FiniteMDP"]
+__all__ = ["TERMINATION_IS_SUCCESS", "FiniteMDP", "ModelLike", "as_finite_mdp"]
 
 _PROB_ATOL = 1e-9
+# Gymnasium envs (unwrapped class names) that terminate only on success, whatever the reward.
+TERMINATION_IS_SUCCESS = frozenset({"CliffWalkingEnv"})
 
 _ERR_FIELD_TYPE = "FiniteMDP.{} must be a {} tensor, got {}."
 _ERR_FIELD_SHAPE = "FiniteMDP.{} must have shape {}, got {}."
@@ -38,8 +40,9 @@ _ERR_NO_ACTION = "FiniteMDP.action_mask allows no action in non-terminal states 
 _ERR_UNREACHABLE = "no goal state can be reached from the start distribution (goal states: {})."
 _ERR_NO_GOAL = "the model has no goal state."
 _ERR_TRANSITIONS = (
-    "transitions must be a float [n_states, n_actions, n_states] tensor or a mapping state -> action -> "
-    "[(prob, next_state, ...), ...] (gymnasium's P), got {}."
+    "transitions must be a float [n_states, n_actions, n_states] tensor, a pair (next_states int64, probs float) of "
+    "[n_states, n_actions, n_outcomes] tensors, or a mapping state -> action -> [(prob, next_state, ...), ...] "
+    "(gymnasium's P), got {}."
 )
 _ERR_TABLE_ROW = "transitions[{}][{}] must be a non-empty list of (prob, next_state, ...) tuples, got {!r}."
 _ERR_TABLE_KEYS = "transitions must list the states 0..{} and, for each, the same actions 0..{}; state {} has actions {}."
@@ -58,6 +61,14 @@ _ERR_NO_START = "{} has no initial_state_distrib: pass start= (a state index or 
 _ERR_MIXED_ENTRY = (
     "state {} is entered both by transitions that end the episode and by ones that do not (e.g. from state {}, "
     "action {}): success must be a property of the state entered; pass goal_states= to choose the goal states."
+)
+_ERR_MODEL_ARGS = (
+    "p_slip and max_steps describe a cliff layout; a FiniteMDP carries its own dynamics and step limit, so pass neither "
+    "(got p_slip={!r}, max_steps={!r})."
+)
+_ERR_GYM_NO_SUCCESS = (
+    "{}: no goal can be reached: no transition reachable from the start ends the episode in success (terminated with a "
+    "positive reward{}); pass goal_states= to choose the goal states."
 )
 _ERR_MIXED_OUTCOME = (
     "state {} is entered by successful and unsuccessful terminating transitions (rewards {}); pass goal_states= to "
@@ -254,7 +265,7 @@ class FiniteMDP:
     @classmethod
     def from_table(
         cls,
-        transitions: torch.Tensor | Mapping[int, Mapping[int, Sequence[Sequence[Any]]]],
+        transitions: torch.Tensor | tuple[torch.Tensor, torch.Tensor] | Mapping[int, Mapping[int, Sequence[Sequence[Any]]]],
         *,
         goal: torch.Tensor | Sequence[int],
         start: int | torch.Tensor,
@@ -265,8 +276,9 @@ class FiniteMDP:
         """A model from your own transition table; raises unless a goal can be reached from the start.
 
         Args:
-            transitions: a dense float ``[S, A, S]`` tensor ``P[s, a, s']``, or gymnasium's form: a mapping (or list)
-                ``state -> action -> [(prob, next_state, ...), ...]`` (extra tuple fields are ignored).
+            transitions: a dense float ``[S, A, S]`` tensor ``P[s, a, s']``; a sparse pair ``(next_states, probs)`` of
+                ``[S, A, K]`` tensors (zero-probability entries are repointed to their state); or gymnasium's form, a
+                mapping (or list) ``state -> action -> [(prob, next_state, ...), ...]`` (extra tuple fields are ignored).
 
         Keyword Args:
             goal: the success states (a bool ``[S]`` mask or a sequence of indices).
@@ -307,10 +319,10 @@ class FiniteMDP:
     ) -> FiniteMDP:
         """The model of a gymnasium env that exposes its transition table ``env.unwrapped.P`` (toy-text envs).
 
-        Success is a terminating transition with the highest reward among the terminating ones: FrozenLake's goal
-        (reward 1; the holes end with 0), CliffWalking's goal (its only termination; its cliff sends back to the
-        start), Taxi's delivery (+20). The states such transitions enter become goal states, the other terminating
-        transitions' states failure states. Only the states reachable from the start are read from ``P``; the others
+        Success is a terminating transition with a positive reward (FrozenLake's goal, reward 1, not its holes, 0;
+        Taxi's delivery, +20), or any termination for the envs of ``TERMINATION_IS_SUCCESS`` (CliffWalking, which
+        ends only at its goal, with the step reward -1; its cliff sends back to the start). The states such
+        transitions enter become goal states, the other terminating transitions' states failure states. Only the states reachable from the start are read from ``P``; the others
         (and every terminal state) are kept, so indices stay the env's observations, as absorbing states. The model is
         the table only: dynamics that ``step`` adds beyond ``P`` (Taxi's ``fickle_passenger``) are not in it.
 
@@ -353,22 +365,17 @@ class FiniteMDP:
             start = torch.as_tensor(unwrapped.initial_state_distrib, dtype=torch.float64)
         start = _start_distribution(start, n_states)
         goal_override = None if goal_states is None else _state_mask("goal_states", goal_states, n_states)
-        goal, failure, live = _classify_gymnasium(table, start, n_actions, goal_override)
+        goal, failure, live = _classify_gymnasium(
+            table, start, n_actions, goal_override, termination_is_success=name in TERMINATION_IS_SUCCESS
+        )
+        if not goal.any():
+            raise ValueError(_ERR_GYM_NO_SUCCESS.format(name, ", or any termination" if name in TERMINATION_IS_SUCCESS else ""))
         rows = {s: (table[s] if live[s] else {a: [(1.0, s)] for a in range(n_actions)}) for s in range(n_states)}
-        next_states, probs = _sparse_table(rows)
-        return cls(
-            next_states=next_states,
-            probs=probs,
-            goal=goal,
-            failure=failure,
-            start=start,
-            max_steps=max_steps,
-            action_mask=torch.ones(n_states, n_actions, dtype=torch.bool),
-        ).check_goal_reachable()
+        return cls.from_table(rows, goal=goal, failure=failure, start=start, max_steps=max_steps)
 
 
 def _classify_gymnasium(
-    table: Mapping, start: torch.Tensor, n_actions: int, goal_override: torch.Tensor | None
+    table: Mapping, start: torch.Tensor, n_actions: int, goal_override: torch.Tensor | None, termination_is_success: bool
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Goal, failure and live (non-terminal, reachable) masks of a gymnasium ``P``, by a search from the start that
     stops at terminating transitions."""
@@ -402,18 +409,24 @@ def _classify_gymnasium(
     terminal[list(ends)] = True
     if goal_override is not None:
         return goal_override.clone(), terminal & ~goal_override, live
-    best = max((max(r) for r in rewards.values()), default=None)
     goal = torch.zeros(n_states, dtype=torch.bool)
     for state, entered_with in rewards.items():
-        if best in entered_with and len(entered_with) > 1:
+        successes = {termination_is_success or reward > 0 for reward in entered_with}
+        if len(successes) > 1:
             raise ValueError(_ERR_MIXED_OUTCOME.format(state, sorted(entered_with)))
-        goal[state] = best in entered_with
+        goal[state] = successes.pop()
     return goal, terminal & ~goal, live
 
 
 def _sparse_table(transitions: Any) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(next_states, probs)`` ``[S, A, K]`` from a dense ``[S, A, S]`` tensor or a gymnasium-style mapping."""
-    if isinstance(transitions, torch.Tensor):
+    """``(next_states, probs)`` ``[S, A, K]`` from a dense ``[S, A, S]`` tensor, a sparse pair or a gymnasium-style
+    mapping."""
+    if isinstance(transitions, tuple) and len(transitions) == 2 and all(isinstance(t, torch.Tensor) for t in transitions):
+        next_states, probs = transitions
+        if next_states.dtype != torch.int64 or not probs.is_floating_point() or next_states.shape != probs.shape or next_states.ndim != 3:
+            raise ValueError(_ERR_TRANSITIONS.format(f"a pair of {next_states.dtype} {list(next_states.shape)} and {probs.dtype} {list(probs.shape)} tensors"))
+        probs = probs.to(torch.float64)
+    elif isinstance(transitions, torch.Tensor):
         if not transitions.is_floating_point() or transitions.ndim != 3 or transitions.shape[0] != transitions.shape[2]:
             raise ValueError(_ERR_TRANSITIONS.format(f"a {transitions.dtype} tensor of shape {list(transitions.shape)}"))
         dense = transitions.to(torch.float64)
@@ -471,3 +484,37 @@ def _start_distribution(start: Any, n_states: int) -> torch.Tensor:
         return start.to(torch.float64)
     raise ValueError(_ERR_START_ARG.format(n_states, n_states, start))
 
+
+ModelLike = FiniteMDP | str | Sequence[str] | CliffLayout
+
+# The step limit of a cliff model built for an analysis that does not depend on it (discounted values, chains).
+_ANY_STEP_LIMIT = 1
+
+
+def as_finite_mdp(
+    model: ModelLike, *, p_slip: float | None = None, max_steps: int | None = None, horizon_free: bool = False
+) -> FiniteMDP:
+    """The model an analysis runs on: a :class:`FiniteMDP` as is, or the slip cliff of a layout.
+
+    Args:
+        model: a :class:`FiniteMDP`, or a cliff layout (ASCII map or :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`).
+
+    Keyword Args:
+        p_slip: the cliff's slip probability (layouts only).
+        max_steps: the cliff's step limit (layouts only; ignored where ``horizon_free``).
+        horizon_free: the caller's analysis does not depend on the step limit.
+
+    Raises:
+        ValueError: ``p_slip``/``max_steps`` given with a :class:`FiniteMDP`, or a bad layout, ``p_slip`` or
+            ``max_steps``.
+
+    Examples:
+        >>> from torchrl_lp.analysis import as_finite_mdp
+        >>> as_finite_mdp("S~G", p_slip=0.1, max_steps=4).max_steps
+        4
+    """
+    if isinstance(model, FiniteMDP):
+        if p_slip is not None or max_steps is not None:
+            raise ValueError(_ERR_MODEL_ARGS.format(p_slip, max_steps))
+        return model
+    return FiniteMDP.from_cliff(model, p_slip=p_slip, max_steps=_ANY_STEP_LIMIT if horizon_free else max_steps)

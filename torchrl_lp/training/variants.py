@@ -15,6 +15,14 @@ Each is an ``algo`` key, off by default (the plain algorithm and the paper's LP 
   under the exploring policy, which charges a route for each exploratory detour on it (more on a longer route).
 - ``epsilon_decay_episodes`` (in :class:`~torchrl_lp.training.algorithms.ValueLearner`): epsilon falls linearly to 0
   over that many training episodes, so the exploring policy that LP's target is measured under becomes the greedy one.
+
+Why these (shared/notes/study.md, a literal Algorithm 1 on the cliff, epsilon 0.3, 1000 episodes, 10 seeds): QL-LP
+ends on the risky route on 10 of 10 seeds (0.656) while the safe route succeeds with probability 1; a time-indexed
+table reaches 0.997 at 10000 episodes; masking only greedy loops gives 0.734, decaying epsilon 0.726. The last two
+test the hypothesis that LP's penalty on exploratory detours, not its penalty on cycling, keeps the long route
+unattractive; the time-aware row tests whether the finite-horizon value is what makes it learnable. On doom the
+scripted detour loses 22 % of its steps to the cell metric's mask against 8 % for the short route, all of it turns
+in place (``benchmarks/doom_loop_metric.py``): :class:`~torchrl_lp.transforms.GridCellRevisits` masks 0 % of both.
 """
 
 from __future__ import annotations
@@ -87,7 +95,20 @@ def apply_variants(task: Task, config) -> Task:
 
 
 def episode_shaping(task: Task, config) -> Callable[[TensorDictBase], TensorDictBase]:
-    """The reward costs of ``config`` (living, revisit), applied to collected whole episodes; the identity if none."""
+    """The reward costs of ``config`` (living, revisit), applied to collected whole episodes; the identity if none.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_lp.training import AlgoConfig, make_task
+        >>> from torchrl_lp.transforms import ExactMatch
+        >>> task = make_task("cliff", metric=ExactMatch("observation"))
+        >>> config = AlgoConfig(family="ql", loop_penalty=False, gamma=1.0, lr=0.1, living_penalty=0.01, revisit_penalty=0.1)
+        >>> episode = TensorDict({"observation": torch.tensor([18, 12, 18]), ("next", "reward"): torch.tensor([[0.0], [0.0], [1.0]]),
+        ...                       ("next", "done"): torch.tensor([[False], [False], [True]])}, [3])
+        >>> episode_shaping(task, config)(episode)["next", "reward"].squeeze(-1)  # 12 -> 18 returns to the start
+        tensor([-0.0100, -0.1100,  0.9900])
+    """
     transforms = []
     if config.living_penalty:
         transforms.append(LivingPenalty(cost=config.living_penalty))
