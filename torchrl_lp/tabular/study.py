@@ -21,7 +21,7 @@ from typing import Any
 
 import torch
 
-from torchrl_lp.analysis import discounted_optimal_policy, evaluate_policy, optimal_success_rate
+from torchrl_lp.analysis import exact_references
 from torchrl_lp.eval import mean_interval, wilson_interval
 from torchrl_lp.tabular.engine import STRUCTURAL_FIELDS, TabularConfig, evaluate_sampled, exact_greedy_success, train_slots
 
@@ -68,8 +68,8 @@ def row_name(config: TabularConfig) -> str:
 
 
 def cliff_references(layout, *, p_slip: float, max_steps: int, gamma: float) -> dict[str, Any]:
-    """The fixed keys of a cliff run's file: the layout, the exact optimum and the exact success of the policy optimal
-    for the ``gamma``-discounted binary return (the recipe path writes the same keys).
+    """The fixed keys of a cliff run's file: the layout and the oracle's yardsticks
+    (:func:`torchrl_lp.analysis.exact_references`, the keys the recipe path writes).
 
     Examples:
         >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
@@ -77,9 +77,7 @@ def cliff_references(layout, *, p_slip: float, max_steps: int, gamma: float) -> 
         >>> refs["optimal_success_rate"], round(refs["discounted_optimal_success"], 4)
         (1.0, 0.9373)
     """
-    discounted = discounted_optimal_policy(layout, p_slip=p_slip, gamma=gamma).policy
-    return {"layout": layout, "optimal_success_rate": optimal_success_rate(layout, p_slip=p_slip, max_steps=max_steps).success_rate,
-            "discounted_optimal_success": float(evaluate_policy(layout, discounted, p_slip=p_slip, max_steps=max_steps).success_rate)}
+    return {"layout": layout, **exact_references(layout, gamma=gamma, p_slip=p_slip, max_steps=max_steps)}
 
 
 def _config(family: str, episodes: int, epsilon: float = 0.3, **kwargs) -> TabularConfig:
