@@ -108,16 +108,29 @@ class Claim:
     baselines: tuple[str | tuple[str, ...], ...] = ()
 
 
-def _cliff(algo: str, gamma: float, recipe_row: str) -> tuple[str, str]:
-    return (f"{algo}_gamma{gamma}_eps0.3_ep1000", recipe_row)
+def _cliff(algo: str, gamma: float, recipe_row: str, episodes: int = 1000) -> tuple[str, ...]:
+    """The engine's row at ``episodes`` training episodes; at the recipes' default budget, the recipe row as fallback."""
+    engine_row = f"{algo}_gamma{gamma}_eps0.3_ep{episodes}"
+    return (engine_row, recipe_row) if episodes == 1000 else (engine_row,)
+
+
+def _cliff_claims(episodes: int) -> tuple[Claim, ...]:
+    at = f" ({episodes} episodes)"
+    return (
+        Claim("cliff", "At gamma 1, LP cures looping: QL-LP beats QL" + at, _cliff("ql_lp", 1.0, "ql_lp", episodes),
+              (_cliff("ql", 1.0, "ql_gamma1.0", episodes),)),
+        Claim("cliff", "LP beats discounting: QL-LP beats QL at gamma < 1" + at, _cliff("ql_lp", 1.0, "ql_lp", episodes),
+              tuple(_cliff("ql", g, f"ql_gamma{g}", episodes) for g in (0.6, 0.9, 0.99, 0.999))),
+        Claim("cliff", "MC-LP beats MC at gamma 1" + at, _cliff("mc_lp", 1.0, "mc_lp", episodes), (_cliff("mc", 1.0, "mc_gamma1.0", episodes),)),
+        Claim("cliff", "QL-LP reaches the optimal success rate" + at, _cliff("ql_lp", 1.0, "ql_lp", episodes)),
+    )
 
 
 CLAIMS = (
-    Claim("cliff", "At gamma 1, LP cures looping: QL-LP beats QL", _cliff("ql_lp", 1.0, "ql_lp"), (_cliff("ql", 1.0, "ql_gamma1.0"),)),
-    Claim("cliff", "LP beats discounting: QL-LP beats QL at gamma < 1", _cliff("ql_lp", 1.0, "ql_lp"),
-          tuple(_cliff("ql", g, f"ql_gamma{g}") for g in (0.6, 0.9, 0.99, 0.999))),
-    Claim("cliff", "MC-LP beats MC at gamma 1", _cliff("mc_lp", 1.0, "mc_lp"), (_cliff("mc", 1.0, "mc_gamma1.0"),)),
-    Claim("cliff", "QL-LP reaches the optimal success rate", _cliff("ql_lp", 1.0, "ql_lp")),
+    *_cliff_claims(1000),
+    *_cliff_claims(10000),
+    # This project's variant (torchrl_lp.training.variants): the mask only on loops made of greedy actions.
+    Claim("cliff", "QL-LP on greedy loops only reaches the optimal success rate (10000 episodes)", "ql_lp_greedy_gamma1.0_eps0.3_ep10000"),
     Claim("doom", "MC-LP beats MC at gamma 1", "mc_lp", ("mc_gamma1.0",)),
     Claim("doom", "MC-LP beats discounted MC", "mc_lp", ("mc_gamma0.9",)),
     Claim("grasp", "PPO-LP (Eq. 11) beats PPO at gamma 1", "ppo_lp_eq11", ("ppo_gamma1.0",)),
