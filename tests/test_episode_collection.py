@@ -109,11 +109,13 @@ def test_sigkill_then_resume_gives_the_uninterrupted_result(env, tmp_path):
     reference = train(config(*RUNS[env]), tmp_path / "reference")
     run_dir = tmp_path / "killed"
     command = [sys.executable, str(ROOT / "recipes" / "train.py"), *args, f"hydra.run.dir={run_dir}"]
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # A session of its own, killed whole: the run and its ViZDoom engine processes die together, as on a killed machine
+    # (killing the run alone would leave its engines orphaned after the test).
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + 120
     while not (run_dir / "checkpoint.pt").exists() and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.02)
-    os.kill(process.pid, signal.SIGKILL)
+    os.killpg(process.pid, signal.SIGKILL)
     process.wait()
     assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "results.json").exists(), "the run was not killed mid-way"
     resumed = subprocess.run([*command, "resume=true"], capture_output=True, text=True)
