@@ -7,8 +7,9 @@ hydra multiruns of ``recipes/train.py``, published runs and one report.
     python recipes/reproduce.py --aggregate-only --docs docs          # rebuild docs/results.md from docs/runs/ alone
     python recipes/reproduce.py --envs cliff --rows study --docs docs --publish-only   # publish what a killed sweep finished
 
-A run that finished with the same resolved config is skipped, an interrupted one (a checkpoint) resumed, and a new one
-started; every finished run's results.json (history thinned) is published as ``<docs>/runs/<env>/<row>/seed<k>.json``.
+A run that finished with the same resolved config is skipped (found in its run directory, or published with that config:
+a fresh clone continues from the committed files), an interrupted one (a checkpoint) resumed, and a new one started;
+every finished run's results.json (history thinned, its config added) is published as ``<docs>/runs/<env>/<row>/seed<k>.json``.
 Without ``--docs`` everything stays under ``--out`` (``outputs/reproduce``: runs, published copies, results.md).
 ``--also`` adds other published-run trees to the report; a seed found twice counts once. ``--readme README.md`` writes
 the reproduction-status table between its ``<!-- status:start -->`` / ``<!-- status:end -->`` markers.
@@ -62,15 +63,17 @@ def main() -> None:
             rows = resolve_rows(env, [name for name in args.rows if name in ROW_SETS[env] or name in ROWS[env]])
 
             def publish(rows_done):  # a killed sweep keeps every row it finished published
-                plan = plan_runs(env, rows_done, range(args.seeds), out_dir=args.out, config_dir=CONFIG_DIR, overrides=args.overrides)
+                plan = plan_runs(env, rows_done, range(args.seeds), out_dir=args.out, config_dir=CONFIG_DIR, overrides=args.overrides,
+                                  published_root=runs_root)
                 for run in plan:
                     if run.state == "finished":
                         publish_run(run, runs_root)
                 return plan
 
             plan = publish(rows)
-            counts = {state: sum(run.state == state for run in plan) for state in ("finished", "resume", "new")}
-            print(f"{env}: {len(rows)} rows x {args.seeds} seeds: {counts['finished']} finished, {counts['resume']} to resume, {counts['new']} new", flush=True)
+            counts = {state: sum(run.state == state for run in plan) for state in ("finished", "published", "resume", "new")}
+            print(f"{env}: {len(rows)} rows x {args.seeds} seeds: {counts['finished']} finished, {counts['published']} published "
+                  f"(no run directory), {counts['resume']} to resume, {counts['new']} new", flush=True)
             if args.publish_only:
                 continue
             for row in rows:

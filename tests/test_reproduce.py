@@ -32,7 +32,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     # --jobs 1: joblib runs the seeds in the multirun's own process (no worker start-up: a faster test)
     sweep = ["--envs", "cliff", "--rows", "ql_lp", "--seeds", "2", "--jobs", "1", "--out", str(out), "--docs", str(docs), *TINY]
     first = reproduce(*sweep)
-    assert "0 finished, 0 to resume, 2 new" in first
+    assert "0 finished, 0 published (no run directory), 0 to resume, 2 new" in first
     published = sorted(docs.glob("runs/cliff/*/seed*.json"))
     assert [p.relative_to(docs / "runs").as_posix() for p in published] == ["cliff/ql_lp/seed0.json", "cliff/ql_lp/seed1.json"]
     runs = [json.loads(p.read_text()) for p in published]
@@ -46,7 +46,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     reference = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
     (out / "cliff" / "ql_lp" / "seed1" / "results.json").unlink()
     second = reproduce(*sweep)
-    assert "1 finished, 1 to resume, 0 new" in second and "resume=true" in second
+    assert "1 finished, 0 published (no run directory), 1 to resume, 0 new" in second and "resume=true" in second
     resumed = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
     assert without_wall_time(resumed["history"]) == without_wall_time(reference["history"])
     assert resumed["q_table"] == reference["q_table"]
@@ -56,8 +56,24 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
         plan_runs("cliff", ["ql_lp"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",
                   overrides=[*TINY, "train.episodes=32"])
 
-    # --aggregate-only reads docs/runs alone: the run directories are not needed.
+    # A fresh clone has the published runs and no run directories: the sweep skips them, it reruns nothing.
     shutil.rmtree(out)
+    assert all(r["config"]["seed"] == r["seed"] and r["config"]["algo"]["name"] == "ql_lp" for r in
+               (json.loads(p.read_text()) for p in published))
+    continued = reproduce(*sweep)
+    assert "0 finished, 2 published (no run directory), 0 to resume, 0 new" in continued and "$ " not in continued
+    assert not out.exists()
+    with pytest.raises(ValueError, match=r"seed0.json holds a run of another config \(differing keys: \['train.episodes'\]\)"):
+        plan_runs("cliff", ["ql_lp"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",
+                  overrides=[*TINY, "train.episodes=32"], published_root=docs / "runs")
+    legacy = tmp_path / "legacy" / "cliff" / "ql_lp" / "seed0.json"
+    legacy.parent.mkdir(parents=True)
+    legacy.write_text(json.dumps({k: v for k, v in runs[0].items() if k != "config"}))
+    with pytest.raises(ValueError, match=r"seed0.json holds no 'config'.*--publish-only"):
+        plan_runs("cliff", ["ql_lp"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY,
+                  published_root=tmp_path / "legacy")
+
+    # --aggregate-only reads docs/runs alone: the run directories are not needed.
     again = tmp_path / "again"
     shutil.copytree(docs / "runs", again / "runs")
     reproduce("--aggregate-only", "--docs", str(again))

@@ -6,8 +6,10 @@
 (``paper``: the paper's comparison; ``study``: the issue's rows; ``gamma``: the discount sweep).
 
 :func:`plan_runs` decides, per (row, seed), whether a run is finished (its ``results.json`` exists and its saved
-``config.yaml`` is the config the row resolves to now), interrupted (a checkpoint of the same config: resumed) or new;
-a run directory holding another config is refused, never overwritten. :func:`sweep_commands` turns the pending runs
+``config.yaml`` is the config the row resolves to now), published (no run directory, but ``runs/<env>/<row>/seed<k>.json``
+holds a run of that config: a fresh clone continues a sweep from the committed files alone), interrupted (a checkpoint
+of the same config: resumed) or new; a run directory or a published run holding another config is refused, never
+overwritten. :func:`sweep_commands` turns the pending runs
 into hydra multiruns of ``recipes/train.py``; :func:`publish_run` copies a finished run's ``results.json`` (history
 thinned) to ``runs/<env>/<row>/seed<k>.json``; :func:`load_runs` reads such a tree back, one run per (env, row, seed).
 
@@ -29,7 +31,7 @@ from typing import Any, Iterable
 
 from omegaconf import OmegaConf
 
-__all__ = ["Row", "ROWS", "ROW_SETS", "PlannedRun", "load_runs", "plan_runs", "publish_run", "resolve_rows", "row_config",
+__all__ = ["Row", "ROWS", "ROW_SETS", "PlannedRun", "load_runs", "plan_runs", "publish_run", "published_path", "resolve_rows", "row_config",
            "run_success", "sweep_commands", "thin_history"]
 
 TRAIN_DIR_CONFIG = "config.yaml"  # what train() saves in its run directory (the resolved config)
@@ -43,6 +45,8 @@ UNKNOWN_ENV_ERR = "No rows for env {env!r}; choose from {choices}."
 UNKNOWN_ROW_ERR = "Unknown row {row!r} for env {env!r}; rows: {rows}; row sets: {sets}."
 OTHER_CONFIG_ERR = ("{path} holds a run of another config (differing keys: {keys}); a sweep never overwrites a run: "
                     "pass another --out, or delete that directory to rerun it.")
+UNVERIFIABLE_RUN_ERR = ("{path} holds no 'config', so it cannot be told apart from a run of another config: publish it "
+                        "again from its run directory (--publish-only), or delete it to rerun it.")
 NO_RUNS_ERR = "No published runs under {root}: run the sweeps first (recipes/reproduce.py without --aggregate-only)."
 
 
@@ -168,27 +172,43 @@ class PlannedRun:
     row: str
     seed: int
     run_dir: Path
-    state: str  # "finished" | "resume" | "new"
+    state: str  # "finished" | "published" | "resume" | "new"
+
+
+def published_path(runs_root: str | Path, env: str, row: str, seed: int) -> Path:
+    return Path(runs_root) / env / row / f"seed{seed}.json"
 
 
 def plan_runs(env: str, rows: Iterable[str], seeds: Iterable[int], *, out_dir: str | Path, config_dir: str | Path,
-              overrides: Iterable[str] = ()) -> list[PlannedRun]:
-    """Every (row, seed) run's state: ``finished`` (results.json of the same config), ``resume`` (a checkpoint of the
-    same config) or ``new``. A directory that holds another config raises a ValueError naming the differing keys."""
+              overrides: Iterable[str] = (), published_root: str | Path | None = None) -> list[PlannedRun]:
+    """Every (row, seed) run's state: ``finished`` (results.json of the same config), ``published`` (no run directory,
+    but a run of the same config under ``published_root``), ``resume`` (a checkpoint of the same config) or ``new``.
+    A run directory or a published run that holds another config raises a ValueError naming the differing keys."""
     overrides = list(overrides)
     plan = []
     for row in rows:
         for seed in seeds:
             run_dir = Path(out_dir) / env / row / f"seed{seed}"
+            published = None if published_root is None else published_path(published_root, env, row, seed)
             state = "new"
             if (run_dir / TRAIN_DIR_CONFIG).is_file() and ((run_dir / RESULTS).is_file() or (run_dir / CHECKPOINT).is_file()):
                 saved = OmegaConf.to_container(OmegaConf.load(run_dir / TRAIN_DIR_CONFIG), resolve=True)
-                differing = _differing_keys(saved, row_config(config_dir, env, row, seed, overrides))
-                if differing:
-                    raise ValueError(OTHER_CONFIG_ERR.format(path=run_dir, keys=differing))
+                _refuse_other_config(run_dir, saved, row_config(config_dir, env, row, seed, overrides))
                 state = "finished" if (run_dir / RESULTS).is_file() else "resume"
+            elif published is not None and published.is_file():
+                saved = json.loads(published.read_text()).get("config")
+                if saved is None:
+                    raise ValueError(UNVERIFIABLE_RUN_ERR.format(path=published))
+                _refuse_other_config(published, saved, row_config(config_dir, env, row, seed, overrides))
+                state = "published"
             plan.append(PlannedRun(env, row, seed, run_dir, state))
     return plan
+
+
+def _refuse_other_config(path: Path, saved: dict[str, Any], wanted: dict[str, Any]) -> None:
+    differing = _differing_keys(saved, wanted)
+    if differing:
+        raise ValueError(OTHER_CONFIG_ERR.format(path=path, keys=differing))
 
 
 def sweep_commands(plan: Iterable[PlannedRun], *, jobs: int, out_dir: str | Path, train_script: str | Path, launcher: str = "joblib",
@@ -206,7 +226,7 @@ def sweep_commands(plan: Iterable[PlannedRun], *, jobs: int, out_dir: str | Path
     launch = ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else [f"hydra/launcher={launcher}"]
     groups: dict[tuple[str, str, str], list[int]] = {}
     for run in plan:
-        if run.state != "finished":
+        if run.state in ("resume", "new"):
             groups.setdefault((run.env, run.row, run.state), []).append(run.seed)
     commands = []
     for (env, row, state), seeds in groups.items():
@@ -231,13 +251,15 @@ def thin_history(history: list[dict[str, Any]], points: int = HISTORY_POINTS) ->
 
 
 def publish_run(run: PlannedRun, runs_root: str | Path) -> Path:
-    """Copies the finished run's results.json, its history thinned (and a large Q-table dropped), to ``<runs_root>/<env>/<row>/seed<k>.json``."""
+    """Copies the finished run's results.json, its history thinned (and a large Q-table dropped), with its resolved
+    config to ``<runs_root>/<env>/<row>/seed<k>.json``: the config lets a later sweep skip it without the run directory."""
     results = json.loads((run.run_dir / RESULTS).read_text())
     results["history"] = thin_history(results.get("history", []))
     if len(results.get("q_table", [])) > SMALL_TABLE_ROWS:
         del results["q_table"]  # a time-indexed table: kilobytes per seed, and no heatmap reads it
     results["row"] = run.row
-    path = Path(runs_root) / run.env / run.row / f"seed{run.seed}.json"
+    results["config"] = OmegaConf.to_container(OmegaConf.load(run.run_dir / TRAIN_DIR_CONFIG), resolve=True)
+    path = published_path(runs_root, run.env, run.row, run.seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_suffix(".json.tmp")
     temporary.write_text(json.dumps(results, separators=(",", ":")))
