@@ -1,5 +1,7 @@
 """loop_mask and loop_mask_pairwise against the brute-force transcription of Algorithm 1."""
 
+import re
+
 import pytest
 import torch
 from hypothesis import given, settings
@@ -101,3 +103,57 @@ def test_bad_input():
         loop_mask_pairwise(torch.zeros(4, 2), done, lambda a, b: torch.cdist(a, b) < 1, chunk_size=0)
     with pytest.raises(ValueError, match="similar"):
         loop_mask_pairwise(torch.zeros(4, 2), done, lambda a, b: torch.cdist(a, b))
+
+
+def test_errors_name_the_offending_dtype_shape_and_tensor():
+    done = torch.zeros(4, dtype=torch.bool)
+    with pytest.raises(TypeError, match=re.escape("done must be a bool tensor, got dtype torch.int64.")):
+        episode_ids(torch.zeros(4, dtype=torch.int64))
+    with pytest.raises(ValueError, match=re.escape("done needs at least one (time) dimension, got a 0-d tensor.")):
+        episode_ids(torch.tensor(True))
+    with pytest.raises(ValueError, match=re.escape("state_keys must have the shape of done (4,), got (2, 2).")):
+        loop_mask(torch.zeros(2, 2, dtype=torch.int64), done)
+    for dtype in (torch.float32, torch.bool, torch.complex64):  # not integer keys, whatever the dtype's kind
+        with pytest.raises(TypeError, match=re.escape(f"state_keys must be an integer tensor (int64 keys from a keyed metric), got dtype {dtype}.")):
+            loop_mask(torch.zeros(4, dtype=dtype), done)
+
+
+def test_episode_ids_of_rows_without_steps():
+    ids = episode_ids(torch.zeros(2, 0, dtype=torch.bool))
+    assert ids.shape == (2, 0) and ids.dtype == torch.int64
+
+
+def test_keys_of_any_int64_range_are_never_confused():
+    """Keys are compacted to int32 for speed only where the range allows: keys 2^32 apart stay distinct states."""
+    done = torch.tensor([False, False, True])
+    for keys in ([0, 1, 2**32], [-(2**32), 1, 0], [2**62, -(2**62), 2**62 + 2**32]):
+        assert loop_mask(torch.tensor(keys), done).all(), keys
+    assert loop_mask(torch.tensor([-(2**62), 5, -(2**62)]), done).tolist() == [True, False, True]
+
+
+def test_outputs_stay_on_the_inputs_device_whatever_the_default_device():
+    """Every tensor the functional core creates follows its inputs' device, not torch's default device (users of
+    ``torch.set_default_device("cuda")`` with CPU data). The meta device stands in for a second device on a CPU-only machine."""
+    keys, done = torch.tensor([[1, 2, 1, 3]]), torch.tensor([[False, False, False, True]])
+    states = keys.unsqueeze(-1).float()
+    with torch.device("meta"):
+        outputs = [loop_mask(keys, done), loop_mask_pairwise(states, done, lambda a, b: torch.cdist(a, b) < 0.5, chunk_size=2),
+                   episode_ids(torch.zeros(2, 0, dtype=torch.bool, device="cpu"))]
+    assert [out.device.type for out in outputs] == ["cpu"] * 3
+    assert outputs[0].tolist() == outputs[1].tolist() == [[True, False, True, True]]
+
+
+def test_pairwise_compares_each_step_in_exactly_one_chunk():
+    """The memory bound: ``similar`` gets at most ``chunk_size`` steps i per call, each step in exactly one call, compared
+    with the steps after the chunk's first (11 steps, chunks of 4: steps 0-3, 4-7, 8-10)."""
+    calls = []
+
+    def similar(a, b):
+        calls.append((a.shape[1], b.shape[1]))
+        return torch.cdist(a, b) < 0.5
+
+    keys = torch.randint(0, 4, (2, 11), generator=torch.Generator().manual_seed(0))
+    done = torch.zeros(2, 11, dtype=torch.bool)
+    phi = loop_mask_pairwise(keys.unsqueeze(-1).float(), done, similar, chunk_size=4)
+    assert calls == [(4, 10), (4, 6), (3, 2)]
+    assert torch.equal(phi, loop_mask(keys, done))

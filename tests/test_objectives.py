@@ -790,3 +790,42 @@ def test_other_estimators_get_their_hyperparameters_without_loop_penalty():
     loss = DQNLPLoss(actor, loop_penalty=False)
     loss.make_value_estimator(ValueEstimators.TD1, gamma=0.5)
     assert float(loss.value_estimator.gamma) == 0.5
+
+
+# ------------------------------------------------------------------------------------------ found by mutation testing
+
+
+@pytest.mark.parametrize("loss_class", [DQNLPLoss, MCLPLoss])
+def test_action_space_reaches_torchrl_for_a_value_network_without_a_spec(loss_class):
+    """A Q network composed by hand (no ``spec`` to infer the action space from) works with ``action_space=``."""
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torchrl.modules import QValueModule
+
+    def network():
+        table = TensorDictModule(QTable(num_states=N_STATES, num_actions=N_ACTIONS), in_keys=["observation"], out_keys=["action_value"])
+        return TensorDictSequential(table, QValueModule(action_space="categorical"))
+
+    with pytest.raises(ValueError, match="action space could not be retrieved"):
+        loss_class(network())
+    loss = loss_class(network(), action_space="categorical")
+    episode = random_episode(torch.Generator().manual_seed(0), length=5)
+    assert loss.action_space == "categorical" and loss(episode)["loss"].isfinite()
+
+
+def test_undiscounted_returns_are_the_episode_sums_rounded_once():
+    """gamma = 1: each return is the float64 sum of its episode's remaining rewards, rounded once to the reward dtype
+    (TorchRL's float32 convolution, reward2go, is off by up to a few ulps on real-valued rewards)."""
+    reward = torch.rand(1, 300, 1, generator=torch.Generator().manual_seed(0))
+    done = torch.zeros(1, 300, 1, dtype=torch.bool)
+    done[0, [149, 299]] = True
+    halves = reward.double().split(150, dim=1)
+    expected = torch.cat([half.flip(1).cumsum(1).flip(1) for half in halves], 1).float()
+    assert torch.equal(monte_carlo_returns(reward, done), expected)
+
+
+def test_monte_carlo_returns_stay_on_the_inputs_device_whatever_the_default_device():
+    """The meta device stands in for a second device (``torch.set_default_device("cuda")`` with CPU data)."""
+    reward, done = torch.tensor([[0.0], [1.0], [1.0]]), torch.tensor([[False], [True], [True]])
+    with torch.device("meta"):
+        returns = monte_carlo_returns(reward, done)
+    assert returns.device.type == "cpu" and returns.squeeze(-1).tolist() == [1.0, 1.0, 1.0]

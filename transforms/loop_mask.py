@@ -24,7 +24,7 @@ def metric_states(metric: SimilarityMetric, tensordict: TensorDictBase) -> torch
     raise TypeError(LoopMaskTransform.METRIC_TYPE_ERR.format(metric=type(metric).__name__))
 
 
-def mask_from_states(metric: SimilarityMetric, states: torch.Tensor, done: torch.Tensor, *, chunk_size: int = 256) -> torch.Tensor:
+def mask_from_states(metric: SimilarityMetric, states: torch.Tensor, done: torch.Tensor, *, chunk_size: int) -> torch.Tensor:
     """The loop mask of steps whose :func:`metric_states` are ``states`` (episodes delimited by ``done``)."""
     if isinstance(metric, KeyedMetric):
         return loop_mask(states, done)
@@ -288,7 +288,7 @@ class LoopMaskTransform(Transform):
     def _record_ended(self, ended: torch.Tensor, stream_trajs: torch.Tensor) -> None:
         """Adds the ids that ended, and forgets those below every id of this stream (they cannot recur)."""
         record = torch.cat([self._ended_ids, ended]).unique()  # sorted
-        self._ended_ids = record[record >= stream_trajs.min()] if stream_trajs.numel() else record
+        self._ended_ids = record[record >= stream_trajs.min()]
 
     # -- checkpoints: nn.Module hooks, so that Compose and replay buffers carry the state along ------------------------
     _STATE = ("ended_ids", "processed_transitions", "masked_transitions", "pending_size")
@@ -377,6 +377,9 @@ class LoopMaskTransform(Transform):
         prepended = self._held is not None
         if prepended:
             stream = torch.cat([self._held, stream], 0)
+        elif not stream.batch_size.numel():  # padding only: nothing to mask or hold, phi False everywhere
+            nothing = torch.zeros(tensordict.shape, dtype=torch.bool)
+            return self._write(tensordict, nothing, counted=nothing)
         trajs = stream.get(self.traj_key).reshape(-1).to(torch.int64)
         reused = self._ended_before(trajs)
         if reused.any():

@@ -65,7 +65,6 @@ class SimilarityMetric(abc.ABC):
     """
 
     MISSING_KEY_ERR = "{metric} reads the key {key!r}, which the tensordict does not hold (it has {keys})."
-    BATCH_SHAPE_ERR = "{metric}: entry {key!r} has shape {shape}, whose leading dims do not match the batch {batch}."
 
     def __init__(self, in_keys: Sequence[NestedKey]):
         self.in_keys = [as_nested_key(key) for key in in_keys]
@@ -76,9 +75,7 @@ class SimilarityMetric(abc.ABC):
             value = tensordict.get(key, None)
             if value is None:
                 raise KeyError(self.MISSING_KEY_ERR.format(metric=type(self).__name__, key=key, keys=sorted(map(str, tensordict.keys(True, True)))))
-            if value.shape[: tensordict.ndim] != tensordict.shape:
-                raise ValueError(self.BATCH_SHAPE_ERR.format(metric=type(self).__name__, key=key, shape=tuple(value.shape), batch=tuple(tensordict.shape)))
-            values.append(value)
+            values.append(value)  # a TensorDict's entries always lead with its batch dims
         return values
 
     def __repr__(self) -> str:
