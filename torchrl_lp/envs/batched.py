@@ -37,7 +37,9 @@ __all__ = ["BatchedEngineEnv", "EngineSlotError", "check_device"]
 
 NUM_ENVS_ERROR = "{env}: num_envs must be an int >= 1, got {value!r}."
 THREADS_ERROR = "{env}: threads must be an int >= 1, got {value!r}."
-DEVICE_ERROR = "{env}: device {device!r} does not exist on this machine ({reason})."
+DEVICES = "'cpu', 'cuda' or 'cuda:<index>'"  # what check_device accepts (and 'auto' where allowed)
+DEVICE_ERROR = "{owner}: device must be {choices}, got {device!r}."
+MISSING_DEVICE_ERROR = "{owner}: device={device!r}, but torch sees {count} CUDA device(s) on this machine; use {fallback}."
 SEED_ERROR = "{env}: seed must be a non-negative int or None, got {seed!r}."
 ACTION_SHAPE_ERROR = "{env}: 'action' must have shape {expected}, got {shape}."
 STEP_DONE_ERROR = (
@@ -73,29 +75,35 @@ class EngineSlotError(RuntimeError):
         self.slot = slot
 
 
-def check_device(device: torch.device | str, *, owner: str) -> torch.device:
-    """``device`` as a ``torch.device``; a CUDA (or other accelerator) device this machine lacks raises ``ValueError``.
+def check_device(device: torch.device | str, *, owner: str, allow_auto: bool = False) -> torch.device:
+    """``device`` as a ``torch.device``: ``cpu``, ``cuda`` or ``cuda:<index>`` of this machine (and, with
+    ``allow_auto``, ``auto``: CUDA when there is one, else the CPU); anything else raises a ``ValueError`` that begins
+    with ``owner``. The one device check of the project: the envs' ``device`` argument and the ``device`` config key.
 
     Examples:
         >>> check_device("cpu", owner="MyEnv")
         device(type='cpu')
+        >>> check_device("tpu", owner="MyEnv")
+        Traceback (most recent call last):
+        ...
+        ValueError: MyEnv: device must be 'cpu', 'cuda' or 'cuda:<index>', got 'tpu'.
         >>> check_device("cuda:7", owner="MyEnv") if not torch.cuda.is_available() else None
         Traceback (most recent call last):
         ...
-        ValueError: MyEnv: device 'cuda:7' does not exist on this machine (CUDA is not available).
+        ValueError: MyEnv: device='cuda:7', but torch sees 0 CUDA device(s) on this machine; use 'cpu'.
     """
+    if allow_auto and device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    choices = "'auto', " + DEVICES if allow_auto else DEVICES
+    fallback = "'cpu' or 'auto'" if allow_auto else "'cpu'"
     try:
         parsed = torch.device(device)
-    except (RuntimeError, TypeError) as error:
-        raise ValueError(DEVICE_ERROR.format(env=owner, device=device, reason=error)) from error
-    if parsed.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ValueError(DEVICE_ERROR.format(env=owner, device=device, reason="CUDA is not available"))
-        if parsed.index is not None and parsed.index >= torch.cuda.device_count():
-            reason = f"{torch.cuda.device_count()} CUDA device(s)"
-            raise ValueError(DEVICE_ERROR.format(env=owner, device=device, reason=reason))
-    elif parsed.type != "cpu":
-        raise ValueError(DEVICE_ERROR.format(env=owner, device=device, reason="only cpu and cuda are supported"))
+    except (RuntimeError, TypeError):
+        raise ValueError(DEVICE_ERROR.format(owner=owner, choices=choices, device=device)) from None
+    if parsed.type not in ("cpu", "cuda") or (parsed.type == "cpu" and parsed.index is not None):
+        raise ValueError(DEVICE_ERROR.format(owner=owner, choices=choices, device=device))
+    if parsed.type == "cuda" and (parsed.index or 0) >= torch.cuda.device_count():  # no CUDA at all: 0 devices
+        raise ValueError(MISSING_DEVICE_ERROR.format(owner=owner, device=device, count=torch.cuda.device_count(), fallback=fallback))
     return parsed
 
 

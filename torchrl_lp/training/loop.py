@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType
 from tqdm.auto import tqdm
 
+from torchrl_lp.envs.batched import check_device
 from torchrl_lp.eval import evaluate_success
 from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
 from torchrl_lp.training.checkpoint import (
@@ -50,29 +51,18 @@ LAST_CHECKPOINT = "Its last checkpoint, {path}, is intact."
 NO_CHECKPOINT = "It wrote no checkpoint yet: resume=true would have nothing to start from, start it again instead."
 BAD_VALUE_ERR = "Config error: {name} must be {rule}, got {value!r}."
 EVAL_EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
-DEVICE_ERR = "Config error: device must be 'auto', 'cpu', 'cuda' or 'cuda:<index>', got {value!r}."
-NO_CUDA_ERR = "Config error: device={value!r}, but torch sees {count} CUDA device(s) on this machine; use device=cpu or device=auto."
+CONFIG_ERROR_OWNER = "Config error"  # how a bad ``device`` key is named by :func:`check_device`
 
 
 def resolve_device(name: str) -> torch.device:
     """The torch device of the ``device`` config key: ``auto`` (CUDA when there is one, else the CPU), ``cpu``,
-    ``cuda`` or ``cuda:<index>``; a device this machine does not have is refused with a clear error.
+    ``cuda`` or ``cuda:<index>``; a device this machine does not have is refused (:func:`check_device`).
 
     Examples:
         >>> resolve_device("cpu")
         device(type='cpu')
     """
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except (RuntimeError, TypeError):
-        raise ValueError(DEVICE_ERR.format(value=name)) from None
-    if device.type not in ("cpu", "cuda") or (device.type == "cpu" and device.index is not None):
-        raise ValueError(DEVICE_ERR.format(value=name))
-    if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
-        raise ValueError(NO_CUDA_ERR.format(value=name, count=torch.cuda.device_count()))
-    return device
+    return check_device(name, owner=CONFIG_ERROR_OWNER, allow_auto=True)
 
 
 def validate_config(cfg: DictConfig) -> None:
