@@ -13,6 +13,7 @@ from torchrl_lp.analysis import (
     FiniteMDP,
     discounted_greedy_success,
     discounted_optimal_policy,
+    evaluate_policies,
     evaluate_policy,
     greedy_loop_cells,
     greedy_success,
@@ -222,6 +223,42 @@ def test_policy_success_matches_enumeration_in_every_form(seed):
                                    rtol=0, atol=1e-12)
     q_values = torch.randn(states, actions, generator=generator)
     assert greedy_success(mdp, q_values) == evaluate_policy(mdp, q_values.argmax(-1)).success_rate
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_many_policies_at_once_match_enumeration_and_each_policy_alone(seed):
+    mdp = random_model(seed, masked=True)
+    generator = torch.Generator().manual_seed(200 + seed)
+    allowed = mdp.action_mask.to(torch.float64)
+    for steps in (1, mdp.max_steps):
+        # 5 policies of allowed actions; row t acts after t actions (one row: every time)
+        policies = torch.multinomial(allowed.repeat(5 * steps, 1), 1, generator=generator).view(5, steps, mdp.n_states)
+        got = evaluate_policies(mdp, policies)
+        assert got.dtype == torch.float64 and got.shape == (5,)
+        for n, policy in enumerate(policies):
+            alone = evaluate_policy(mdp, policy[0] if steps == 1 else policy).success_rate
+            assert got[n].item() == alone  # the same arithmetic, to the bit
+            row = (lambda t: 0) if steps == 1 else (lambda t: t)
+            reference = enumerated_success(mdp, lambda s, t: torch.nn.functional.one_hot(policy[row(t), s], mdp.n_actions).tolist())
+            assert got[n].item() == pytest.approx(sum(w * v for w, v in zip(mdp.start.tolist(), reference)), abs=1e-12)
+
+
+def test_many_policies_at_once_refuse_bad_policies():
+    mdp = random_model(0, masked=True)
+    shape = r"policies must be int \[n_policies, 1, n_states\] \(stationary\) or \[n_policies, max_steps, n_states\], with n_states=6 and max_steps=4; got dtype {} and shape {}"
+    for bad, dtype, got in [(torch.zeros(2, 6, dtype=torch.long), "torch.int64", r"\(2, 6\)"),
+                            (torch.zeros(2, 3, 6, dtype=torch.long), "torch.int64", r"\(2, 3, 6\)"),
+                            (torch.zeros(2, 1, 5, dtype=torch.long), "torch.int64", r"\(2, 1, 5\)"),
+                            (torch.zeros(2, 1, 6), "torch.float32", r"\(2, 1, 6\)")]:
+        with pytest.raises(ValueError, match=shape.format(dtype, got)):
+            evaluate_policies(mdp, bad)
+    with pytest.raises(ValueError, match=r"policy actions must be in \{0, 1, 2\}, got \[3\]"):
+        evaluate_policies(mdp, torch.full((2, 1, 6), 3))
+    disallowed = (~mdp.action_mask & ~mdp.terminal.unsqueeze(-1)).nonzero()[0].tolist()  # a (state, action) pair
+    policies = torch.zeros(2, 1, 6, dtype=torch.long)
+    policies[1, 0, disallowed[0]] = disallowed[1]
+    with pytest.raises(ValueError, match=rf"policy takes disallowed actions \(action_mask False\) in states \[{disallowed[0]}\]"):
+        evaluate_policies(mdp, policies)
 
 
 def test_greedy_success_breaks_ties_to_the_lowest_allowed_action():

@@ -4,7 +4,7 @@ table): success oracles, uniformity (Theorem 2) tools and the cliff's figures.
 - :mod:`~torchrl_lp.analysis.finite_mdp`: :class:`FiniteMDP` (``from_cliff``, ``from_gymnasium``, ``from_table``),
   :func:`as_finite_mdp`.
 - :mod:`~torchrl_lp.analysis.oracle`: :func:`optimal_success_rate` (finite-horizon DP), :func:`evaluate_policy` (any
-  tabular or callable policy, exact), :func:`greedy_success` (a Q-table's greedy policy), :func:`discounted_optimal_policy`
+  tabular or callable policy, exact), :func:`evaluate_policies` (many deterministic policies at once), :func:`greedy_success` (a Q-table's greedy policy), :func:`discounted_optimal_policy`
   (value iteration on the discounted binary return), :func:`discounted_greedy_success`, :func:`greedy_policy`,
   :func:`epsilon_greedy_policy`.
 - :mod:`~torchrl_lp.analysis.uniformity`: :func:`policy_transition_matrix`, :func:`communicating_classes`,
@@ -26,6 +26,7 @@ from torchrl_lp.analysis.oracle import (
     discounted_greedy_success,
     discounted_optimal_policy,
     epsilon_greedy_policy,
+    evaluate_policies,
     evaluate_policy,
     greedy_policy,
     greedy_success,
@@ -60,6 +61,7 @@ __all__ = [
     "discounted_optimal_policy",
     "epsilon_greedy_policy",
     "exact_references",
+    "evaluate_policies",
     "evaluate_policy",
     "greedy_loop_cells",
     "greedy_policy",

@@ -24,6 +24,7 @@ __all__ = [
     "discounted_greedy_success",
     "discounted_optimal_policy",
     "epsilon_greedy_policy",
+    "evaluate_policies",
     "evaluate_policy",
     "greedy_policy",
     "greedy_success",
@@ -46,6 +47,10 @@ _ERR_POLICY_SHAPE = (
 _ERR_POLICY_ACTIONS = "policy actions must be in {}, got {}."
 _ERR_POLICY_PROBS = "policy probabilities must be >= 0 and sum to 1 over the last dim (atol 1e-6); worst row sums to {}."
 _ERR_POLICY_MASKED = "policy takes disallowed actions (action_mask False) in states {}."
+_ERR_POLICIES_SHAPE = (
+    "policies must be int [n_policies, 1, n_states] (stationary) or [n_policies, max_steps, n_states], with "
+    "n_states={0} and max_steps={1}; got dtype {2} and shape {3}."
+)
 _ERR_CALLABLE = "a callable policy maps (states int64 [n_states], t) to int [n_states] or float [n_states, n_actions]: {}"
 _ERR_Q_TABLE = "q_values must have shape [n_cells, {1}] = [{0}, {1}], got {2}."
 _ERR_Q_TABLE_TIMED = (
@@ -217,9 +222,10 @@ def _check_q_table(q_values: torch.Tensor, n_cells: int, n_actions: int = N_ACTI
         raise ValueError(_ERR_Q_TABLE.format(n_cells, n_actions, shape))
 
 
-def _terminal_values(mdp: FiniteMDP) -> torch.Tensor:
-    """``[max_steps + 1, n_states]`` initialised with the terminal values (1 on goals, 0 elsewhere) at every time."""
-    return mdp.goal.to(torch.float64).expand(mdp.max_steps + 1, -1).clone()
+def _terminal_values(mdp: FiniteMDP, batch: tuple[int, ...] = ()) -> torch.Tensor:
+    """``[max_steps + 1, *batch, n_states]`` initialised with the terminal values (1 on goals, 0 elsewhere) at every
+    time."""
+    return mdp.goal.to(torch.float64).expand(mdp.max_steps + 1, *batch, -1).clone()
 
 
 def optimal_success_rate(model: ModelLike, *, p_slip: float | None = None, max_steps: int | None = None) -> OptimalSuccess:
@@ -274,6 +280,19 @@ def _chain(mdp: FiniteMDP, policy: torch.Tensor) -> tuple[torch.Tensor, torch.Te
     return torch.where(terminal, states.unsqueeze(-1), next_states), torch.where(terminal, stay, probs)
 
 
+def _policy_values(mdp: FiniteMDP, chain_at: Callable[[int], tuple[torch.Tensor, torch.Tensor]],
+                   batch: tuple[int, ...] = ()) -> torch.Tensor:
+    """The success probability ``[max_steps + 1, *batch, n_states]`` of following, after ``t`` actions, the chain
+    ``chain_at(t)`` (:func:`_chain` of the policy of time ``t``, ``[*batch, S, K']``), by backward induction: the one
+    policy evaluation behind :func:`evaluate_policy` and :func:`evaluate_policies`."""
+    values = _terminal_values(mdp, batch)
+    for t in range(mdp.max_steps - 1, -1, -1):
+        next_states, probs = chain_at(t)
+        reached = values[t + 1].gather(-1, next_states.flatten(-2)).view(next_states.shape)
+        torch.sum(probs * reached, dim=-1, out=values[t])
+    return values
+
+
 def _validated_policy(mdp: FiniteMDP, policy: torch.Tensor, *, max_steps: int | None) -> torch.Tensor:
     """``policy`` as int actions or float64 probabilities (stationary or ``[max_steps, ...]``), checked against the
     shapes, the action range and the action mask."""
@@ -318,22 +337,72 @@ def evaluate_policy(
         0.6561
     """
     mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
-    stationary = None
-    if not callable(policy):
-        stationary = _validated_policy(mdp, policy, max_steps=mdp.max_steps)
-        time_dependent = stationary.ndim == (2 if not stationary.is_floating_point() else 3)
-        next_states, probs = _chain(mdp, stationary)
-    values = _terminal_values(mdp)
-    states = torch.arange(mdp.n_states)
-    for t in range(mdp.max_steps - 1, -1, -1):
-        if stationary is None:
-            step_next, step_probs = _chain(mdp, _called_policy(mdp, policy, states, t))
-        elif time_dependent:
-            step_next, step_probs = next_states[t], probs[t]
-        else:
-            step_next, step_probs = next_states, probs
-        torch.sum(step_probs * values[t + 1].take(step_next), dim=-1, out=values[t])
+    if callable(policy):
+        states = torch.arange(mdp.n_states)
+
+        def chain_at(t: int) -> tuple[torch.Tensor, torch.Tensor]:
+            return _chain(mdp, _called_policy(mdp, policy, states, t))
+    else:
+        tabular = _validated_policy(mdp, policy, max_steps=mdp.max_steps)
+        time_dependent = tabular.ndim == (2 if not tabular.is_floating_point() else 3)
+        next_states, probs = _chain(mdp, tabular)
+
+        def chain_at(t: int) -> tuple[torch.Tensor, torch.Tensor]:
+            return (next_states[t], probs[t]) if time_dependent else (next_states, probs)
+    values = _policy_values(mdp, chain_at)
     return PolicyEvaluation(success_rate=_from_start(mdp, values), values=values)
+
+
+def evaluate_policies(
+    model: ModelLike, policies: torch.Tensor, *, p_slip: float | None = None, max_steps: int | None = None
+) -> torch.Tensor:
+    """The exact success probabilities, float64 ``[n_policies]``, of many deterministic policies at once (e.g. the
+    greedy policies of one table per seed): each is :func:`evaluate_policy`'s ``success_rate`` of its policy, to the
+    bit.
+
+    Args:
+        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        policies: int ``[n_policies, 1, n_states]`` (stationary) or ``[n_policies, max_steps, n_states]`` (row ``t``
+            after ``t`` actions) actions.
+
+    Keyword Args:
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
+        max_steps: the cliff's step limit, >= 1 (layouts only).
+
+    Raises:
+        ValueError: policies of another dtype or shape, an action out of range, or one that is disallowed in a
+            non-terminal state.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.analysis import evaluate_policies
+        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, RIGHT, UP
+        >>> policies = torch.tensor([RIGHT, UP]).view(2, 1, 1).expand(2, 1, 30)  # always right; always up
+        >>> [round(p, 4) for p in evaluate_policies(DEFAULT_LAYOUT, policies, p_slip=0.1, max_steps=30).tolist()]
+        [0.6561, 0.0]
+    """
+    mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
+    policies = torch.as_tensor(policies)
+    if (policies.is_floating_point() or policies.is_complex() or policies.dtype == torch.bool or policies.ndim != 3
+            or policies.shape[1] not in (1, mdp.max_steps) or policies.shape[2] != mdp.n_states):
+        raise ValueError(_ERR_POLICIES_SHAPE.format(mdp.n_states, mdp.max_steps, policies.dtype, tuple(policies.shape)))
+    invalid = (policies < 0) | (policies >= mdp.n_actions)
+    if invalid.any():
+        actions = "{" + ", ".join(str(a) for a in range(mdp.n_actions)) + "}"
+        raise ValueError(_ERR_POLICY_ACTIONS.format(actions, policies[invalid].unique().tolist()))
+    policies = policies.long()
+    takes_disallowed = ~mdp.action_mask[torch.arange(mdp.n_states), policies] & ~mdp.terminal
+    if takes_disallowed.any():
+        raise ValueError(_ERR_POLICY_MASKED.format(takes_disallowed.nonzero()[:, -1].unique().tolist()))
+    next_states, probs = _chain(mdp, policies)  # [n_policies, 1 or max_steps, S, K]
+    time_dependent = policies.shape[1] > 1
+
+    def chain_at(t: int) -> tuple[torch.Tensor, torch.Tensor]:
+        row = t if time_dependent else 0
+        return next_states[:, row], probs[:, row]
+
+    values = _policy_values(mdp, chain_at, batch=(policies.shape[0],))
+    return (mdp.start * values[0]).sum(-1)
 
 
 def _called_policy(mdp: FiniteMDP, policy: Callable, states: torch.Tensor, t: int) -> torch.Tensor:

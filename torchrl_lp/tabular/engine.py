@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import torch
 
+from torchrl_lp.analysis.oracle import evaluate_policies
 from torchrl_lp.objectives.mc import monte_carlo_returns
 from torchrl_lp.tabular.streams import uniforms
 from torchrl_lp.transforms.functional import loop_mask
@@ -534,7 +535,8 @@ def evaluate_sampled(mdp, policy: torch.Tensor, seeds, *, episodes: int = 1000) 
 
 def exact_greedy_success(mdp, policy: torch.Tensor) -> torch.Tensor:
     """The exact success probability (float64 ``[N]``) of each deterministic policy ``[N, T_q, S]`` within the step
-    limit: backward induction over the steps left, all seeds at once, on the model's own backup.
+    limit, all seeds at once: the oracle's :func:`~torchrl_lp.analysis.oracle.evaluate_policies` of the tables'
+    greedy policies (bit for bit the :func:`~torchrl_lp.analysis.oracle.greedy_success` of each table).
 
     Examples:
         >>> import torch
@@ -543,10 +545,4 @@ def exact_greedy_success(mdp, policy: torch.Tensor) -> torch.Tensor:
         >>> exact_greedy_success(mdp, torch.ones(1, 1, 3, dtype=torch.int64)).tolist()
         [0.875]
     """
-    values = mdp.goal.to(torch.float64).expand(policy.shape[0], -1).clone()  # after the last step: 1 in a goal only
-    live = ~(mdp.goal | mdp.failure)
-    time_aware = policy.shape[1] > 1
-    for t in reversed(range(mdp.max_steps)):
-        chosen = mdp.backup(values).gather(-1, policy[:, t if time_aware else 0].unsqueeze(-1)).squeeze(-1)
-        values = torch.where(live, chosen, values)
-    return (values * mdp.start).sum(-1)
+    return evaluate_policies(mdp, policy)
