@@ -16,7 +16,6 @@ import torch
 from tqdm.auto import tqdm
 
 from torchrl_lp.analysis.finite_mdp import FiniteMDP
-from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
 from torchrl_lp.tabular.figures import write_study_figures
 from torchrl_lp.tabular.study import ROW_SETS, cliff_references, format_summary, row_name, run_rows, summarise
 from torchrl_lp.training.tasks import make_task
@@ -40,7 +39,7 @@ def main() -> None:
     if args.only:
         rows = [r for r in rows if any(word in row_name(r) for word in args.only)]
     task = make_task("cliff", metric=ExactMatch("observation"))
-    mdp = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=task.p_slip, max_steps=task.max_steps)
+    mdp = FiniteMDP.from_cliff(task.layout, p_slip=task.p_slip, max_steps=task.max_steps)  # the task each file names
     if not args.summary:
         references = {g: cliff_references(task.layout, p_slip=task.p_slip, max_steps=task.max_steps, gamma=g) for g in {float(r.gamma) for r in rows}}
         for budget in sorted({r.episodes for r in rows}):  # the short rows first: they finish (and are committed) first
@@ -51,7 +50,7 @@ def main() -> None:
         table = format_summary(summarise(args.out, [row_name(r) for r in rows if r.episodes == budget]))
         sections.append(f"## {budget} training episodes per seed (exact greedy success per seed)\n\n{table}")
         if args.figures:
-            paths, hypothesis = write_study_figures(args.out, args.figures, mdp=mdp, layout=DEFAULT_LAYOUT, p_slip=task.p_slip, episodes=budget)
+            paths, hypothesis = write_study_figures(args.out, args.figures, mdp=mdp, layout=task.layout, p_slip=task.p_slip, episodes=budget)
             links = "\n".join(f"![{p.stem}]({os.path.relpath(p, Path(args.readme).parent) if args.readme else p})" for p in paths)
             sections.append(f"### LP's target and the routes' loop-free success under exploration ({budget} episodes)\n\n{hypothesis}\n\n{links}")
     text = "\n\n".join(sections)

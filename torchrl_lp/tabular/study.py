@@ -6,14 +6,15 @@ A row's name is ``<algo>[_<variant>...]_gamma<g>_eps<e>_ep<episodes>`` (``algo``
 ``episode_mean`` (``mean``), ``time`` (time-aware table), ``greedy`` (LP on greedy loops only), ``decay`` (epsilon
 decaying to 0), ``living<c>``, ``revisit<c>``, ``lr<lr>`` when the rate is not the family's default. Each seed's file
 holds the keys of the recipe path's ``results.json`` (``training/loop.py: finish``) plus ``"row"`` and the engine's
-config, so one report reads both.
+``config`` (a :class:`~torchrl_lp.tabular.engine.TabularConfig` as a dict; with the task's keys of
+:func:`cliff_references`, it identifies the run), so one report reads both; files are written by the published-run
+writer of the recipe path (:func:`~torchrl_lp.training.reproduce.write_published`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -24,6 +25,7 @@ import torch
 from torchrl_lp.analysis import exact_references
 from torchrl_lp.eval import mean_interval, wilson_interval
 from torchrl_lp.tabular.engine import STRUCTURAL_FIELDS, TabularConfig, evaluate_sampled, exact_greedy_success, train_slots
+from torchrl_lp.training.reproduce import write_published
 
 __all__ = ["DEFAULT_LR", "ROW_SETS", "cliff_references", "demo_rows", "compact_json", "format_summary", "load_row", "row_name", "run_rows", "search_rows", "study_rows", "summarise"]
 
@@ -68,16 +70,18 @@ def row_name(config: TabularConfig) -> str:
 
 
 def cliff_references(layout, *, p_slip: float, max_steps: int, gamma: float) -> dict[str, Any]:
-    """The fixed keys of a cliff run's file: the layout and the oracle's yardsticks
+    """The fixed keys of a cliff run's file: the task (layout, ``p_slip``, ``max_steps``: with the file's ``config``,
+    ``seed`` and ``eval_episodes``, what identifies the run) and the oracle's yardsticks
     (:func:`torchrl_lp.analysis.exact_references`, the keys the recipe path writes).
 
     Examples:
         >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
         >>> refs = cliff_references(DEFAULT_LAYOUT, p_slip=0.1, max_steps=30, gamma=0.9)
-        >>> refs["optimal_success_rate"], round(refs["discounted_optimal_success"], 4)
-        (1.0, 0.9373)
+        >>> refs["p_slip"], refs["max_steps"], refs["optimal_success_rate"], round(refs["discounted_optimal_success"], 4)
+        (0.1, 30, 1.0, 0.9373)
     """
-    return {"layout": layout, **exact_references(layout, gamma=gamma, p_slip=p_slip, max_steps=max_steps)}
+    return {"layout": layout, "p_slip": float(p_slip), "max_steps": int(max_steps),
+            **exact_references(layout, gamma=gamma, p_slip=p_slip, max_steps=max_steps)}
 
 
 def _config(family: str, episodes: int, epsilon: float = 0.3, **kwargs) -> TabularConfig:
@@ -107,13 +111,6 @@ def study_rows(budgets: Sequence[int] = (1000, 10000), sweep_epsilons: Sequence[
         for epsilon in sweep_epsilons:
             rows += [_config(episodes=episodes, epsilon=epsilon, **row) for row in (*lp_rows, best_baseline)]
     return rows
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    scratch = path.with_suffix(".json.tmp")
-    scratch.write_text(text)
-    os.replace(scratch, path)
 
 
 def _batch_key(config: TabularConfig) -> tuple:
@@ -199,9 +196,7 @@ def run_rows(mdp, configs: Iterable[TabularConfig], seeds: Sequence[int], out_di
                 "greedy_policy": None if config.time_aware else result.policy[i, 0].tolist(),
                 "q_table": None if config.time_aware else result.q[i, 0].tolist(),
             }
-            path = Path(out_dir) / row_name(config) / RESULT_NAME.format(seed=seed)
-            _write_atomically(path, compact_json(results))
-            written.append(path)
+            written.append(write_published(Path(out_dir) / row_name(config) / RESULT_NAME.format(seed=seed), results, dumps=compact_json))
     return written
 
 

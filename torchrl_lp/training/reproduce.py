@@ -11,9 +11,11 @@ holds a run of that config: a fresh clone continues a sweep from the committed f
 of the same config: resumed) or new; a run directory or a published run holding another config is refused, never
 overwritten. :func:`sweep_commands` turns the pending runs
 into hydra multiruns of ``recipes/train.py``; :func:`publish_run` copies a finished run's ``results.json`` (history
-thinned) to ``runs/<env>/<row>/seed<k>.json``; :func:`load_runs` reads such a tree back, one run per (env, row, seed).
+thinned) to ``runs/<env>/<row>/seed<k>.json`` through :func:`write_published`, the writer of every producer's
+published runs; :func:`load_runs` reads such a tree back, one run per (env, row, seed).
 
-A published run is a JSON object with at least ``seed`` and ``success_rate`` (the final greedy evaluation); the report
+A published run is a JSON object with at least ``seed``, ``success_rate`` (the final greedy evaluation) and ``config``
+(what identifies the run: :func:`plan_runs` compares it with the row's); the report
 also reads, where present, ``exact_greedy_success`` (the cliff's exact success of the greedy policy, used instead of
 ``success_rate`` where present), ``optimal_success_rate``, ``train_frames``, ``train_episodes``, ``wall_time_s`` and
 ``history`` (rows with ``episodes`` and ``exact_success`` or ``eval_success``). Other producers (the seed-batched
@@ -27,12 +29,12 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 from omegaconf import OmegaConf
 
 __all__ = ["Row", "ROWS", "ROW_SETS", "PlannedRun", "load_runs", "plan_runs", "publish_run", "published_path", "resolve_rows", "row_config",
-           "run_success", "sweep_commands", "thin_history"]
+           "run_success", "sweep_commands", "thin_history", "write_published"]
 
 TRAIN_DIR_CONFIG = "config.yaml"  # what train() saves in its run directory (the resolved config)
 RESULTS = "results.json"
@@ -47,6 +49,8 @@ OTHER_CONFIG_ERR = ("{path} holds a run of another config (differing keys: {keys
                     "pass another --out, or delete that directory to rerun it.")
 UNVERIFIABLE_RUN_ERR = ("{path} holds no 'config', so it cannot be told apart from a run of another config: publish it "
                         "again from its run directory (--publish-only), or delete it to rerun it.")
+NO_CONFIG_ERR = ("{path} was not written: a published run needs its 'config', or a later sweep cannot tell it from a run "
+                 "of another config.")
 NO_RUNS_ERR = "No published runs under {root}: run the sweeps first (recipes/reproduce.py without --aggregate-only)."
 
 
@@ -259,10 +263,30 @@ def publish_run(run: PlannedRun, runs_root: str | Path) -> Path:
         del results["q_table"]  # a time-indexed table: kilobytes per seed, and no heatmap reads it
     results["row"] = run.row
     results["config"] = OmegaConf.to_container(OmegaConf.load(run.run_dir / TRAIN_DIR_CONFIG), resolve=True)
-    path = published_path(runs_root, run.env, run.row, run.seed)
+    return write_published(published_path(runs_root, run.env, run.row, run.seed), results)
+
+
+def dense_json(results: dict[str, Any]) -> str:
+    """A published run as one line of JSON without spaces (what :func:`publish_run` writes)."""
+    return json.dumps(results, separators=(",", ":"))
+
+
+def write_published(path: str | Path, results: dict[str, Any], *, dumps: Callable[[dict[str, Any]], str] = dense_json) -> Path:
+    """Writes one published run, ``dumps(results)``, to ``path`` atomically: a writer killed midway leaves the previous
+    file (or none), never half of one. A run without its ``config`` is refused (:data:`NO_CONFIG_ERR`).
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as root:
+        ...     write_published(Path(root, "cliff", "row", "seed0.json"), {"seed": 0, "success_rate": 1.0, "config": {}}).name
+        'seed0.json'
+    """
+    path = Path(path)
+    if results.get("config") is None:
+        raise ValueError(NO_CONFIG_ERR.format(path=path))
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_suffix(".json.tmp")
-    temporary.write_text(json.dumps(results, separators=(",", ":")))
+    temporary.write_text(dumps(results))
     temporary.replace(path)
     return path
 
