@@ -1,5 +1,5 @@
-"""Atomic, rotated checkpoints that load with ``torch.load(weights_only=True)``, the RNG state a resumed run needs, and
-the lock that keeps two runs out of one run directory."""
+"""Atomic, rotated checkpoints that load with ``torch.load(weights_only=True)`` on any machine (tensors land on the CPU
+unless asked otherwise), the RNG state a resumed run needs, and the lock that keeps two runs out of one run directory."""
 
 from __future__ import annotations
 
@@ -116,9 +116,12 @@ def save_checkpoint(state: dict[str, Any], path: str | Path) -> Path:
     return path
 
 
-def _read(path: Path) -> dict[str, Any]:
+MapLocation = str | torch.device | None  # torch.load's map_location (a device; None: where the tensors were saved)
+
+
+def _read(path: Path, map_location: MapLocation) -> dict[str, Any]:
     try:
-        return torch.load(path, weights_only=True)
+        return torch.load(path, weights_only=True, map_location=map_location)
     except Exception as err:  # truncated zip, bad pickle, wrong magic: torch raises several types
         previous = previous_checkpoint(path)
         remedy = CORRUPT_REMEDY_PREVIOUS if previous.is_file() else CORRUPT_REMEDY_NONE
@@ -129,8 +132,12 @@ def _reason(err: BaseException) -> str:
     return f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
+def load_checkpoint(path: str | Path, *, map_location: MapLocation = "cpu") -> dict[str, Any]:
     """Loads a checkpoint written by :func:`save_checkpoint` with ``weights_only=True`` (no arbitrary unpickling).
+
+    Keyword Args:
+        map_location: where the tensors land (``torch.load``'s argument). The CPU by default, so that a run saved on a
+            GPU loads on a machine without one; ``load_state_dict`` then copies them to the module's own device.
 
     Raises:
         FileNotFoundError: no file at ``path``. CheckpointError: the file is truncated or corrupted.
@@ -138,20 +145,20 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(MISSING_ERR.format(path=path))
-    return _read(path)
+    return _read(path, map_location)
 
 
-def load_resumable_checkpoint(path: str | Path) -> dict[str, Any]:
+def load_resumable_checkpoint(path: str | Path, *, map_location: MapLocation = "cpu") -> dict[str, Any]:
     """:func:`load_checkpoint`, falling back (with a warning) to the previous checkpoint when ``path`` is unreadable
     or missing."""
     path, previous = Path(path), previous_checkpoint(path)
     try:
-        return load_checkpoint(path)
+        return load_checkpoint(path, map_location=map_location)
     except (FileNotFoundError, CheckpointError) as err:
         if not previous.is_file():
             raise
         log.warning(FALLBACK_WARNING.format(path=path, reason=_reason(err.__cause__ or err), previous=previous))
-        return _read(previous)
+        return _read(previous, map_location)
 
 
 def check_writable(run_dir: str | Path) -> Path:
