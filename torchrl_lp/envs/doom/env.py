@@ -2,7 +2,9 @@
 
 The map is generated at construction time (:mod:`torchrl_lp.envs.doom.mapgen`) into a per-env scratch directory, which
 also receives the files ViZDoom writes into its working directory (``_vizdoom.ini``, ``_vizdoom/``); ``close()``
-removes it. Success, death and timeout are decided in Python: success = the player's position inside the goal room
+removes it. The env holds a lock on it while it lives, so the directory of an env whose process was killed (SIGKILL,
+the OOM killer: no ``close()`` ran) is recognised and removed when the next env starts
+(:func:`remove_stale_scratch_dirs`). Success, death and timeout are decided in Python: success = the player's position inside the goal room
 (reward 1, ``terminated``), death = the engine reports the player dead (reward 0, ``terminated``), timeout = the engine
 ended the episode otherwise (reward 0, ``truncated``).
 
@@ -30,6 +32,7 @@ Examples:
 
 from __future__ import annotations
 
+import fcntl
 import operator
 import os
 import shutil
@@ -37,6 +40,7 @@ import tempfile
 import threading
 import weakref
 from collections.abc import Mapping
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -44,7 +48,12 @@ import vizdoom as vzd
 
 from torchrl_lp.envs.doom.mapgen import MAP_NAME, DoomMapConfig, write_scenario
 
-__all__ = ["ACTIONS", "DoomEngineError", "DoomTwoRoutesEnv"]
+__all__ = ["ACTIONS", "DoomEngineError", "DoomTwoRoutesEnv", "remove_stale_scratch_dirs"]
+
+SCRATCH_PREFIX = "torchrl_lp_doom_"
+#: The file of a scratch directory whose ``flock`` its env holds while it lives. The kernel drops the lock when the
+#: process dies, however it dies, so a directory whose lock can be taken is a leftover.
+SCRATCH_LOCK = "owner.lock"
 
 _BUTTONS = (vzd.Button.MOVE_FORWARD, vzd.Button.TURN_LEFT, vzd.Button.TURN_RIGHT)
 
@@ -69,13 +78,62 @@ _ENGINE_FAILURES = (vzd.ViZDoomErrorException, vzd.ViZDoomUnexpectedExitExceptio
 _CWD_LOCK = threading.Lock()
 
 
-def _release_engine(game: vzd.DoomGame, scratch_dir: str) -> None:
+def _claim_scratch_dir() -> tuple[str, int]:
+    """A new scratch directory and the descriptor of its lock, held. The lock file is locked before it gets its name,
+    so that no other process ever finds a living env's lock free."""
+    scratch_dir = tempfile.mkdtemp(prefix=SCRATCH_PREFIX)
+    handle = None
+    try:
+        handle, unnamed = tempfile.mkstemp(dir=scratch_dir)
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        os.replace(unnamed, os.path.join(scratch_dir, SCRATCH_LOCK))
+    except BaseException:
+        _remove_scratch_dir(scratch_dir, handle)
+        raise
+    return scratch_dir, handle
+
+
+def _remove_scratch_dir(scratch_dir: str, lock: int | None) -> None:
+    shutil.rmtree(scratch_dir, ignore_errors=True)
+    if lock is not None:
+        os.close(lock)  # after the removal: until then, no other process may take the directory for a leftover
+
+
+def remove_stale_scratch_dirs(root: str | Path | None = None) -> list[Path]:
+    """Removes the scratch directories under ``root`` (default: :func:`tempfile.gettempdir`) of envs whose process
+    died without closing them, and returns them. A directory whose lock is held (a living env, in any process) is
+    kept, and so is one without a lock file (being created or removed, or made by an earlier version, which may be
+    running). Every :class:`DoomTwoRoutesEnv` calls it when it starts.
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as root:
+        ...     remove_stale_scratch_dirs(root)
+        []
+    """
+    removed = []
+    for scratch_dir in sorted(Path(root or tempfile.gettempdir()).glob(SCRATCH_PREFIX + "*")):
+        try:
+            lock = os.open(scratch_dir / SCRATCH_LOCK, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(lock)  # its env is alive
+            continue
+        _remove_scratch_dir(str(scratch_dir), lock)
+        removed.append(scratch_dir)
+    return removed
+
+
+def _release_engine(game: vzd.DoomGame, scratch_dir: str, lock: int) -> None:
     try:
         game.close()
     except _ENGINE_FAILURES:
         pass  # the engine is already gone: nothing left to shut down
     finally:
-        shutil.rmtree(scratch_dir, ignore_errors=True)
+        _remove_scratch_dir(scratch_dir, lock)
 
 
 class DoomEngineError(RuntimeError):
@@ -157,16 +215,17 @@ class DoomTwoRoutesEnv(gym.Env):
         self._closed = True  # until the engine is up, so that close() from a failed __init__ is safe
         self._game = None
 
-        self.scratch_dir = tempfile.mkdtemp(prefix="torchrl_lp_doom_")
+        remove_stale_scratch_dirs()  # those of envs killed before they could close
+        self.scratch_dir, scratch_lock = _claim_scratch_dir()
         try:
             self.scenario = write_scenario(config, self.scratch_dir)
             self._game = self._start_game(grayscale, engine_resolution)
         except BaseException:
-            shutil.rmtree(self.scratch_dir, ignore_errors=True)
+            _remove_scratch_dir(self.scratch_dir, scratch_lock)
             raise
         # Runs on close(), or when a never-closed env is collected or the interpreter exits: engine first (it saves its
         # ini file into the scratch dir on exit), then the scratch dir.
-        self._release = weakref.finalize(self, _release_engine, self._game, self.scratch_dir)
+        self._release = weakref.finalize(self, _release_engine, self._game, self.scratch_dir, scratch_lock)
         self._closed = False
         channels = 1 if grayscale else 3
         bounds = self.scenario.geometry.bounds
