@@ -202,10 +202,7 @@ def policy_distribution(
     if policy.dtype == torch.bool or policy.is_complex() or tuple(policy.shape) != expected:
         raise ValueError(_ERR_POLICY_SHAPE.format(n_cells, max_steps, n_actions, policy.dtype, tuple(policy.shape)))
     if not policy.is_floating_point():
-        invalid = (policy < 0) | (policy >= n_actions)
-        if invalid.any():
-            actions = "{" + ", ".join(str(a) for a in range(n_actions)) + "}"
-            raise ValueError(_ERR_POLICY_ACTIONS.format(actions, policy[invalid].unique().tolist()))
+        _check_actions(policy, n_actions)
         return torch.nn.functional.one_hot(policy.long(), n_actions).to(torch.float64)
     probs = policy.to(torch.float64)
     row_sums = probs.sum(dim=-1)
@@ -213,6 +210,20 @@ def policy_distribution(
     if (probs < 0).any() or worst > 1e-6:
         raise ValueError(_ERR_POLICY_PROBS.format(row_sums.flatten()[(row_sums - 1.0).abs().argmax()].item()))
     return probs
+
+
+def _check_actions(policy: torch.Tensor, n_actions: int) -> None:
+    """Raises unless every action of the int ``policy`` is in ``[0, n_actions)``."""
+    invalid = (policy < 0) | (policy >= n_actions)
+    if invalid.any():
+        actions = "{" + ", ".join(str(a) for a in range(n_actions)) + "}"
+        raise ValueError(_ERR_POLICY_ACTIONS.format(actions, policy[invalid].unique().tolist()))
+
+
+def _check_allowed(takes_disallowed: torch.Tensor) -> None:
+    """Raises naming the states where the bool ``[..., n_states]`` ``takes_disallowed`` holds."""
+    if takes_disallowed.any():
+        raise ValueError(_ERR_POLICY_MASKED.format(takes_disallowed.nonzero()[:, -1].unique().tolist()))
 
 
 def _check_q_table(q_values: torch.Tensor, n_cells: int, n_actions: int = N_ACTIONS) -> None:
@@ -298,10 +309,7 @@ def _validated_policy(mdp: FiniteMDP, policy: torch.Tensor, *, max_steps: int | 
     shapes, the action range and the action mask."""
     policy = torch.as_tensor(policy)
     probs = policy_distribution(policy, n_cells=mdp.n_states, max_steps=max_steps, n_actions=mdp.n_actions)
-    takes_disallowed = ((probs > 0) & ~mdp.action_mask).any(-1) & ~mdp.terminal
-    if takes_disallowed.any():
-        states = takes_disallowed.nonzero()[:, -1].unique().tolist()
-        raise ValueError(_ERR_POLICY_MASKED.format(states))
+    _check_allowed(((probs > 0) & ~mdp.action_mask).any(-1) & ~mdp.terminal)
     return policy.long() if not policy.is_floating_point() else probs
 
 
@@ -386,14 +394,9 @@ def evaluate_policies(
     if (policies.is_floating_point() or policies.is_complex() or policies.dtype == torch.bool or policies.ndim != 3
             or policies.shape[1] not in (1, mdp.max_steps) or policies.shape[2] != mdp.n_states):
         raise ValueError(_ERR_POLICIES_SHAPE.format(mdp.n_states, mdp.max_steps, policies.dtype, tuple(policies.shape)))
-    invalid = (policies < 0) | (policies >= mdp.n_actions)
-    if invalid.any():
-        actions = "{" + ", ".join(str(a) for a in range(mdp.n_actions)) + "}"
-        raise ValueError(_ERR_POLICY_ACTIONS.format(actions, policies[invalid].unique().tolist()))
+    _check_actions(policies, mdp.n_actions)
     policies = policies.long()
-    takes_disallowed = ~mdp.action_mask[torch.arange(mdp.n_states), policies] & ~mdp.terminal
-    if takes_disallowed.any():
-        raise ValueError(_ERR_POLICY_MASKED.format(takes_disallowed.nonzero()[:, -1].unique().tolist()))
+    _check_allowed(~mdp.action_mask[torch.arange(mdp.n_states), policies] & ~mdp.terminal)
     next_states, probs = _chain(mdp, policies)  # [n_policies, 1 or max_steps, S, K]
     time_dependent = policies.shape[1] > 1
 
