@@ -133,8 +133,14 @@ CLAIMS = (
     Claim("cliff", "QL-LP on greedy loops only reaches the optimal success rate (10000 episodes)", "ql_lp_greedy_gamma1.0_eps0.3_ep10000"),
     Claim("doom", "MC-LP beats MC at gamma 1", "mc_lp", ("mc_gamma1.0",)),
     Claim("doom", "MC-LP beats discounted MC", "mc_lp", ("mc_gamma0.9",)),
+    # This project's metric and the finite-horizon baseline (the study's rows; not claims of the paper).
+    Claim("doom", "MC-LP with a revisit metric (turning in place is no loop) beats MC at gamma 1", "mc_lp_revisit", ("mc_gamma1.0",)),
+    Claim("doom", "Time-aware MC at gamma 1 beats MC at gamma 1", "mc_time_aware", ("mc_gamma1.0",)),
     Claim("grasp", "PPO-LP (Eq. 11) beats PPO at gamma 1", "ppo_lp_eq11", ("ppo_gamma1.0",)),
     Claim("grasp", "PPO-LP (Eq. 11) beats discounted PPO", "ppo_lp_eq11", ("ppo_gamma0.7",)),
+    Claim("grasp", "PPO-LP with the masked critic (this project's extension) beats PPO at gamma 1 and discounted PPO",
+          "ppo_lp_masked_critic", ("ppo_gamma1.0", "ppo_gamma0.7")),
+    Claim("grasp", "Time-aware PPO at gamma 1 beats PPO at gamma 1", "ppo_time_aware", ("ppo_gamma1.0",)),
 )
 
 
