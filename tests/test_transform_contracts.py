@@ -32,7 +32,7 @@ from torchrl_lp.transforms import (
     TimeIndexedState,
     metric_loop_mask,
 )
-from torchrl_lp.transforms.functional import loop_mask
+from torchrl_lp.transforms.functional import loop_mask, loop_mask_pairwise
 from torchrl_lp.transforms.shaping import revisited_steps
 from torchrl_lp.transforms.similarity import revisit_keys
 from torchrl_lp.transforms.time import remaining_steps
@@ -161,8 +161,6 @@ def test_rows_error_lists_the_unfinished_rows_and_names_both_keys():
 
 
 def test_pairwise_errors_name_the_shapes_and_values():
-    from torchrl_lp.transforms.functional import loop_mask_pairwise
-
     done = torch.tensor([False, True])
     same = lambda a, b: torch.cdist(a, b) <= 0.1  # noqa: E731
     with pytest.raises(ValueError, match=re.escape("states' leading dims must have the shape of done (2,), got (3, 1).")):
@@ -311,6 +309,38 @@ def test_trajectory_messages_list_ten_ids_and_name_the_keys():
         LoopMaskTransform(ExactMatch("observation"), traj_key="episode")(twice)
 
 
+def test_the_default_pending_bound_is_a_million_transitions():
+    n = 1_000_001
+    endless = TensorDict({"observation": torch.zeros(n, dtype=torch.int64), ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+                          ("collector", "traj_ids"): torch.zeros(n, dtype=torch.int64)}, [n])
+    with pytest.raises(RuntimeError, match="1000001 transitions of unfinished trajectories .* max_pending_transitions=1000000"):
+        LoopMaskTransform(ExactMatch("observation"))(endless)
+
+
+def test_the_default_chunk_is_256_steps_through_every_entry_point():
+    chunks = []
+
+    class Spy(EpsilonBall):
+        def similar(self, a, b):
+            chunks.append(a.shape[1])
+            return super().similar(a, b)
+
+    done = torch.zeros(300, dtype=torch.bool)
+    done[-1] = True
+    td = TensorDict({"x": torch.arange(300.0).unsqueeze(-1), ("next", "done"): done.unsqueeze(-1)}, [300])
+    metric = Spy("x", 0.1)
+    loop_mask_pairwise(metric.states(td), done, metric.similar)
+    metric_loop_mask(metric, td, done)
+    LoopMaskTransform(metric)(td)
+    assert chunks == [256, 44] * 3
+
+
+def test_a_state_dict_with_an_unknown_entry_is_refused_by_name():
+    state = LoopMaskTransform(ExactMatch("obs")).state_dict()
+    with pytest.raises(RuntimeError, match=r"Unexpected key\(s\) in state_dict: \"bogus\""):
+        LoopMaskTransform(ExactMatch("obs")).load_state_dict({**state, "bogus": torch.zeros(1)})
+
+
 def test_a_pending_bound_of_one_holds_one_transition():
     t = LoopMaskTransform(ExactMatch("observation"), max_pending_transitions=1)
     t(_steps([1], [False], [0]))
@@ -399,7 +429,9 @@ def test_metric_messages_name_the_metric_key_and_shapes():
     assert missing.value.args[0] == "GridCell reads the key 'position', which the tensordict does not hold (it has [\"('next', 'done')\", 'obs'])."
     with pytest.raises(TypeError, match=re.escape("GreedyLoops wraps a KeyedMetric, got EpsilonBall.")):
         GreedyLoops(EpsilonBall("obs", 0.1))
-    assert repr(GreedyLoops(ExactMatch("obs"), explored_key="random")) == "GreedyLoops(metric=ExactMatch(in_keys=['obs']), explored_key='random')"
+    cell = KeyFunction(lambda row, column: row * 10 + column, in_keys=["row", "column"])
+    assert repr(GreedyLoops(cell, explored_key="random")) == \
+        "GreedyLoops(metric=KeyFunction(in_keys=['row', 'column']), explored_key='random')"
 
 
 def test_exact_match_keys_of_small_integer_scalars_are_int64():
@@ -412,11 +444,11 @@ def test_grid_cells_of_float32_positions_are_exact():
     round e.g. 0.7f / 0.1 up to 7 and put 0.69999999 in cell 7."""
     positions = torch.rand(400, 2, generator=torch.Generator().manual_seed(0)) * 3 - 1
     positions[0] = torch.tensor([0.7, 0.3])
-    metric = GridCell("position", [0.1, 0.3], origin=[0.0, -0.2])
-    cells = metric.cells(TensorDict({"position": positions}, [400]))
-    sizes, origin = [Fraction(float(v)) for v in metric.cell_size], [Fraction(float(v)) for v in metric.origin]
-    expected = [[math.floor((Fraction(float(x)) - origin[d]) / sizes[d]) for d, x in enumerate(row)] for row in positions.tolist()]
-    assert cells.tolist() == expected and cells[0].tolist() == [6, 1]
+    for metric in (GridCell("position", 0.1), GridCell("position", [0.1, 0.3], origin=[0.0, -0.2])):  # one size, one per dim
+        cells = metric.cells(TensorDict({"position": positions}, [400]))
+        sizes, origin = metric.cell_size.expand(2).tolist(), metric.origin.expand(2).tolist()
+        expected = [[math.floor((Fraction(x) - Fraction(origin[d])) / Fraction(sizes[d])) for d, x in enumerate(row)] for row in positions.tolist()]
+        assert cells.tolist() == expected and cells[0, 0] == 6
 
 
 def test_grid_cell_keys_of_a_batch_of_rows_equal_those_of_the_flat_steps():
