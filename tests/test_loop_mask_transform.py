@@ -51,6 +51,7 @@ def test_postproc_holds_back_tails_and_emits_each_transition_once():
 
 
 def test_replay_buffer_attaches_on_extend_and_sample_passes_through():
+    torch.manual_seed(1)  # the collector's random actions
     transform = LoopMaskTransform(ExactMatch("observation"))
     rb = ReplayBuffer(storage=LazyTensorStorage(1000), transform=transform)
     collector = Collector(make_env(seed=1), None, frames_per_batch=6, total_frames=300)
@@ -65,6 +66,22 @@ def test_replay_buffer_attaches_on_extend_and_sample_passes_through():
     # Sampled data without a mask is never masked on the fly: random transitions have no episode.
     with pytest.raises(KeyError, match="never recomputed on sampled"):
         transform(stored[:5].exclude("loop_mask"))
+
+
+def test_cut_rows_come_out_flat_even_when_self_contained():
+    """A [B, T] collector batch whose episodes all end on its last step is emitted flat like the batches around it,
+    so a replay buffer (whose storage takes the first batch's layout) stores both."""
+    rows = TensorDict({"observation": torch.tensor([[1, 2], [3, 3]]), ("next", "done"): torch.tensor([[[False], [True]], [[True], [True]]]),
+                       ("collector", "traj_ids"): torch.tensor([[0, 0], [1, 2]])}, [2, 2])
+    cut = TensorDict({"observation": torch.tensor([[4, 5], [6, 7]]), ("next", "done"): torch.tensor([[[False], [True]], [[False], [False]]]),
+                      ("collector", "traj_ids"): torch.tensor([[3, 3], [4, 4]])}, [2, 2])
+    transform = LoopMaskTransform(ExactMatch("observation"))
+    rb = ReplayBuffer(storage=LazyTensorStorage(20), transform=transform)
+    rb.extend(rows)
+    rb.extend(cut)
+    assert len(rb) == 6 and transform.pending_transitions == 2
+    assert rb[:6]["observation"].tolist() == [1, 2, 3, 3, 4, 5]
+    assert LoopMaskTransform(ExactMatch("observation"))(rows).shape == (4,)  # a postproc too
 
 
 @pytest.mark.parametrize("traj_format", ["cat", "padded"])

@@ -78,10 +78,12 @@ class LoopMaskTransform(Transform):
     (so of a replay buffer's ``state_dict()`` / ``dumps()``): a transform restored mid-episode masks the continued
     episode with its prefix.
 
-    Output layout. A self-contained batch (nothing held back from earlier calls, nothing left unfinished) keeps its shape
-    and order, ``[N]`` or ``[B, T]``. Otherwise the output is the flat ``[N']`` batch of the transitions whose episodes
-    ended, grouped by trajectory id and in time order within a trajectory; with nothing to emit, the replay-buffer path
-    stores nothing and a direct call returns an empty batch.
+    Output layout. A self-contained batch (nothing held back from earlier calls, nothing left unfinished) keeps its order,
+    and its shape if it is flat ``[N]``, padded (rows of whole trajectories) or without trajectory ids. Otherwise the
+    output is the flat ``[N']`` batch of the transitions whose episodes ended, grouped by trajectory id and in time
+    order within a trajectory; rows ``[B, T]`` cut by ``frames_per_batch`` come out flat even when self-contained, so
+    that every batch of a collector has one layout (a replay buffer's storage takes the first one's). With nothing to
+    emit, the replay-buffer path stores nothing and a direct call returns an empty batch.
 
     Args:
         metric (SimilarityMetric): when two states are the same (:class:`~torchrl_lp.transforms.ExactMatch`,
@@ -404,11 +406,12 @@ class LoopMaskTransform(Transform):
         self._held = stream[held_index] if held_index.numel() else None
         if prepended or held_index.numel():
             return self._write(stream[emitted_index], phi)
-        # Self-contained: scatter back into the caller's shape and order; padding keeps phi False.
+        # Self-contained: scatter back into the caller's order; padding keeps phi False.
         full_phi = torch.zeros(tensordict.batch_size.numel(), dtype=torch.bool)
         full_phi[source_index[emitted_index]] = phi
-        counted = None if padding_mask is None else padding_mask.reshape(tensordict.shape).bool()
-        return self._write(tensordict, full_phi.reshape(tensordict.shape), counted)
+        if padding_mask is None:  # rows cut by frames_per_batch: flat, like the batches that hold tails back
+            return self._write(tensordict.reshape(-1) if tensordict.ndim > 1 else tensordict, full_phi)
+        return self._write(tensordict, full_phi.reshape(tensordict.shape), padding_mask.reshape(tensordict.shape).bool())
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(metric={self.metric!r}, out_key={self.out_key!r}, strict={self.strict})"
