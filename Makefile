@@ -14,7 +14,8 @@ $(STAMP): pyproject.toml
 	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
 	# gets the CPU one.
 	$(PY) -m pip install -q torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
-	$(PY) -m pip install -q -e ".[test,ray]"
+	# One resolve and one editable build for everything `make test` needs, the docs extra included.
+	$(PY) -m pip install -q -e ".[test,ray,docs]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -25,9 +26,10 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) recipes/study_cliff.py --rows demo --seeds 5 --budgets 1000 --out outputs/demo/runs --figures outputs/demo --readme outputs/demo/README.md
 
-# Everything, on 2 workers; a subset: $(PY) -m pytest -m "not engine and not ray and not slow".
+# Everything, on 2 workers that take one test at a time (tests/conftest.py orders the longest first); a subset:
+# $(PY) -m pytest -m "not engine and not ray and not slow".
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2
+	$(PY) -m pytest -q -n 2 --maxschedchunk 1
 
 # Mutation testing of transforms/ and torchrl_lp/objectives/ (config: [tool.mutmut] in pyproject.toml), niced.
 mutate: $(STAMP)
@@ -39,11 +41,10 @@ bench: $(STAMP)
 	$(PY) -m pip install -q -e ".[bench]"  # Stable-Baselines3 for bench_vs_sb3.py
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
-# The documentation site (MkDocs-Material + mkdocstrings) into site/; --strict: any warning fails the build.
-# `make test` builds it too (its second prerequisite line).
+# The documentation site (MkDocs-Material + mkdocstrings, the docs extra) into site/; --strict: any warning fails the
+# build. `make test` builds it too (its second prerequisite line).
 .PHONY: docs
 docs: $(STAMP)
-	$(PY) -m pip install -q -e ".[docs]"
 	$(PY) -m mkdocs build --strict --site-dir site
 test: docs
 

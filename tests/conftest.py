@@ -1,6 +1,12 @@
 """Shared test helpers: the brute-force reference of the loop mask (a literal transcription of Algorithm 1)."""
 
+import contextlib
+import dataclasses
+import io
 import os
+import runpy
+import subprocess
+import sys
 import warnings
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
@@ -38,9 +44,114 @@ def without_wall_time(history):
     return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in history]
 
 
+def run_script_in_process(script, *args, cwd=None) -> subprocess.CompletedProcess:
+    """``python script *args`` run in this process: its exit status and what it printed, as ``subprocess.run`` gives
+    them. For the paths that stop before training (hydra's ``--help`` and config errors, ``compare.py``), where a
+    subprocess would spend seconds importing torch again; a run itself goes through a subprocess, as a user starts it."""
+    stdout, stderr, returncode = io.StringIO(), io.StringIO(), 0
+    argv, cwd_before = sys.argv, os.getcwd()
+    sys.argv = [str(script), *args]
+    try:
+        os.chdir(cwd or cwd_before)
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as exit_:  # what the interpreter does with it
+        if isinstance(exit_.code, str):
+            stderr.write(exit_.code + "\n")
+        returncode = 1 if isinstance(exit_.code, str) else exit_.code or 0
+    finally:
+        sys.argv = argv
+        os.chdir(cwd_before)
+    return subprocess.CompletedProcess([sys.executable, str(script), *args], returncode, stdout.getvalue(), stderr.getvalue())
+
+
 @pytest.fixture
 def brute_force():
     return brute_force_loop_mask
+
+
+@pytest.fixture
+def built_env_sizes(monkeypatch):
+    """The ``(role, num_envs)`` of every env that :func:`~torchrl_lp.training.train` builds, in order: ``train`` for the
+    training env, ``eval`` for the evaluation and the final evaluation. The envs themselves are built as asked (real
+    engines); only the request is recorded."""
+    from torchrl_lp.training import loop
+
+    sizes, real_build_task = [], loop.build_task
+
+    def recording(role, make):
+        def make_env(num_envs, seed):
+            sizes.append((role, num_envs))
+            return make(num_envs, seed)
+
+        return make_env
+
+    def build_task(cfg):
+        task = real_build_task(cfg)
+        return dataclasses.replace(task, make_env=recording("train", task.make_env),
+                                   make_eval_env=recording("eval", task.make_eval_env or task.make_env))
+
+    monkeypatch.setattr(loop, "build_task", build_task)
+    return sizes
+
+
+def loss_batch_sizes(learner, episodes) -> list[int]:
+    """The batch size of every loss call (one per SGD step) of ``learner.update(episodes)``."""
+    sizes = []
+    hook = learner.loss.register_forward_pre_hook(lambda module, args: sizes.append(args[0].batch_size.numel()))
+    try:
+        learner.update(episodes)
+    finally:
+        hook.remove()
+    return sizes
+
+
+def random_episodes(task, env, *, count: int, seed: int) -> list:
+    """``count`` whole episodes of a uniformly random policy on ``env`` (seeded), each with its loop mask. The
+    collector is not shut down: that would close ``env``, which the caller owns."""
+    from torchrl.envs.utils import RandomPolicy
+
+    from torchrl_lp.training.collectors import EpisodeCollector
+    from torchrl_lp.transforms import LoopMaskTransform
+
+    torch.manual_seed(seed)
+    env.set_seed(seed)
+    collector = EpisodeCollector(env, RandomPolicy(env.action_spec), max_steps=task.max_steps)
+    loop_mask = LoopMaskTransform(task.metric)
+    return [loop_mask(collector.collect()) for _ in range(count)]
+
+
+def check_pixel_learner(learner, env, episode, *, privileged_key: str, minibatch_size: int, epochs: int, loop_penalty: bool):
+    """What an engine env's env_algo settings must make of a learner built on ``env`` (one slot):
+
+    - its policies read the camera frame alone (``step_count``: epsilon per episode), and the greedy one gives one output
+      per action of the env whatever ``privileged_key`` holds;
+    - one update over copies of ``episode`` (whole, with its loop mask), more than two minibatches in all, runs
+      ``epochs`` passes of minibatches of ``minibatch_size`` (the generic rules step once per episode, or once per epoch
+      on PPO's 256);
+    - an LP learner refuses a batch without the loop mask; a baseline never reads it.
+    """
+    for policy in (learner.policy, learner.greedy):
+        assert "pixels" in policy.in_keys and set(policy.in_keys) <= {"pixels", "step_count"}, policy.in_keys
+    td = env.reset()
+    moved = td.clone().set(privileged_key, td[privileged_key] + 1.0)
+    output = "action_value" if "action_value" in learner.greedy.out_keys else "logits"  # a Q-network, or PPO's actor
+    with torch.no_grad():
+        values = learner.greedy(td.clone())[output]
+        assert values.shape == (1, env.action_spec.space.n) and torch.equal(values, learner.greedy(moved)[output])
+    episodes = torch.cat([episode] * (2 * minibatch_size // episode.numel() + 1))
+    n = episodes.numel()
+    if output == "logits":  # what PPO's exploring policy writes while collecting: the log-probability of its action
+        with torch.no_grad():
+            log_prob = learner.greedy.get_dist(episodes.clone()).log_prob(episodes["action"])
+        episodes[learner.loss.tensor_keys.sample_log_prob] = log_prob
+    if loop_penalty:
+        with pytest.raises(KeyError, match="loop_penalty=True needs the loop-mask key 'loop_mask'"):
+            learner.update(episodes.exclude("loop_mask"))
+    else:
+        episodes = episodes.exclude("loop_mask")
+    passes = [minibatch_size] * (n // minibatch_size) + [n % minibatch_size] * (n % minibatch_size > 0)
+    assert loss_batch_sizes(learner, episodes) == epochs * passes
 
 
 # Markers for subsets (registered in pyproject.toml): by file or name for the engines; for Ray, the tests that start
@@ -49,7 +160,19 @@ ENGINE_TEST_FILES = {"test_batched_engines.py", "test_doom_env.py", "test_doom_t
                      "test_grasp_training.py"}
 
 
+# The files whose tests take longest (worker processes, Ray, engines, recipe subprocesses), longest first: `make test`
+# hands tests out one at a time to its 2 workers in this order, so that the long ones start first and the many short
+# ones fill in at the end, instead of one worker finishing a long test alone. Measured with `pytest --durations=0`;
+# files not named here follow in their usual order.
+LONGEST_FIRST = ["test_collectors.py", "test_reproduce.py", "test_episode_collection.py", "test_recipes.py", "test_engine_faults.py",
+                 "test_grasp_env.py", "test_training.py", "test_grasp_training.py", "test_docs.py", "test_frozenlake.py",
+                 "test_batched_engines.py", "test_docstrings.py", "test_trainers.py", "test_variants.py", "test_doom_env.py",
+                 "test_checkpoint.py", "test_readme.py", "test_packaging.py", "test_doom_training.py"]
+
+
 def pytest_collection_modifyitems(items):
+    rank = {name: position for position, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's tests keep their order
     for item in items:
         if item.path.name in ENGINE_TEST_FILES or "doom" in item.name or "grasp" in item.name:
             item.add_marker(pytest.mark.engine)

@@ -4,6 +4,7 @@ import errno
 import json
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -21,14 +22,22 @@ from torchrl_lp.training.checkpoint import CheckpointError, RunDirLock, previous
 ARGS = ["algo=ql_lp", "seed=2", "checkpoint.every=4", "plots=false"]
 
 
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """An uninterrupted run of ``ARGS``: its directory and results (a test that changes it works on a copy)."""
+    run_dir = tmp_path_factory.mktemp("finished")
+    return run_dir, train(config(*ARGS), run_dir)
+
+
 def corrupt(path, how):
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2] if how == "truncated" else bytes(reversed(data)))
 
 
 @pytest.mark.parametrize("how", ["truncated", "garbled"])
-def test_broken_checkpoint_names_the_file_and_resume_falls_back_to_the_previous_one(how, tmp_path, caplog):
-    reference = train(config(*ARGS), tmp_path)
+def test_broken_checkpoint_names_the_file_and_resume_falls_back_to_the_previous_one(how, finished_run, tmp_path, caplog):
+    finished, reference = finished_run
+    shutil.copytree(finished, tmp_path, dirs_exist_ok=True)
     checkpoint = tmp_path / "checkpoint.pt"
     assert load_checkpoint(previous_checkpoint(checkpoint))["iteration"] == 8 and load_checkpoint(checkpoint)["iteration"] == 10
     corrupt(checkpoint, how)
@@ -90,7 +99,7 @@ def test_unwritable_run_directory_fails_before_training(tmp_path):
         train(config(*ARGS), blocker / "run")
 
 
-def test_full_disk_at_a_checkpoint_is_a_clear_error_and_the_last_good_checkpoint_survives(tmp_path, monkeypatch):
+def test_full_disk_at_a_checkpoint_is_a_clear_error_and_the_last_good_checkpoint_survives(finished_run, tmp_path, monkeypatch):
     real_save, saves = torch.save, []
 
     def disk_full_on_the_second_checkpoint(obj, file, *args, **kwargs):
@@ -107,6 +116,6 @@ def test_full_disk_at_a_checkpoint_is_a_clear_error_and_the_last_good_checkpoint
     assert load_checkpoint(tmp_path / "checkpoint.pt")["iteration"] == 4
     assert sorted(p.name for p in tmp_path.glob(".checkpoint*")) == [], "the failed write left a temporary file"
     resumed = train(config(*ARGS, "resume=true"), tmp_path)
-    reference = train(config(*ARGS), tmp_path / "reference")
+    reference = finished_run[1]
     assert without_wall_time(resumed["history"]) == without_wall_time(reference["history"])
     assert json.loads((tmp_path / "results.json").read_text())["q_table"] == reference["q_table"]

@@ -3,6 +3,7 @@ local Ray instance (2 workers each), on the real cliff, ViZDoom and PyBullet env
 episode per env, so that the loop masks stay exact."""
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from torchrl_lp.transforms import LoopMaskTransform
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG_DIR = str(ROOT / "recipes" / "conf")
 WORKERS = ["multisync", "ray"]
-SMALL = ["train.episodes=40", "train.num_envs=4", "eval.every=5", "eval.final_episodes=50", "eval.final_num_envs=10",
+SMALL = ["train.episodes=40", "train.num_envs=4", "eval.every=5", "eval.final_episodes=20", "eval.final_num_envs=10",
          "progress=false", "plots=false", "collector.num_workers=2"]
 
 
@@ -27,6 +28,17 @@ def config(*overrides):
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         return compose(config_name="config", overrides=list(overrides))
 
+
+@pytest.fixture(scope="module")
+def ray_runtime():
+    """One local Ray instance for the training runs through Ray (starting one takes seconds): a RayCollector finds it
+    running and leaves it up at its shutdown. The worker-batch test, earlier in this file, starts and stops its own
+    instance, as a user's run does."""
+    import ray
+
+    ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
+    yield
+    ray.shutdown()
 
 
 @pytest.mark.parametrize("name", WORKERS)
@@ -53,10 +65,12 @@ def test_worker_batches_hold_one_whole_episode_per_env_with_exact_masks(name, br
 
 
 @pytest.mark.parametrize("name", WORKERS)
-def test_ql_lp_trains_on_the_cliff_through_worker_collectors(name, tmp_path):
+def test_ql_lp_trains_on_the_cliff_through_worker_collectors(name, tmp_path, request):
+    if name == "ray":
+        request.getfixturevalue("ray_runtime")
     results = train(config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL), tmp_path / "a")
     saved = json.loads((tmp_path / "a" / "results.json").read_text())
-    assert saved["train_episodes"] == 40 and len(saved["history"]) == 10 and saved["eval_episodes"] == 50
+    assert saved["train_episodes"] == 40 and len(saved["history"]) == 10 and saved["eval_episodes"] == 20
     assert 40 <= saved["train_frames"] == saved["history"][-1]["frames"] <= 40 * 30
     assert saved["ci_low"] <= saved["success_rate"] <= saved["ci_high"]
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"])
@@ -76,7 +90,7 @@ def test_mc_lp_trains_on_doom_through_multisync(tmp_path):
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"]) and saved["eval_episodes"] == 2
 
 
-def test_ppo_lp_trains_on_grasp_through_ray(tmp_path):
+def test_ppo_lp_trains_on_grasp_through_ray(tmp_path, ray_runtime):
     overrides = ["env=grasp", "algo=ppo_lp", "collector=ray", "collector.num_workers=2", "train.episodes=4", "train.num_envs=2",
                  "eval.every=1", "eval.episodes=1", "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=2",
                  "progress=false", "plots=false"]

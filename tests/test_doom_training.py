@@ -1,5 +1,6 @@
-"""The training recipe on the real ViZDoom env (``recipes/train.py env=doom``): configs, a short training smoke for two
-algorithm families, the loop mask from ``GridCell`` on the privileged position, and pixel-only policies."""
+"""The training recipe on the real ViZDoom env (``recipes/train.py env=doom``): the env_algo settings as the built
+learners and runs use them, a short training smoke for two algorithm families, the loop mask from ``GridCell`` on the
+privileged position, and pixel-only policies."""
 
 import json
 import math
@@ -8,9 +9,9 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from torchrl.collectors import Collector
 
-from torchrl_lp.training import first_episodes, make_learner, train
+from conftest import check_pixel_learner, random_episodes
+from torchrl_lp.training import make_learner, train
 from torchrl_lp.training.loop import algo_config, build_task
 from torchrl_lp.transforms import GridCell, LoopMaskTransform
 
@@ -19,6 +20,10 @@ CONFIG_DIR = str(ROOT / "recipes" / "conf")
 ALGOS = ["mc", "mc_lp", "ql", "ql_lp", "ppo", "ppo_lp"]
 TINY = ["env=doom", "env.kwargs.max_steps=40", "train.episodes=2", "train.num_envs=1", "eval.every=1", "eval.episodes=1",
         "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false"]
+# What recipes/conf/env_algo/doom_<algo>.yaml make of each algorithm over the generic defaults of config.yaml and
+# algo/<algo>.yaml (SGD at 0.01 / 0.1 in one step per episode, or PPO's minibatches of 256): Adam at 1e-4 over
+# minibatches of 64, for this many epochs.
+MINIBATCH, EPOCHS = 64, {"mc": 1, "mc_lp": 1, "ql": 2, "ql_lp": 2, "ppo": 4, "ppo_lp": 4}
 
 
 def config(*overrides):
@@ -38,63 +43,57 @@ def doom_env(doom_task):
     env.close()
 
 
+@pytest.fixture(scope="module")
+def doom_episode(doom_task, doom_env):
+    (episode,) = random_episodes(doom_task, doom_env, count=1, seed=3)
+    return episode
+
+
 @pytest.mark.parametrize("algo", ALGOS)
-def test_doom_defaults_use_the_pixel_networks_settings_and_one_engine_per_env(algo):
-    cfg = config("env=doom", f"algo={algo}")
-    assert cfg.env.name == "doom" and cfg.env.kwargs.observation_key == "pixels"
-    assert cfg.env.metric._target_ == "torchrl_lp.transforms.GridCell" and cfg.env.metric.key == "position"
-    assert cfg.algo.lr == pytest.approx(1e-4), "the tabular learning rates of Table 2 make Adam diverge on the conv nets"
-    assert cfg.algo.minibatch_size == 64 and cfg.algo.loop_penalty == algo.endswith("_lp")
-    # Batched evaluation over 10 engines (the generic final default, 100, would start 100 ViZDoom engines).
-    assert cfg.eval.num_envs == 10 and cfg.eval.final_num_envs == 10 and cfg.eval.final_episodes == 1000
-    assert cfg.train.episodes == 400 and cfg.train.num_envs == 1
-    assert config("env=doom", f"algo={algo}", "train.episodes=7").train.episodes == 7, "the command line still wins"
+def test_doom_learners_read_pixels_and_train_with_the_env_algo_settings(algo, doom_task, doom_env, doom_episode):
+    learner = make_learner(doom_task, doom_env, algo_config(config(*TINY, f"algo={algo}")))
+    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4), "the tabular rates make Adam diverge on conv nets"
+    check_pixel_learner(learner, doom_env, doom_episode, privileged_key="position", minibatch_size=MINIBATCH,
+                        epochs=EPOCHS[algo], loop_penalty=algo.endswith("_lp"))
+    overridden = make_learner(doom_task, doom_env, algo_config(config(*TINY, f"algo={algo}", "algo.lr=3e-4")))
+    assert overridden.optimizer.param_groups[0]["lr"] == pytest.approx(3e-4), "the command line wins over env_algo"
 
 
-@pytest.mark.parametrize("algo", ["mc_lp", "ppo_lp"])
-def test_train_on_doom_writes_the_run_directory(algo, tmp_path):
-    results = train(config(*TINY, f"algo={algo}"), tmp_path)
+# mc_lp: the run settings of env_algo/doom_shared.yaml, only the budgets shortened on the command line: one engine per
+# update (the generic train.num_envs is 8), no evaluation before the 25th update (generic: every update) and a final
+# evaluation on 10 engines (the generic 100 would start 100 ViZDoom engines). ppo_lp: the command line wins over them.
+@pytest.mark.parametrize("algo, overrides, built, evaluations", [
+    ("mc_lp", ["env=doom", "env.kwargs.max_steps=40", "train.episodes=2", "eval.num_envs=1", "eval.final_episodes=2",
+               "checkpoint.every=1", "progress=false"], [("train", 1), ("eval", 1), ("eval", 10)], 0),
+    ("ppo_lp", TINY, [("train", 1), ("eval", 1), ("eval", 1)], 2),
+])
+def test_train_on_doom_writes_the_run_directory(algo, overrides, built, evaluations, built_env_sizes, tmp_path):
+    results = train(config(*overrides, f"algo={algo}"), tmp_path)
+    assert built_env_sizes == built
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved == json.loads(json.dumps(results))
     assert (saved["env"], saved["algo"], saved["gamma"], saved["seed"]) == ("doom", algo, 1.0, 0)
-    assert saved["eval_episodes"] == 2 and saved["train_episodes"] == 2 and len(saved["history"]) == 2
+    assert saved["eval_episodes"] == 2 and saved["train_episodes"] == 2
+    assert [row["episodes"] for row in saved["history"]] == [1, 2], "one episode per update"
+    assert sum("eval_success" in row for row in saved["history"]) == evaluations
     assert saved["ci_low"] <= saved["success_rate"] <= saved["ci_high"] and saved["success_rate"] in (0.0, 0.5, 1.0)
     assert 1 <= saved["mean_episode_length"] <= 40 and "risky_success_fraction" in saved
     # One whole episode per iteration, each at most max_steps long: the collector really ran the env's own limit.
     assert 2 <= saved["train_frames"] == saved["history"][-1]["frames"] <= 2 * 40
-    assert all(0.0 <= row["loop_rate"] <= 1.0 and "eval_success" in row for row in saved["history"])
+    assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"])
     assert math.isfinite(saved["history"][-1]["loss"])
     assert (tmp_path / "checkpoint.pt").is_file() and (tmp_path / "learning_curve.png").stat().st_size > 0
 
 
-def test_loop_mask_is_gridcell_on_position_against_brute_force(doom_task, brute_force):
-    task, env = doom_task, doom_task.make_env(1, 3)
+def test_loop_mask_is_gridcell_on_position_against_brute_force(doom_task, doom_episode, brute_force):
+    task, episode = doom_task, doom_episode
     assert isinstance(task.metric, GridCell) and task.metric.in_keys == ["position"]
     cell = float(task.metric.cell_size)
-    learner = make_learner(task, env, algo_config(config(*TINY, "algo=mc_lp")))
-    torch.manual_seed(0)
-    collector = Collector(env, learner.policy, frames_per_batch=task.max_steps, total_frames=-1, reset_at_each_iter=True,
-                          auto_register_policy_transforms=False)
-    episode = first_episodes(next(iter(collector)))
-    collector.shutdown()  # closes env
     loop_mask = LoopMaskTransform(task.metric)
-    phi = loop_mask(episode.clone())["loop_mask"]
+    phi = loop_mask(episode.exclude("loop_mask"))["loop_mask"]
     assert phi.shape == episode["next", "done"].shape and phi.dtype == torch.bool
     cells = [tuple(math.floor(float(v) / cell) for v in xy) for xy in episode["position"]]
     expected = brute_force(cells, episode["next", "done"].reshape(-1).tolist())
     assert phi.reshape(-1).tolist() == expected
     assert loop_mask.last_loop_rate == pytest.approx(1 - sum(expected) / len(expected))
     assert 0 < sum(expected) < len(expected), "no loop, or only loops: the check is vacuous"
-
-
-@pytest.mark.parametrize("algo", ["mc_lp", "ql_lp", "ppo_lp"])
-def test_policies_read_pixels_and_never_the_privileged_position(doom_task, doom_env, algo):
-    env = doom_env
-    learner = make_learner(doom_task, env, algo_config(config(*TINY, f"algo={algo}")))
-    for policy in (learner.policy, learner.greedy):
-        assert "pixels" in policy.in_keys and "position" not in policy.in_keys
-    td = env.reset()
-    moved = td.clone().set("position", td["position"] + 1000.0)
-    output = "logits" if algo.startswith("ppo") else "action_value"
-    with torch.no_grad():
-        assert torch.equal(learner.greedy(td.clone())[output], learner.greedy(moved)[output])

@@ -18,7 +18,7 @@ from torchrl_lp.training import load_checkpoint, train
 
 pytestmark = pytest.mark.engine
 
-DOOM = ["env=doom", "algo=mc_lp", "env.kwargs.max_steps=30", "train.episodes=8", "eval.every=1000", "eval.episodes=1",
+DOOM = ["env=doom", "algo=mc_lp", "env.kwargs.max_steps=30", "train.episodes=6", "eval.every=1000", "eval.episodes=1",
         "eval.num_envs=1", "eval.final_episodes=1", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false", "plots=false"]
 STOP_WITHIN_S = 30  # generous for a loaded 2-core machine; a hang would run into the test's own deadline
 
@@ -80,17 +80,17 @@ def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(
     assert stopped_after < STOP_WITHIN_S
     assert "DoomTwoRoutesEnv" in stderr and "resume=true" in stderr, stderr[-3000:]
     iteration = load_checkpoint(tmp_path / "checkpoint.pt")["iteration"]
-    assert 1 <= iteration < 8 // (2 if collector == "multisync" else 1)
+    assert 1 <= iteration < 6 // (2 if collector == "multisync" else 1)
     if collector == "multisync":
         return  # resuming is the same code path as for sync, tested there; worker processes cost a minute to start
     resumed = subprocess.run([*command, "resume=true"], capture_output=True, text=True, cwd=tmp_path, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     results = json.loads((tmp_path / "results.json").read_text())
-    assert results["train_episodes"] == 8 and results["history"][0]["iteration"] == 1
+    assert results["train_episodes"] == 6 and results["history"][0]["iteration"] == 1
 
 
 def test_disconnected_pybullet_client_stops_the_run_naming_the_env_and_resume_finishes(tmp_path):
-    args = ["env=grasp", "algo=ql_lp", "train.episodes=12", "train.num_envs=1", "eval.every=1000", "eval.episodes=1",
+    args = ["env=grasp", "algo=ql_lp", "train.episodes=6", "train.num_envs=1", "eval.every=1000", "eval.episodes=1",
             "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false",
             "plots=false"]
     connected_before = {client for client in range(64) if pybullet.isConnected(physicsClientId=client)}
@@ -113,6 +113,6 @@ def test_disconnected_pybullet_client_stops_the_run_naming_the_env_and_resume_fi
     message = "\n".join([str(failure.value), *getattr(failure.value, "__notes__", [])])
     assert "grasp" in message and "resume=true" in message, message
     iteration = load_checkpoint(tmp_path / "checkpoint.pt")["iteration"]
-    assert 1 <= iteration < 12 and not (tmp_path / "results.json").exists()
+    assert 1 <= iteration < 6 and not (tmp_path / "results.json").exists()
     resumed = train(config(*args, "resume=true"), tmp_path)
-    assert resumed["train_episodes"] == 12 and len(resumed["history"]) == 12
+    assert resumed["train_episodes"] == 6 and len(resumed["history"]) == 6

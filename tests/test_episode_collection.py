@@ -29,12 +29,12 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG_DIR = str(ROOT / "recipes" / "conf")
 # Small runs of each env: many short iterations, so that a SIGKILL after the first checkpoint lands mid-run.
 RUNS = {
-    "cliff": ["env=cliff", "algo=ql_lp", "seed=1", "train.episodes=600", "train.num_envs=4", "eval.every=1", "checkpoint.every=10",
+    "cliff": ["env=cliff", "algo=ql_lp", "seed=1", "train.episodes=160", "train.num_envs=4", "eval.every=1", "checkpoint.every=10",
               "eval.final_episodes=100", "eval.final_num_envs=10"],
     "doom": ["env=doom", "algo=mc_lp", "env.kwargs.max_steps=20", "train.episodes=8", "train.num_envs=2", "eval.every=2", "eval.episodes=1",
              "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=2", "checkpoint.every=1"],
-    "grasp": ["env=grasp", "algo=ppo_lp", "train.episodes=8", "train.num_envs=2", "eval.every=2", "eval.episodes=1", "eval.num_envs=1",
-              "eval.final_episodes=2", "eval.final_num_envs=2", "checkpoint.every=1"],
+    "grasp": ["env=grasp", "algo=ppo_lp", "train.episodes=6", "train.num_envs=2", "eval.every=2", "eval.episodes=1", "eval.num_envs=1",
+              "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1"],
 }
 
 
@@ -95,7 +95,8 @@ def test_a_device_this_machine_lacks_is_refused_before_any_engine_starts(value, 
 
 
 def test_results_count_env_train_and_eval_frames(tmp_path):
-    results = train(config(*RUNS["grasp"], "train.episodes=4", "eval.every=100", "eval.final_episodes=3"), tmp_path)
+    overrides = ["train.episodes=4", "eval.every=100", "eval.final_episodes=3", "eval.final_num_envs=2"]
+    results = train(config(*RUNS["grasp"], *overrides), tmp_path)
     assert results["env_frames"] == results["train_frames"] == results["history"][-1]["frames"] >= 4
     # No evaluation during training; the final one runs 3 episodes on 2 engines, each stopping at its quota: every
     # engine step is a step of a counted episode.

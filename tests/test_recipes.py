@@ -12,6 +12,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from conftest import run_script_in_process
 from torchrl_lp.training import train
 from torchrl_lp.training.evaluation import EVALUATION, evaluate_run
 from torchrl_lp.training.run_dir import claim_run_dir
@@ -52,28 +53,33 @@ def test_the_same_command_twice_keeps_the_first_result_and_says_what_to_do(tmp_p
     assert {path: path.read_bytes() for path in run_dir.rglob("*") if path.is_file()} == before, "the refused run touched a file"
     train(config(*SMALL, "overwrite=true", "algo=mc"), run_dir)  # overwrite: the old run is deleted, not mixed in
     assert json.loads(results.read_text())["algo"] == "mc" and len(list(run_dir.glob("*/scalars/loss.csv"))) == 1
+    compare = run_script_in_process(ROOT / "recipes" / "compare.py", str(run_dir), "--out", "cmp.png", cwd=tmp_path)
+    assert compare.returncode == 0, compare.stderr[-2000:]
+    assert "MC gamma=1.0 seed=0" in compare.stdout and "MC-LP" not in compare.stdout, "the table names the run by its algorithm"
 
 
 def test_each_override_set_gets_its_own_directory_and_compare_reads_the_folder_above(tmp_path):
-    sweep = recipe("train.py", "-m", "algo=mc_lp", "algo.lr=0.1,0.05", "gamma=0.9,1.0", *SMALL, cwd=tmp_path)
+    sweep = recipe("train.py", "-m", "algo=mc_lp", "algo.lr=0.05", "gamma=0.9,1.0", "seed=0,1", *SMALL, cwd=tmp_path)
     assert sweep.returncode == 0, sweep.stderr[-2000:]
     runs = sorted(path.parent.relative_to(tmp_path / "outputs").as_posix() for path in tmp_path.glob("outputs/**/results.json"))
-    suffix = "eval.every:2+eval.final_episodes:20+eval.final_num_envs:10+train.episodes:8+train.num_envs:4/seed0"
-    assert runs == [f"cliff/mc_lp_gamma{g}/algo.lr:{lr}+{suffix}" for g in ("0.9", "1.0") for lr in ("0.05", "0.1")]
+    suffix = "eval.every:2+eval.final_episodes:20+eval.final_num_envs:10+train.episodes:8+train.num_envs:4"
+    assert runs == [f"cliff/mc_lp_gamma{g}/algo.lr:0.05+{suffix}/seed{s}" for g in ("0.9", "1.0") for s in (0, 1)]
+    assert [json.loads((tmp_path / "outputs" / run / "results.json").read_text())["seed"] for run in runs] == [0, 1, 0, 1]
     before = {path: path.read_bytes() for path in tmp_path.glob("outputs/**/results.json")}
-    overlapping = recipe("train.py", "-m", "algo=mc_lp", "algo.lr=0.1,0.02", "gamma=1.0", *SMALL, cwd=tmp_path)
-    assert overlapping.returncode != 0 and "is not empty" in overlapping.stderr, "the finished lr=0.1 run is refused"
-    assert (tmp_path / f"outputs/cliff/mc_lp_gamma1.0/algo.lr:0.02+{suffix}/results.json").is_file(), "the sweep's new run ran"
+    overlapping = recipe("train.py", "-m", "algo=mc_lp", "algo.lr=0.05,0.02", "gamma=1.0", *SMALL, cwd=tmp_path)
+    assert overlapping.returncode != 0 and "is not empty" in overlapping.stderr, "the finished lr=0.05 run is refused"
+    assert (tmp_path / f"outputs/cliff/mc_lp_gamma1.0/algo.lr:0.02+{suffix}/seed0/results.json").is_file(), "the sweep's new run ran"
     assert all(path.read_bytes() == content for path, content in before.items())
     compare = recipe("compare.py", "outputs/cliff", "outputs/cliff/mc_lp_gamma1.0", "--out", "cmp.png", cwd=tmp_path)
     assert compare.returncode == 0, compare.stderr[-2000:]
-    assert compare.stdout.count("seed=0") == 5, "each run once, though two arguments hold the gamma-1 runs"
-    missing = recipe("compare.py", "outputs/nothing", cwd=tmp_path)
+    assert compare.stdout.count("MC-LP gamma=") == 5, "each run once, though two arguments hold the gamma-1 runs"
+    assert compare.stdout.count("MC-LP gamma=0.9 seed=1") == 1 and (tmp_path / "cmp.png").stat().st_size > 0
+    missing = run_script_in_process(ROOT / "recipes" / "compare.py", "outputs/nothing", cwd=tmp_path)
     assert missing.returncode != 0 and "no results.json in or below: outputs/nothing" in missing.stderr
 
 
 def test_help_lists_the_real_choices_of_each_group(tmp_path):
-    result = recipe("train.py", "--help", cwd=tmp_path)
+    result = run_script_in_process(ROOT / "recipes" / "train.py", "--help", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "env: cliff | doom | frozenlake | grasp" in result.stdout and "algo: mc | mc_lp | ppo | ppo_lp | ql | ql_lp" in result.stdout
     assert "logger: csv | tensorboard | wandb" in result.stdout and "collector: multisync | ray | sync" in result.stdout
@@ -113,11 +119,11 @@ def video_frames(evaluation):
 
 def test_evaluate_recipe_on_the_cliff_writes_evaluate_json_and_a_video(tmp_path):
     run_dir = tmp_path / "run"
-    train(config(*SMALL, "algo=ql_lp", "train.episodes=200"), run_dir)
+    train(config(*SMALL, "algo=ql_lp", "train.episodes=40"), run_dir)
     result = recipe("evaluate.py", f"run_dir={run_dir}", "episodes=30", "num_envs=5", "video=true", "video_episodes=2", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     evaluation = json.loads((run_dir / EVALUATION).read_text())
-    assert evaluation["episodes"] == 30 and evaluation["checkpoint_episodes"] == 200 and evaluation["env"] == "cliff"
+    assert evaluation["episodes"] == 30 and evaluation["checkpoint_episodes"] == 40 and evaluation["env"] == "cliff"
     assert evaluation["ci_low"] <= evaluation["success_rate"] <= evaluation["ci_high"]
     assert evaluation["successes"] == round(evaluation["success_rate"] * 30)
     video = video_frames(evaluation)

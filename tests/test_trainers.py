@@ -71,7 +71,7 @@ def greedy_success(table: QTable) -> float:
 def test_dqn_trainer_trains_ql_lp_with_loop_mask_on_replay_buffer():
     torch.manual_seed(SEED)
     num_envs, frames_per_batch, optim_steps_per_batch = 32, 1024, 30
-    total_frames = 16 * frames_per_batch
+    total_frames = 8 * frames_per_batch  # greedy success 0.656 already, as after 16 (measured)
     env = SlipCliffEnv(batch_size=[num_envs], p_slip=P_SLIP, max_steps=MAX_STEPS, seed=SEED)
     table = QTable(num_states=env.layout.n_cells, num_actions=N_ACTIONS)
     greedy = make_q_value_actor(table, num_actions=N_ACTIONS)
@@ -197,7 +197,7 @@ def train_ppo(*, seed: int, total_frames: int, hide_loops: bool = False) -> PPOR
 
 
 def test_ppo_trainer_trains_ppo_lp_on_whole_episodes_with_exact_masks():
-    total_frames = 63 * 128
+    total_frames = 40 * 128
     run = train_ppo(seed=SEED, total_frames=total_frames)
     updates_per_batch = PPO_EPOCHS * PPO_STEPS_PER_EPOCH
     assert len(run.loss_inputs) % updates_per_batch == 0

@@ -1,10 +1,8 @@
-"""The training loop, recipes and reproduction on the real cliff env: every algorithm, determinism, config errors, hydra
-multirun (SIGKILL + resume on every env: test_episode_collection.py)."""
+"""The training loop on the real cliff env: every algorithm, determinism, config errors (hydra multiruns and
+compare.py: test_recipes.py; SIGKILL + resume on every env: test_episode_collection.py)."""
 
 import importlib.util
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -12,7 +10,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
-from conftest import without_wall_time
+from conftest import run_script_in_process, without_wall_time
 from torchrl_lp.training import EpisodeEpsilonGreedy, first_episodes, train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -106,21 +104,10 @@ def test_resume_without_checkpoint_fails_before_training(tmp_path):
 
 @pytest.mark.parametrize("override, choice", [("env=nope", "cliff"), ("algo=nope", "ql_lp")])
 def test_unknown_env_or_algo_lists_the_choices(override, choice, tmp_path):
-    result = subprocess.run([sys.executable, str(ROOT / "recipes" / "train.py"), override, f"hydra.run.dir={tmp_path}"],
-                            capture_output=True, text=True)
+    result = run_script_in_process(ROOT / "recipes" / "train.py", override, f"hydra.run.dir={tmp_path}")
     assert result.returncode != 0
     assert "Available options" in result.stderr and choice in result.stderr
-
-
-def test_hydra_multirun_over_seeds(tmp_path):
-    result = subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "train.py"), "-m", "seed=0,1", "algo=mc_lp", *SMALL, "plots=false",
-         f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=seed${seed}"],
-        capture_output=True, text=True,
-    )
-    assert result.returncode == 0, result.stderr[-2000:]
-    seeds = {json.loads((tmp_path / f"seed{s}" / "results.json").read_text())["seed"] for s in (0, 1)}
-    assert seeds == {0, 1}
+    assert not any(tmp_path.iterdir()), "a refused config touched the run directory"
 
 
 def test_first_episodes_keeps_one_whole_episode_per_row():
@@ -145,16 +132,3 @@ def test_episode_epsilon_is_drawn_per_episode_and_ties_break_at_random():
     assert torch.equal(explore.epsilon, first_epsilon), "epsilon changed within an episode"
     with pytest.raises(ValueError, match="0 <= low <= high <= 1"):
         EpisodeEpsilonGreedy(4, low=0.6, high=0.5)
-
-
-def test_compare_recipe_tabulates_and_plots_finished_runs(tmp_path):
-    train(config("algo=mc", "plots=false"), tmp_path / "mc")
-    train(config("algo=mc_lp", "plots=false"), tmp_path / "mc_lp")
-    compare = [sys.executable, str(ROOT / "recipes" / "compare.py")]
-    result = subprocess.run([*compare, str(tmp_path / "mc"), str(tmp_path / "mc_lp"), "--out", str(tmp_path / "cmp.png")],
-                            capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr[-2000:]
-    assert "MC gamma=1.0 seed=0" in result.stdout and "MC-LP gamma=1.0 seed=0" in result.stdout
-    assert (tmp_path / "cmp.png").stat().st_size > 0
-    missing = subprocess.run([*compare, str(tmp_path / "nothing")], capture_output=True, text=True)
-    assert missing.returncode != 0 and "no results.json in" in missing.stderr
