@@ -165,12 +165,12 @@ def test_bad_size_or_device_is_refused_before_any_engine_starts():
     for num_envs in (0, -2, 1.5, True):
         with pytest.raises(ValueError, match=rf"BatchedEngineEnv: num_envs must be an int >= 1, got {num_envs!r}"):
             BatchedEngineEnv(never, num_envs=num_envs)
-    with pytest.raises(ValueError, match=r"device 'cuda:99' does not exist on this machine"):
+    with pytest.raises(ValueError, match=r"BatchedEngineEnv: device='cuda:99', but torch sees \d+ CUDA device\(s\) on this machine; use 'cpu'"):
         BatchedEngineEnv(never, num_envs=2, device="cuda:99")
     before = set(_children_named("vizdoom"))
     with pytest.raises(ValueError, match="BatchedDoomEnv: num_envs must be an int >= 1, got 0"):
         BatchedDoomEnv(num_envs=0)
-    with pytest.raises(ValueError, match="BatchedGraspEnv: device 'tpu' does not exist"):
+    with pytest.raises(ValueError, match=r"BatchedGraspEnv: device must be 'cpu', 'cuda' or 'cuda:<index>', got 'tpu'"):
         BatchedGraspEnv(num_envs=2, device="tpu")
     assert set(_children_named("vizdoom")) == before
 
