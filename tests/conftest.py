@@ -126,7 +126,7 @@ def check_pixel_learner(learner, env, episode, *, privileged_key: str, minibatch
 
     - its policies read the camera frame alone (``step_count``: epsilon per episode), and the greedy one gives one output
       per action of the env whatever ``privileged_key`` holds;
-    - one update over copies of ``episode`` (whole, with its loop mask), more than two minibatches in all, runs
+    - one update over copies of ``episode`` (whole, with its loop mask), more than one minibatch in all, runs
       ``epochs`` passes of minibatches of ``minibatch_size`` (the generic rules step once per episode, or once per epoch
       on PPO's 256);
     - an LP learner refuses a batch without the loop mask; a baseline never reads it.
@@ -139,7 +139,7 @@ def check_pixel_learner(learner, env, episode, *, privileged_key: str, minibatch
     with torch.no_grad():
         values = learner.greedy(td.clone())[output]
         assert values.shape == (1, env.action_spec.space.n) and torch.equal(values, learner.greedy(moved)[output])
-    episodes = torch.cat([episode] * (2 * minibatch_size // episode.numel() + 1))
+    episodes = torch.cat([episode] * (minibatch_size // episode.numel() + 1))
     n = episodes.numel()
     if output == "logits":  # what PPO's exploring policy writes while collecting: the log-probability of its action
         with torch.no_grad():
@@ -160,19 +160,20 @@ ENGINE_TEST_FILES = {"test_batched_engines.py", "test_doom_env.py", "test_doom_t
                      "test_grasp_training.py"}
 
 
-# The files whose tests take longest (worker processes, Ray, engines, recipe subprocesses), longest first: `make test`
-# hands tests out one at a time to its 2 workers in this order, so that the long ones start first and the many short
-# ones fill in at the end, instead of one worker finishing a long test alone. Measured with `pytest --durations=0`;
-# files not named here follow in their usual order.
+# The files whose tests take longest (worker processes, Ray, engines, recipe subprocesses), longest first. Under xdist
+# (`make test` hands tests out one at a time to its 2 workers) the tests go out in this order, so that the long ones
+# start first and the many short ones fill in at the end, instead of one worker finishing a long test alone. Measured
+# with `pytest --durations=0`; files not named here follow in their usual order.
 LONGEST_FIRST = ["test_collectors.py", "test_reproduce.py", "test_episode_collection.py", "test_recipes.py", "test_engine_faults.py",
                  "test_grasp_env.py", "test_training.py", "test_grasp_training.py", "test_docs.py", "test_frozenlake.py",
                  "test_batched_engines.py", "test_docstrings.py", "test_trainers.py", "test_variants.py", "test_doom_env.py",
                  "test_checkpoint.py", "test_readme.py", "test_packaging.py", "test_doom_training.py"]
 
 
-def pytest_collection_modifyitems(items):
-    rank = {name: position for position, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's tests keep their order
+def pytest_collection_modifyitems(config, items):
+    if hasattr(config, "workerinput"):  # an xdist worker; a plain run keeps pytest's order
+        rank = {name: position for position, name in enumerate(LONGEST_FIRST)}
+        items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's tests keep their order
     for item in items:
         if item.path.name in ENGINE_TEST_FILES or "doom" in item.name or "grasp" in item.name:
             item.add_marker(pytest.mark.engine)

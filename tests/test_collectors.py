@@ -12,9 +12,9 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from conftest import without_wall_time
-from torchrl_lp.training import make_learner, train
+from torchrl_lp.training import train
 from torchrl_lp.training.collectors import check_collector, make_collector
-from torchrl_lp.training.loop import algo_config, build_task
+from torchrl_lp.training.loop import build_task
 from torchrl_lp.transforms import LoopMaskTransform
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,8 +32,7 @@ def config(*overrides):
 @pytest.fixture(scope="module")
 def ray_runtime():
     """One local Ray instance for the training runs through Ray (starting one takes seconds): a RayCollector finds it
-    running and leaves it up at its shutdown. The worker-batch test, earlier in this file, starts and stops its own
-    instance, as a user's run does."""
+    running and leaves it up at its shutdown."""
     import ray
 
     ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
@@ -41,33 +40,40 @@ def ray_runtime():
     ray.shutdown()
 
 
-@pytest.mark.parametrize("name", WORKERS)
-def test_worker_batches_hold_one_whole_episode_per_env_with_exact_masks(name, brute_force):
-    cfg = config("env=cliff", "algo=ql_lp")
-    task = build_task(cfg)
-    learner = make_learner(task, task.make_env(1, 0), algo_config(cfg))
-    collector = make_collector(name, task.make_env, learner.policy, num_envs=4, max_steps=task.max_steps, seed=0,
-                               total_frames=3 * 4 * task.max_steps, num_workers=2)
-    transform, seen_ids = LoopMaskTransform(task.metric), set()
-    try:
-        for batch in collector:
-            assert collector.frames_stepped == 2 * 2 * task.max_steps, "one row of max_steps frames per env, workers stacked"
-            episodes = transform(batch)
-            done = episodes["next", "done"].reshape(-1)
-            assert int(done.sum()) == 4, "exactly one finished episode per env"
-            ids = episodes["collector", "traj_ids"]
-            assert len(torch.unique_consecutive(ids)) == 4 and not seen_ids & set(ids.tolist()), "ids unique across workers and batches"
-            seen_ids |= set(ids.tolist())
-            cells = episodes["observation"].tolist()
-            assert episodes["loop_mask"].reshape(-1).tolist() == brute_force(cells, done.tolist())
-    finally:
-        collector.shutdown()
+class RecordingCollector:
+    """A collector that keeps a copy of every batch it yields (before the loop masks it) with the frames it stepped."""
+
+    def __init__(self, collector):
+        self.collector, self.batches = collector, []
+
+    def __getattr__(self, name):
+        return getattr(self.collector, name)
+
+    def __iter__(self):
+        for batch in self.collector:
+            self.batches.append((self.collector.frames_stepped, batch.clone()))
+            yield batch
 
 
+@pytest.fixture
+def built_collectors(monkeypatch):
+    """Every collector the training loop builds, as a :class:`RecordingCollector`."""
+    from torchrl_lp.training import loop
+
+    built, real_make_collector = [], loop.make_collector
+
+    def make_collector(*args, **kwargs):
+        built.append(RecordingCollector(real_make_collector(*args, **kwargs)))
+        return built[-1]
+
+    monkeypatch.setattr(loop, "make_collector", make_collector)
+    return built
+
+
+# The first run through Ray starts and stops its own local instance, as a user's run does; the rerun shares the module's.
 @pytest.mark.parametrize("name", WORKERS)
-def test_ql_lp_trains_on_the_cliff_through_worker_collectors(name, tmp_path, request):
-    if name == "ray":
-        request.getfixturevalue("ray_runtime")
+def test_ql_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(name, tmp_path, request, brute_force,
+                                                                                      built_collectors):
     results = train(config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL), tmp_path / "a")
     saved = json.loads((tmp_path / "a" / "results.json").read_text())
     assert saved["train_episodes"] == 40 and len(saved["history"]) == 10 and saved["eval_episodes"] == 20
@@ -75,8 +81,25 @@ def test_ql_lp_trains_on_the_cliff_through_worker_collectors(name, tmp_path, req
     assert saved["ci_low"] <= saved["success_rate"] <= saved["ci_high"]
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"])
     assert torch.tensor(saved["q_table"]).abs().sum() > 0, "the workers' episodes reached the learner"
+    # Every batch the workers gave the loop: one whole episode per env, trajectory ids unique across workers and batches,
+    # and the loop mask of each equal to the brute-force one.
+    (collector,) = built_collectors
+    task = build_task(config("env=cliff"))
+    transform, seen_ids = LoopMaskTransform(task.metric), set()
+    assert len(collector.batches) == 10
+    for frames_stepped, batch in collector.batches:
+        assert frames_stepped == 2 * 2 * task.max_steps, "one row of max_steps frames per env, workers stacked"
+        episodes = transform(batch)
+        done = episodes["next", "done"].reshape(-1)
+        assert int(done.sum()) == 4, "exactly one finished episode per env"
+        ids = episodes["collector", "traj_ids"]
+        assert len(torch.unique_consecutive(ids)) == 4 and not seen_ids & set(ids.tolist()), "ids unique across workers and batches"
+        seen_ids |= set(ids.tolist())
+        assert episodes["loop_mask"].reshape(-1).tolist() == brute_force(episodes["observation"].tolist(), done.tolist())
     # Weights reach the workers after every update: the greedy evaluations use the same table the workers act with, and
     # a rerun with the same seed (worker RNGs seeded from it) collects the same episodes.
+    if name == "ray":
+        request.getfixturevalue("ray_runtime")
     again = train(config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL), tmp_path / "b")
     assert without_wall_time(again["history"]) == without_wall_time(results["history"]) and again["q_table"] == results["q_table"]
 

@@ -1,5 +1,7 @@
 """The recipes as a user runs them: a run directory per override set, a finished run never touched by a rerun,
-``compare.py`` on folders above runs, ``--help``, ``evaluate.py`` with a video on each real env, a user's own env."""
+``compare.py`` on folders above runs, ``--help``, ``evaluate.py`` with a video on each real env, a user's own env.
+Runs go through a subprocess; ``--help`` and ``compare.py``, which train nothing, run in this process (see
+``conftest.run_script_in_process``)."""
 
 import json
 import os
@@ -70,7 +72,8 @@ def test_each_override_set_gets_its_own_directory_and_compare_reads_the_folder_a
     assert overlapping.returncode != 0 and "is not empty" in overlapping.stderr, "the finished lr=0.05 run is refused"
     assert (tmp_path / f"outputs/cliff/mc_lp_gamma1.0/algo.lr:0.02+{suffix}/seed0/results.json").is_file(), "the sweep's new run ran"
     assert all(path.read_bytes() == content for path, content in before.items())
-    compare = recipe("compare.py", "outputs/cliff", "outputs/cliff/mc_lp_gamma1.0", "--out", "cmp.png", cwd=tmp_path)
+    compare = run_script_in_process(ROOT / "recipes" / "compare.py", "outputs/cliff", "outputs/cliff/mc_lp_gamma1.0", "--out",
+                                    "cmp.png", cwd=tmp_path)
     assert compare.returncode == 0, compare.stderr[-2000:]
     assert compare.stdout.count("MC-LP gamma=") == 5, "each run once, though two arguments hold the gamma-1 runs"
     assert compare.stdout.count("MC-LP gamma=0.9 seed=1") == 1 and (tmp_path / "cmp.png").stat().st_size > 0
