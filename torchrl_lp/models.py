@@ -81,6 +81,53 @@ def _as_float_images(images: torch.Tensor, channels: int, name: str) -> tuple[to
     return images.float(), batch_shape
 
 
+class _ChannelsLastMaxPool2x2(torch.autograd.Function):
+    """``max_pool2d(x, 2)`` of a channels-first ``[N, C, H, W]`` tensor through PyTorch's channels-last CPU kernel, which
+    is vectorised (the channels-first one is scalar, ~3x slower here); the backward is PyTorch's own, on the
+    channels-first tensors and the same indices, so the gradient is the one ``nn.MaxPool2d`` gives, bit for bit."""
+
+    @staticmethod
+    def forward(ctx, images: torch.Tensor) -> torch.Tensor:
+        pooled, indices = torch.ops.aten.max_pool2d_with_indices(images.contiguous(memory_format=torch.channels_last),
+                                                                 [2, 2], [2, 2])
+        indices = indices.contiguous()  # the same index of each window's first maximum, in each channel's plane
+        ctx.save_for_backward(images, indices)
+        return pooled.contiguous()
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        images, indices = ctx.saved_tensors
+        return torch.ops.aten.max_pool2d_with_indices_backward(grad.contiguous(), images, [2, 2], [2, 2], [0, 0], [1, 1],
+                                                               False, indices)
+
+
+class MaxPool2x2(nn.MaxPool2d):
+    """``nn.MaxPool2d(2)`` with the same outputs and gradients, bit for bit, computed faster on the CPU.
+
+    PyTorch's CPU kernel for channels-first images is scalar: in the PPO conv net's updates it took a third as long as
+    the convolutions, forward and backward together (measured). Without a gradient, each output is the maximum of its window's four strided views
+    (``torch.maximum`` selects, so the values are exact, ~9x faster); with one, :class:`_ChannelsLastMaxPool2x2`.
+    Other inputs (not 4-D, not on the CPU) take ``nn.MaxPool2d``'s own path.
+
+    Examples:
+        >>> images = torch.randn(2, 3, 7, 7)
+        >>> torch.equal(MaxPool2x2()(images), nn.MaxPool2d(2)(images))
+        True
+    """
+
+    def __init__(self) -> None:
+        super().__init__(kernel_size=2)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        if images.ndim != 4 or images.device.type != "cpu":
+            return super().forward(images)
+        if torch.is_grad_enabled() and images.requires_grad:
+            return _ChannelsLastMaxPool2x2.apply(images)
+        height, width = images.shape[-2] // 2 * 2, images.shape[-1] // 2 * 2  # floor mode: an odd last row/column drops
+        corners = [images[..., i:height:2, j:width:2] for i in (0, 1) for j in (0, 1)]
+        return torch.maximum(torch.maximum(corners[0], corners[1]), torch.maximum(corners[2], corners[3]))
+
+
 def _flat_size(torso: nn.Module, channels: int, image_size: Sequence[int]) -> int:
     with torch.no_grad():
         return torso(torch.zeros(1, channels, *image_size)).shape[-1]
@@ -173,7 +220,7 @@ class PPOConvNet(nn.Module):
         self.in_channels = in_channels
         layers: list[nn.Module] = []
         for c_in, c_out in zip((in_channels, *channels[:-1]), channels):
-            layers += [nn.Conv2d(c_in, c_out, kernel_size=4), nn.ReLU(), nn.MaxPool2d(2)]
+            layers += [nn.Conv2d(c_in, c_out, kernel_size=4), nn.ReLU(), MaxPool2x2()]
         self.conv = nn.Sequential(*layers, nn.Flatten())
         flat = _flat_size(self.conv, in_channels, image_size)
         self.policy_head = nn.Sequential(nn.Linear(flat, 150), nn.ReLU(), nn.Linear(150, num_actions))
