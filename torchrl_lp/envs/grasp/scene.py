@@ -9,6 +9,7 @@ link each frame: a 64x64 frame then costs ~1.5 ms instead of ~20-30 ms (``benchm
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import math
 import re
@@ -35,6 +36,7 @@ _HAND_DOWN = pybullet.getQuaternionFromEuler((0.0, math.pi / 2, 0.0))
 _IK_SEED = (-1.55, 3.61, 1.23, 0.0, 3.9, 0.02)
 
 
+@functools.cache  # the lookup lists the distribution's ~1000 files: ~0.1 s of every scene's construction (measured)
 def jaco_urdf_path() -> Path:
     """The installed ``kinova.urdf`` of the ``example-robot-data`` distribution.
 
