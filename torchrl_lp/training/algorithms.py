@@ -214,7 +214,8 @@ class PPOLearner(Learner):
         totals = []
         for epoch in range(self.config.epochs):
             self.write_advantages(episodes, values_from_rollout=epoch == 0)
-            for batch in self.minibatches(episodes, self.config.minibatch_size):
+            # Minibatches without the next states' images: the loss reads none, and they were half of every copy.
+            for batch in self.minibatches(episodes.exclude(("next", self.in_key)), self.config.minibatch_size):
                 parts = self.loss(self.torso(batch))
                 total = parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"]
                 self.optimizer.zero_grad()
@@ -232,7 +233,9 @@ def write_gae(batch: TensorDictBase, critic, estimator: GAE, *, in_key, value: t
 
     ``critic`` runs on the states (unless their ``value`` is given, e.g. from the rollout) and on the next state of
     each episode's last transition only: inside an episode, a next state's value is the following transition's value.
-    TorchRL's ``GAE`` with a value network would run the critic over every state and every next state.
+    Those last next states go through the critic together, and only when one of them bootstraps (a truncation, or the
+    batch's cut): GAE multiplies a terminated step's next value by 0. TorchRL's ``GAE`` with a value network would run
+    the critic over every state and every next state.
 
     Args:
         batch: ``[N]`` transitions with ``in_key``, ``("next", in_key)``, ``("next", "reward" / "done" / "terminated")``.
@@ -259,7 +262,10 @@ def write_gae(batch: TensorDictBase, critic, estimator: GAE, *, in_key, value: t
     ends = ends.nonzero().squeeze(-1)
     next_value = torch.empty_like(value)
     next_value[:-1] = value[1:]
-    next_value[ends] = critic(batch.get("next")[ends].select(in_key)).get("state_value")
+    if bool((~batch.get(("next", "terminated")).reshape(-1)[ends]).any()):
+        next_value[ends] = critic(batch.get("next")[ends].select(in_key)).get("state_value")
+    else:
+        next_value[ends] = 0.0
     batch.set("state_value", value)
     batch.set(("next", "state_value"), next_value)
     return estimator(batch)
