@@ -226,9 +226,18 @@ class PPOConvNet(nn.Module):
         self.policy_head = nn.Sequential(nn.Linear(flat, 150), nn.ReLU(), nn.Linear(150, num_actions))
         self.value_head = nn.Sequential(nn.Linear(flat, 150), nn.ReLU(), nn.Linear(150, 1))
 
+    #: Images per forward without a gradient: their activations then stay in the CPU caches, which made a pass over ~50
+    #: images 1.0-1.9x faster on the 2-core machine (measured; more under its background load), with the same values
+    #: (each image's forward is its own: the tests check it).
+    NO_GRAD_CHUNK = 16
+
     def torso(self, images: torch.Tensor) -> torch.Tensor:
         flat, batch_shape = _as_float_images(images, self.in_channels, type(self).__name__)
-        return self.conv(flat).reshape(*batch_shape, -1)
+        if torch.is_grad_enabled() or flat.shape[0] <= self.NO_GRAD_CHUNK:
+            hidden = self.conv(flat)
+        else:  # a backward would sum the chunks' gradients in another order: only gradient-free passes are chunked
+            hidden = torch.cat([self.conv(chunk) for chunk in flat.split(self.NO_GRAD_CHUNK)])
+        return hidden.reshape(*batch_shape, -1)
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         hidden = self.torso(images)

@@ -1,5 +1,5 @@
-"""``MaxPool2x2``: bit for bit what ``nn.MaxPool2d(2)`` gives (outputs and gradients), alone and in the PPO conv net,
-against PyTorch's own pooling as the reference."""
+"""The PPO conv net's fast paths give its plain computation bit for bit: ``MaxPool2x2`` against ``nn.MaxPool2d(2)``
+(outputs and gradients, alone and in the net), the chunked gradient-free torso against one pass and image by image."""
 
 from __future__ import annotations
 
@@ -63,3 +63,20 @@ def test_ppo_net_keeps_its_parameter_names():
     """Checkpoints written with ``nn.MaxPool2d`` load unchanged: the convs keep their places in ``conv``."""
     names = [name for name, _ in PPOConvNet(num_actions=7).conv.named_parameters()]
     assert names == ["0.weight", "0.bias", "3.weight", "3.bias", "6.weight", "6.bias"]
+
+
+def test_ppo_torso_without_gradient_is_chunked_with_the_same_values():
+    """A gradient-free torso pass over more than ``NO_GRAD_CHUNK`` images runs in chunks: it must give what one pass
+    gives, image for image (each image's forward is its own), and what the gradient-enabled pass gives."""
+    torch.manual_seed(0)
+    net = PPOConvNet(num_actions=7)
+    images = torch.rand(2 * PPOConvNet.NO_GRAD_CHUNK + 7, 3, 64, 64)
+    first_conv_batches = []
+    net.conv[0].register_forward_hook(lambda module, args, out: first_conv_batches.append(len(out)))
+    with torch.no_grad():
+        chunked = net.torso(images)
+        assert first_conv_batches == [PPOConvNet.NO_GRAD_CHUNK, PPOConvNet.NO_GRAD_CHUNK, 7]
+        whole = net.conv(images)
+        singles = torch.cat([net.conv(image[None]) for image in images])
+    assert torch.equal(chunked, whole) and torch.equal(chunked, singles)
+    assert torch.equal(chunked, net.torso(images).detach())
