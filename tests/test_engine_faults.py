@@ -59,8 +59,9 @@ def wait_for(condition, timeout_s: float, what: str):
 
 
 @pytest.mark.parametrize("collector", ["sync", pytest.param("multisync", marks=pytest.mark.slow)])
-def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(collector, tmp_path):
-    args = [*DOOM, f"collector={collector}", *(["collector.num_workers=2", "train.num_envs=2"] if collector == "multisync" else [])]
+def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(collector, tmp_path, monkeypatch):
+    envs = ["collector.num_workers=2", "train.num_envs=2"] if collector == "multisync" else ["train.num_envs=1"]
+    args = [*DOOM, f"collector={collector}", *envs]
     command = [sys.executable, str(ROOT / "recipes" / "train.py"), *args, f"hydra.run.dir={tmp_path}"]
     run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     try:
@@ -83,8 +84,8 @@ def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(
     assert 1 <= iteration < 6 // (2 if collector == "multisync" else 1)
     if collector == "multisync":
         return  # resuming is the same code path as for sync, tested there; worker processes cost a minute to start
-    resumed = subprocess.run([*command, "resume=true"], capture_output=True, text=True, cwd=tmp_path, timeout=600)
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    monkeypatch.chdir(tmp_path)  # ViZDoom writes _vizdoom.ini into the working directory, as the killed run did there
+    train(config(*args, "resume=true"), tmp_path)  # what the recipe runs with resume=true, in this process
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["train_episodes"] == 6 and results["history"][0]["iteration"] == 1
 

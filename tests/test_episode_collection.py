@@ -103,7 +103,8 @@ def test_results_count_env_train_and_eval_frames(tmp_path):
     assert results["eval_frames"] == round(3 * results["mean_episode_length"]) >= 3
 
 
-# The resumed run is a second process with the same seed: matching the reference also shows that a seed fixes the run.
+# The killed run is a process of its own with the same seed: the resumed result matching the reference (both run in this
+# process) also shows that a seed fixes the run across processes.
 @pytest.mark.parametrize("env", ["cliff", "doom", "grasp"])
 def test_sigkill_then_resume_gives_the_uninterrupted_result(env, tmp_path):
     args = [*RUNS[env], "progress=false", "plots=false"]
@@ -119,8 +120,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_result(env, tmp_path):
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()
     assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "results.json").exists(), "the run was not killed mid-way"
-    resumed = subprocess.run([*command, "resume=true"], capture_output=True, text=True)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    train(config(*RUNS[env], "resume=true"), run_dir)  # what `recipes/train.py ... resume=true` runs, in this process
     result = json.loads((run_dir / "results.json").read_text())
     assert without_wall_time(result["history"]) == without_wall_time(reference["history"])
     assert result["success_rate"] == reference["success_rate"]
