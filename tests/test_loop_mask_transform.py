@@ -36,6 +36,7 @@ def assert_complete_episodes_exact(batch):
 
 
 def test_postproc_holds_back_tails_and_emits_each_transition_once():
+    torch.manual_seed(0)  # the collector's random actions
     transform = LoopMaskTransform(ExactMatch("observation"))
     collector = Collector(make_env(), None, frames_per_batch=6, total_frames=600, postproc=transform)
     emitted = [batch for batch in collector]
@@ -86,6 +87,7 @@ def test_cut_rows_come_out_flat_even_when_self_contained():
 
 @pytest.mark.parametrize("traj_format", ["cat", "padded"])
 def test_whole_episode_batches_keep_their_shape(traj_format):
+    torch.manual_seed(0)  # the collector's random actions
     transform = LoopMaskTransform(ExactMatch("observation"))
     collector = Collector(make_env(seed=2), None, frames_per_batch=6, trajs_per_batch=4, traj_format=traj_format, total_frames=204)
     for batch in collector:
@@ -114,6 +116,7 @@ def test_compose_with_other_offline_transforms():
 
 
 def test_strict_mode_raises_on_cut_episodes():
+    torch.manual_seed(0)  # the collector's random actions
     collector = Collector(make_env(seed=4), None, frames_per_batch=6, total_frames=60)
     transform = LoopMaskTransform(ExactMatch("observation"), strict=True)
     with pytest.raises(ValueError, match=r"strict=True.*trajectories \[\d"):
@@ -242,6 +245,7 @@ def test_ended_ids_are_forgotten_once_they_cannot_recur():
 
 
 def test_padding_key_is_configurable():
+    torch.manual_seed(0)  # the collector's random actions
     collector = Collector(make_env(seed=6), None, frames_per_batch=6, trajs_per_batch=4, traj_format="padded", total_frames=60)
     batch = next(iter(collector))
     collector.shutdown()
