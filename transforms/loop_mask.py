@@ -410,7 +410,7 @@ class LoopMaskTransform(Transform):
         full_phi = torch.zeros(tensordict.batch_size.numel(), dtype=torch.bool)
         full_phi[source_index[emitted_index]] = phi
         if padding_mask is None:  # rows cut by frames_per_batch: flat, like the batches that hold tails back
-            return self._write(tensordict.reshape(-1) if tensordict.ndim > 1 else tensordict, full_phi)
+            return self._write(tensordict.reshape(-1), full_phi)  # a flat batch: itself
         return self._write(tensordict, full_phi.reshape(tensordict.shape), padding_mask.reshape(tensordict.shape).bool())
 
     def __repr__(self) -> str:
