@@ -59,5 +59,6 @@ nav:
       - FrozenLake: frozenlake.md
   - Results: results.md
   - Benchmarks: benchmarks.md
+  - Mutation testing: mutation.md
   - API reference: api.md
   - Contributing: contributing.md
