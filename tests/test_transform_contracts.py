@@ -317,22 +317,27 @@ def test_the_default_pending_bound_is_a_million_transitions():
         LoopMaskTransform(ExactMatch("observation"))(endless)
 
 
+class ChunkRecorder(EpsilonBall):
+    """An epsilon ball that records how many steps i each ``similar`` call compares (the pairwise path's chunks)."""
+
+    def __init__(self, key, eps):
+        super().__init__(key, eps)
+        self.chunks = []
+
+    def similar(self, a, b):
+        self.chunks.append(a.shape[1])
+        return super().similar(a, b)
+
+
 def test_the_default_chunk_is_256_steps_through_every_entry_point():
-    chunks = []
-
-    class Spy(EpsilonBall):
-        def similar(self, a, b):
-            chunks.append(a.shape[1])
-            return super().similar(a, b)
-
     done = torch.zeros(300, dtype=torch.bool)
     done[-1] = True
     td = TensorDict({"x": torch.arange(300.0).unsqueeze(-1), ("next", "done"): done.unsqueeze(-1)}, [300])
-    metric = Spy("x", 0.1)
+    metric = ChunkRecorder("x", 0.1)
     loop_mask_pairwise(metric.states(td), done, metric.similar)
     metric_loop_mask(metric, td, done)
     LoopMaskTransform(metric)(td)
-    assert chunks == [256, 44] * 3
+    assert metric.chunks == [256, 44] * 3
 
 
 def test_a_state_dict_with_an_unknown_entry_is_refused_by_name():
@@ -404,19 +409,13 @@ def test_a_nested_mask_key_passes_through_the_replay_buffer():
 
 
 def test_chunk_size_reaches_the_pairwise_path_of_trajectories():
-    chunks = []
-
-    class Spy(EpsilonBall):
-        def similar(self, a, b):
-            chunks.append(a.shape[1])
-            return super().similar(a, b)
-
     obs = [0.0, 1.0, 0.05, 3.0, 1.02, 7.0]
     batch = _steps(obs, [False] * 5 + [True], [0] * 6)
     batch["observation"] = batch["observation"].unsqueeze(-1)
-    phi = LoopMaskTransform(Spy("observation", 0.1), chunk_size=2)(batch)["loop_mask"].squeeze(-1)
+    metric = ChunkRecorder("observation", 0.1)
+    phi = LoopMaskTransform(metric, chunk_size=2)(batch)["loop_mask"].squeeze(-1)
     assert phi.tolist() == brute_force_loop_mask(obs, [False] * 5 + [True], lambda a, b: abs(a - b) <= 0.1)
-    assert chunks == [2, 2, 2]
+    assert metric.chunks == [2, 2, 2]
 
 
 # ------------------------------------------------------------------------------------------------------ metrics
