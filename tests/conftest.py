@@ -8,14 +8,24 @@ import runpy
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 warnings.filterwarnings("ignore", category=DeprecationWarning, module="torchrl")
 
 import pytest  # noqa: E402
 import torch  # noqa: E402
+from hydra import compose, initialize_config_dir  # noqa: E402
 
 torch.set_num_threads(1)
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "recipes" / "conf")
+
+
+def compose_config(*overrides):
+    """recipes/train.py's config with ``overrides``, composed as the recipe does."""
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
 
 
 def brute_force_loop_mask(states, done, same=lambda a, b: a == b):

@@ -5,28 +5,19 @@ episode per env, so that the loop masks stay exact."""
 import json
 import os
 import sys
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
-from conftest import without_wall_time
+from conftest import compose_config as config, without_wall_time
 from torchrl_lp.training import train
 from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.loop import build_task
 from torchrl_lp.transforms import LoopMaskTransform
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = str(ROOT / "recipes" / "conf")
 WORKERS = ["multisync", "ray"]
 SMALL = ["train.episodes=40", "train.num_envs=4", "eval.every=5", "eval.final_episodes=20", "eval.final_num_envs=10",
          "progress=false", "plots=false", "collector.num_workers=2"]
-
-
-def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=list(overrides))
 
 
 @pytest.fixture(scope="module")

@@ -4,19 +4,15 @@ privileged position, and pixel-only policies."""
 
 import json
 import math
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
-from conftest import check_pixel_learner, random_episodes
+from conftest import check_pixel_learner, compose_config as config, random_episodes
 from torchrl_lp.training import make_learner, train
 from torchrl_lp.training.loop import algo_config, build_task
 from torchrl_lp.transforms import GridCell, LoopMaskTransform
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = str(ROOT / "recipes" / "conf")
 ALGOS = ["mc", "mc_lp", "ql", "ql_lp", "ppo", "ppo_lp"]
 TINY = ["env=doom", "env.kwargs.max_steps=40", "train.episodes=2", "train.num_envs=1", "eval.every=1", "eval.episodes=1",
         "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false"]
@@ -24,11 +20,6 @@ TINY = ["env=doom", "env.kwargs.max_steps=40", "train.episodes=2", "train.num_en
 # algo/<algo>.yaml (SGD at 0.01 / 0.1 in one step per episode, or PPO's minibatches of 256): Adam at 1e-4 over
 # minibatches of 64, for this many epochs.
 MINIBATCH, EPOCHS = 64, {"mc": 1, "mc_lp": 1, "ql": 2, "ql_lp": 2, "ppo": 4, "ppo_lp": 4}
-
-
-def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=list(overrides))
 
 
 @pytest.fixture(scope="module")

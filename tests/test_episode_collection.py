@@ -11,13 +11,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torchrl.envs import GymEnv, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
 from torchrl.objectives.value import GAE
 
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
-from conftest import without_wall_time
+from conftest import compose_config, without_wall_time
 from torchrl_lp.envs.cliff import SlipCliffEnv
 from torchrl_lp.objectives import ClipPPOLPLoss
 from torchrl_lp.training import make_learner, train
@@ -26,7 +25,6 @@ from torchrl_lp.training.loop import algo_config, build_task, resolve_device
 from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = str(ROOT / "recipes" / "conf")
 # Small runs of each env: many short iterations, so that a SIGKILL after the first checkpoint lands mid-run.
 RUNS = {
     "cliff": ["env=cliff", "algo=ql_lp", "seed=1", "train.episodes=160", "train.num_envs=4", "eval.every=1", "checkpoint.every=10",
@@ -39,8 +37,7 @@ RUNS = {
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=[*overrides, "progress=false", "plots=false"])
+    return compose_config(*overrides, "progress=false", "plots=false")
 
 
 def test_finished_envs_are_not_stepped_and_every_stepped_frame_is_learnt():

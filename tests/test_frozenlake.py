@@ -12,7 +12,6 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from torchrl_lp.analysis import FiniteMDP, greedy_success, optimal_success_rate
@@ -20,16 +19,15 @@ from torchrl_lp.envs.finite import FiniteMDPEnv
 from torchrl_lp.training import train
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
+from conftest import compose_config
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = str(ROOT / "recipes" / "conf")
 SMALL = ["train.episodes=24", "train.num_envs=4", "eval.every=3", "eval.episodes=4", "eval.num_envs=4", "eval.final_episodes=40",
          "eval.final_num_envs=20", "progress=false"]
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=["env=frozenlake", *SMALL, *overrides])
+    return compose_config("env=frozenlake", *SMALL, *overrides)
 
 
 def rollout_success(env: FiniteMDPEnv, act) -> float:

@@ -3,20 +3,16 @@ and runs use them, the run directory, the loop mask from ``GridCell`` on ``ee_po
 mask), policies that never read ``ee_pose``, and training from random starts with evaluation from the fixed one."""
 
 import json
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
-from conftest import check_pixel_learner, random_episodes
+from conftest import brute_force_loop_mask, check_pixel_learner, compose_config as config, random_episodes
 from torchrl_lp.envs.grasp import GraspLayout
 from torchrl_lp.training import make_learner, train
 from torchrl_lp.training.loop import algo_config, build_task
 from torchrl_lp.transforms import GridCell
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = str(ROOT / "recipes" / "conf")
 TINY = ["env=grasp", "train.episodes=4", "eval.every=1", "eval.episodes=2", "eval.num_envs=1", "eval.final_episodes=4",
         "eval.final_num_envs=1", "progress=false", "plots=false"]
 ALGOS = ["ql", "ql_lp", "mc", "mc_lp", "ppo", "ppo_lp"]
@@ -24,17 +20,6 @@ ALGOS = ["ql", "ql_lp", "mc", "mc_lp", "ppo", "ppo_lp"]
 # algo/<algo>.yaml (SGD at 0.01 / 0.1 in one step per episode, or PPO's minibatches of 256): Adam at 1e-4 over
 # minibatches of 32, for this many epochs.
 MINIBATCH, EPOCHS = 32, {"mc": 1, "mc_lp": 1, "ql": 2, "ql_lp": 2, "ppo": 4, "ppo_lp": 4}
-
-
-def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=list(overrides))
-
-
-def brute_force_loop_mask(cells: list[tuple[int, ...]]) -> list[bool]:
-    """phi_t = False iff some i < t < j has cells[i] == cells[j] (one episode)."""
-    n = len(cells)
-    return [not any(cells[i] == cells[j] for i in range(t) for j in range(t + 1, n)) for t in range(n)]
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +78,8 @@ def test_grasp_loop_mask_is_gridcell_on_ee_pose_and_matches_brute_force(grasp_ta
         # put each lattice point at a cell centre, so they agree while the IK tracks the target to within 5 cm).
         lattice = torch.round((episode["ee_pose"].to(torch.float64) - start) / step)
         assert (episode["ee_pose"].to(torch.float64) - (start + lattice * step)).abs().max() < 0.02, "hand off the lattice"
-        expected = brute_force_loop_mask([tuple(row) for row in lattice.to(torch.int64).tolist()])
+        expected = brute_force_loop_mask([tuple(row) for row in lattice.to(torch.int64).tolist()],
+                                         episode["next", "done"].reshape(-1).tolist())
         assert episode["loop_mask"].squeeze(-1).tolist() == expected
         masked, kept = masked + expected.count(False), kept + expected.count(True)
     assert masked > 0 and kept > 0, "the episodes exercised only one side of the mask"

@@ -12,15 +12,13 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
-from conftest import run_script_in_process
+from conftest import compose_config as config, run_script_in_process
 from torchrl_lp.training import train
 from torchrl_lp.training.evaluation import EVALUATION, evaluate_run
 from torchrl_lp.training.run_dir import claim_run_dir
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = str(ROOT / "recipes" / "conf")
 SMALL = ["train.episodes=8", "train.num_envs=4", "eval.every=2", "eval.final_episodes=20", "eval.final_num_envs=10",
          "progress=false", "plots=false"]
 ENGINE_TINY = {
@@ -29,11 +27,6 @@ ENGINE_TINY = {
 }
 ENGINE_COMMON = ["train.episodes=1", "train.num_envs=1", "eval.every=1", "eval.episodes=1", "eval.num_envs=1",
                  "eval.final_episodes=1", "eval.final_num_envs=1", "progress=false", "plots=false"]
-
-
-def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=list(overrides))
 
 
 def recipe(script, *args, cwd, env=None):

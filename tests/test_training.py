@@ -7,21 +7,17 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
-from conftest import run_script_in_process, without_wall_time
+from conftest import compose_config, run_script_in_process, without_wall_time
 from torchrl_lp.training import EpisodeEpsilonGreedy, first_episodes, train
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = str(ROOT / "recipes" / "conf")
 SMALL = ["train.episodes=40", "train.num_envs=4", "eval.every=2", "eval.final_episodes=50", "eval.final_num_envs=10", "progress=false"]
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=[*SMALL, *overrides])
-
+    return compose_config(*SMALL, *overrides)
 
 
 @pytest.mark.parametrize("algo", ["ql", "ql_lp", "mc", "mc_lp", "ppo", "ppo_lp"])

@@ -4,7 +4,6 @@ the training loop."""
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
@@ -19,7 +18,8 @@ from torchrl_lp.transforms import (ExactMatch, GreedyLoops, GridCellRevisits, Li
 from torchrl_lp.transforms.functional import loop_mask
 from torchrl_lp.transforms.shaping import revisit_penalty
 
-from test_training import CONFIG_DIR, SMALL
+from test_training import SMALL
+from conftest import compose_config
 
 
 def random_episodes(generator, n_states=4, lengths=(6, 9, 5)):
@@ -123,8 +123,7 @@ def test_time_indexed_greedy_policy_is_scored_per_step_left():
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=[*SMALL, "plots=false", *overrides])
+    return compose_config(*SMALL, "plots=false", *overrides)
 
 
 @pytest.mark.parametrize("algo", ["ql", "ppo"])
