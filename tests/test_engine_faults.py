@@ -59,7 +59,7 @@ def wait_for(condition, timeout_s: float, what: str):
 
 
 @pytest.mark.parametrize("collector", ["sync", pytest.param("multisync", marks=pytest.mark.slow)])
-def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(collector, tmp_path, monkeypatch):
+def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(collector, tmp_path):
     envs = ["collector.num_workers=2", "train.num_envs=2"] if collector == "multisync" else ["train.num_envs=1"]
     args = [*DOOM, f"collector={collector}", *envs]
     command = [sys.executable, str(ROOT / "recipes" / "train.py"), *args, f"hydra.run.dir={tmp_path}"]
@@ -84,7 +84,6 @@ def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(
     assert 1 <= iteration < 6 // (2 if collector == "multisync" else 1)
     if collector == "multisync":
         return  # resuming is the same code path as for sync, tested there; worker processes cost a minute to start
-    monkeypatch.chdir(tmp_path)  # ViZDoom writes _vizdoom.ini into the working directory, as the killed run did there
     train(config(*args, "resume=true"), tmp_path)  # what the recipe runs with resume=true, in this process
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["train_episodes"] == 6 and results["history"][0]["iteration"] == 1
