@@ -4,18 +4,20 @@ VENV := .venv
 PY := $(VENV)/bin/python
 TORCH_INDEX ?=
 STAMP := $(VENV)/.installed
+# No byte-compiling at install (half of a fresh install's time, measured): Python compiles what it imports, once.
+PIP := $(PY) -m pip install -q --no-compile
 export RL_LOGGING_LEVEL ?= WARNING
 
 .PHONY: install demo test mutate bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip setuptools wheel
+	$(PIP) --upgrade pip
 	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
 	# gets the CPU one.
-	$(PY) -m pip install -q torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
+	$(PIP) torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	# One resolve and one editable build for everything `make test` needs, the docs extra included.
-	$(PY) -m pip install -q -e ".[test,ray,docs]"
+	$(PIP) -e ".[test,ray,docs]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -33,12 +35,12 @@ test: $(STAMP)
 
 # Mutation testing of transforms/ and torchrl_lp/objectives/ (config: [tool.mutmut] in pyproject.toml), niced.
 mutate: $(STAMP)
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PIP) -e ".[dev]"
 	test -e torchrl_lp/transforms || ln -s ../transforms torchrl_lp/transforms
 	nice -n 10 $(VENV)/bin/mutmut run --max-children 2; $(VENV)/bin/mutmut results
 
 bench: $(STAMP)
-	$(PY) -m pip install -q -e ".[bench]"  # Stable-Baselines3 for bench_vs_sb3.py
+	$(PIP) -e ".[bench]"  # Stable-Baselines3 for bench_vs_sb3.py
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 # The documentation site (MkDocs-Material + mkdocstrings, the docs extra) into site/; --strict: any warning fails the

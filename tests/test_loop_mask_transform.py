@@ -268,6 +268,9 @@ def _memmap_buffer(path):
     return ReplayBuffer(storage=LazyMemmapStorage(1000, scratch_dir=path), sampler=sampler, transform=transform, batch_size=8), transform
 
 
+# A resuming user's lazy storage is uninitialised when the checkpoint loads, which TorchRL warns about; the test checks
+# that the load is complete.
+@pytest.mark.filterwarnings("ignore:Loading the storage on an uninitialized TensorDict:UserWarning")
 def test_checkpoint_mid_episode_masks_the_continued_episode_with_its_prefix(tmp_path):
     torch.manual_seed(0)  # the collector's random actions
     collector = Collector(make_env(seed=7), None, frames_per_batch=6, total_frames=240)

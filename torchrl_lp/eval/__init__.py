@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from statistics import NormalDist
 
 import torch
@@ -26,10 +27,12 @@ POSITIVE_ERR = "{name} must be a positive integer, got {value!r}."
 QUANTILE_ERR = "student_t_quantile needs 0.5 <= p < 1 and df > 0, got p={p!r}, df={df!r}."
 
 
+@lru_cache(maxsize=256)  # a report asks for the same few (confidence, seeds) pairs again and again
 def student_t_quantile(p: float, df: float) -> float:
     """The ``p`` quantile (``0.5 <= p < 1``) of Student's t distribution with ``df`` degrees of freedom.
 
     Solved by bisection on the CDF, ``0.5 + integral_0^t pdf`` (Simpson's rule), to about 1e-9: no SciPy needed.
+    Cached: about 6 ms a call otherwise.
 
     Examples:
         >>> round(student_t_quantile(0.975, 4), 4)  # 5 seeds
