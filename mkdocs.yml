@@ -57,7 +57,10 @@ nav:
       - ViZDoom two routes: envs/doom.md
       - PyBullet grasping: envs/grasp.md
       - FrozenLake: frozenlake.md
-  - Results: results.md
+  - Results:
+      - The study: results.md
+      - Cliff tables per seed: runs/cliff/README.md
+      - Cliff variant search: runs/cliff/SEARCH.md
   - Benchmarks: benchmarks.md
   - Mutation testing: mutation.md
   - API reference: api.md
