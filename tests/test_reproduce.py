@@ -119,7 +119,8 @@ def summary(name, values):
 @pytest.mark.parametrize("lp, baseline, verdict", [
     ([0.9, 0.92, 0.94], [0.5, 0.52, 0.54], "holds"),          # intervals apart
     ([0.9, 0.5, 0.94], [0.5, 0.52, 0.54], "partly holds"),    # higher mean, overlapping intervals
-    ([0.9], [0.5, 0.52], "partly holds"),                     # one seed: no interval
+    ([0.9], [0.5, 0.52], "too few seeds"),                    # one seed: no interval, whichever mean is higher
+    ([0.5, 0.52], [0.9], "too few seeds"),
     ([0.5, 0.52, 0.54], [0.9, 0.92, 0.94], "does not hold"),
 ])
 def test_claim_verdicts_follow_the_stated_rule(lp, baseline, verdict):
@@ -133,6 +134,7 @@ def test_reaching_the_optimum_needs_every_seed_within_0_01():
     assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [1.0, 0.995])])["verdict"] == "holds"
     assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [1.0, 1.0, 0.98])])["verdict"] == "partly holds"
     assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [0.9, 0.95])])["verdict"] == "does not hold"
+    assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [1.0])])["verdict"] == "too few seeds"
 
 
 def test_status_table_goes_between_the_markers_and_nowhere_else(tmp_path):

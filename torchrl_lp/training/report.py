@@ -85,13 +85,15 @@ def plot_runs(runs: list[dict[str, Any]], path: Path, *, key: str = "eval_succes
 
 VERDICTS = ("does not hold", "partly holds", "holds")  # worst to best
 NOT_RUN = "not run yet"
+TOO_FEW_SEEDS = "too few seeds"
 STATUS_START, STATUS_END = "<!-- status:start -->", "<!-- status:end -->"
 MARKERS_ERR = "{path} has no reproduction-status block: put the markers {start} and {end} (each on its own line) where the table goes."
 VERDICT_RULE = (
     "A claim \"A beats B\" **holds** when A's 95 % interval across seeds lies entirely above B's, **partly holds** when "
-    "A's mean is higher but the intervals overlap (or a row has one seed, so no interval), and **does not hold** when "
-    "A's mean is not higher; a claim against several rows takes its worst verdict. \"Reaches the optimum\" holds when "
-    "every seed is within 0.01 of the exact optimum, partly when the mean is, and does not otherwise."
+    "A's mean is higher but the intervals overlap, and **does not hold** when A's mean is not higher; a claim against "
+    "several rows takes its worst verdict. \"Reaches the optimum\" holds when every seed is within 0.01 of the exact "
+    "optimum, partly when the mean is, and does not otherwise. A claim with a row of a single seed (no interval) reads "
+    "**too few seeds**."
 )
 
 
@@ -186,6 +188,13 @@ def _interval(row: dict[str, Any]) -> str:
     return f"[{_num(row['low'])}, {_num(row['high'])}]" if row["seeds"] > 1 else "- (1 seed)"
 
 
+def _figure(name: str, row: dict[str, Any]) -> str:
+    """A row's figure in a claim: its mean, interval and seed count."""
+    if row["seeds"] == 1:
+        return f"`{name}` {_num(row['mean'])} (1 seed)"
+    return f"`{name}` {_num(row['mean'])} {_interval(row)} ({row['seeds']} seeds)"
+
+
 def rows_table(rows: list[dict[str, Any]]) -> str:
     """A markdown table of :func:`summarise_rows` rows."""
     header = ["row", "what it runs", "seeds", "success, mean", "95 % interval across seeds", "per seed", "exact optimum",
@@ -200,10 +209,7 @@ def rows_table(rows: list[dict[str, Any]]) -> str:
 
 
 def _beats(a: dict[str, Any], b: dict[str, Any]) -> int:
-    if a["mean"] <= b["mean"]:
-        return 0
-    both = a["seeds"] > 1 and b["seeds"] > 1
-    return 2 if both and a["low"] > b["high"] else 1
+    return 0 if a["mean"] <= b["mean"] else 2 if a["low"] > b["high"] else 1
 
 
 def judge_claim(claim: Claim, rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -222,17 +228,18 @@ def judge_claim(claim: Claim, rows: list[dict[str, Any]]) -> dict[str, Any]:
     if missing:
         return {"verdict": NOT_RUN, "figures": "missing rows: " + ", ".join(f"`{n}`" for n in missing)}
     row, baselines = by_name[chosen[0]], chosen[1:]
-    figures = [f"`{chosen[0]}` {_num(row['mean'])} {_interval(row)}, {row['seeds']} seeds"]
+    figures = [_figure(chosen[0], row)]
     if baselines:
         level = min(_beats(row, by_name[b]) for b in baselines)
-        figures += [f"`{b}` {_num(by_name[b]['mean'])} {_interval(by_name[b])} ({by_name[b]['seeds']} seeds)" for b in baselines]
+        figures += [_figure(b, by_name[b]) for b in baselines]
     else:
         optimum = row["optimum"]
         if optimum is None:
             return {"verdict": NOT_RUN, "figures": "no exact optimum known"}
         level = 2 if all(v >= optimum - 0.01 for v in row["per_seed"]) else 1 if row["mean"] >= optimum - 0.01 else 0
         figures.append(f"worst seed {_num(row['worst'])}, optimum {_num(optimum, '.4f')}")
-    return {"verdict": VERDICTS[level], "figures": "; ".join(figures)}
+    too_few = min(by_name[name]["seeds"] for name in chosen) < 2
+    return {"verdict": TOO_FEW_SEEDS if too_few else VERDICTS[level], "figures": "; ".join(figures)}
 
 
 def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, Any]], path: str | Path) -> Path:
