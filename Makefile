@@ -4,8 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 TORCH_INDEX ?=
 STAMP := $(VENV)/.installed
-# No byte-compiling at install (half of a fresh install's time, measured): Python compiles what it imports, once.
-PIP := $(PY) -m pip install -q --no-compile
+PIP := $(PY) -m pip install -q
 export RL_LOGGING_LEVEL ?= WARNING
 
 .PHONY: install demo test mutate bench clean
