@@ -5,24 +5,23 @@ ones resumed, published runs, the report and its claims rebuilt from them alone;
 import json
 import math
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import without_wall_time
+from conftest import run_script_in_process, without_wall_time
 from torchrl_lp.eval import mean_interval, student_t_quantile
 from torchrl_lp.training.report import STATUS_END, STATUS_START, Claim, judge_claim, status_table, write_status
 from torchrl_lp.training.reproduce import ROWS, ROW_SETS, load_runs, plan_runs, resolve_rows, thin_history
 
 ROOT = Path(__file__).resolve().parents[1]
-REPRODUCE = [sys.executable, str(ROOT / "recipes" / "reproduce.py")]
+REPRODUCE = ROOT / "recipes" / "reproduce.py"
 TINY = ["train.episodes=16", "train.num_envs=4", "eval.final_episodes=20", "eval.final_num_envs=10", "plots=false"]
 
 
 def reproduce(*args):
-    result = subprocess.run([*REPRODUCE, *args], capture_output=True, text=True, cwd=ROOT)
+    """``recipes/reproduce.py *args`` in this process (it starts each run as a subprocess of ``recipes/train.py``)."""
+    result = run_script_in_process(REPRODUCE, *args, cwd=ROOT)
     assert result.returncode == 0, result.stderr[-3000:]
     return result.stdout
 
