@@ -287,7 +287,7 @@ def test_torchrl_single_env_specs_and_keys():
 
 
 def test_torchrl_parallel_env_specs():
-    env = make_doom_env(num_workers=2, seed=0)
+    env = make_doom_env(num_workers=2, seed=0, mp_start_method="fork")
     try:
         check_env_specs(env)
         td = env.rollout(4)

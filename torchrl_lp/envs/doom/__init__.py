@@ -46,6 +46,7 @@ def make_doom_env(
     num_workers: int = 1,
     seed: int | None = None,
     categorical_action_encoding: bool = False,
+    mp_start_method: str | None = None,
     **env_kwargs,
 ) -> EnvBase:
     """The Doom env as a TorchRL env: ``GymEnv`` for one worker, a ``ParallelEnv`` of them for more.
@@ -58,6 +59,8 @@ def make_doom_env(
         num_workers: number of env processes; 1 builds a plain in-process ``GymEnv``.
         seed: if given, ``env.set_seed(seed)`` (a ``ParallelEnv`` seeds worker ``i`` with a seed derived from it).
         categorical_action_encoding: int64 action indices (``Categorical(5)``) instead of TorchRL's one-hot encoding.
+        mp_start_method: the ``ParallelEnv`` start method (``"fork"`` starts workers several times faster than
+            TorchRL's default ``"spawn"``); ignored for one worker.
         **env_kwargs: keyword arguments of :class:`DoomTwoRoutesEnv` (``config``, ``frame_size``, ``grayscale``, ...).
 
     Examples:
@@ -69,7 +72,7 @@ def make_doom_env(
     if not isinstance(num_workers, int) or num_workers < 1:
         raise ValueError(f"make_doom_env: num_workers must be an int >= 1, got {num_workers!r}.")
     make_one = functools.partial(_make_gym_env, categorical_action_encoding, env_kwargs)
-    base = make_one() if num_workers == 1 else ParallelEnv(num_workers, EnvCreator(make_one))
+    base = make_one() if num_workers == 1 else ParallelEnv(num_workers, EnvCreator(make_one), mp_start_method=mp_start_method)
     env = TransformedEnv(base, ToTensorImage(in_keys=["pixels"]))
     if seed is not None:
         env.set_seed(seed)
