@@ -1,6 +1,6 @@
 """The recipes as a user runs them: a run directory per override set, a finished run never touched by a rerun,
 ``compare.py`` on folders above runs, ``--help``, ``evaluate.py`` with a video on each real env, a user's own env.
-Runs go through a subprocess; ``--help`` and ``compare.py``, which train nothing, run in this process (see
+Runs go through a subprocess; ``--help``, a refused rerun and ``compare.py``, which train nothing, run in this process (see
 ``conftest.run_script_in_process``)."""
 
 import json
@@ -42,7 +42,7 @@ def test_the_same_command_twice_keeps_the_first_result_and_says_what_to_do(tmp_p
     assert run_dir.relative_to(tmp_path).parts[:3] == ("outputs", "cliff", "ql_lp_gamma1.0") and run_dir.name == "seed0"
     assert f"run dir: {run_dir}" in first.stdout and f"-> {results}" in first.stdout
     before = {path: path.read_bytes() for path in run_dir.rglob("*") if path.is_file()}
-    second = recipe("train.py", *SMALL, cwd=tmp_path)
+    second = run_script_in_process(ROOT / "recipes" / "train.py", *SMALL, cwd=tmp_path)  # refused before training
     assert second.returncode != 0
     assert "is not empty" in second.stderr and "resume=true" in second.stderr and "overwrite=true" in second.stderr
     assert {path: path.read_bytes() for path in run_dir.rglob("*") if path.is_file()} == before, "the refused run touched a file"
