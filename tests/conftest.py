@@ -56,11 +56,12 @@ def without_wall_time(history):
 
 def run_script_in_process(script, *args, cwd=None) -> subprocess.CompletedProcess:
     """``python script *args`` run in this process: its exit status and what it printed, as ``subprocess.run`` gives
-    them. For the paths that stop before training (hydra's ``--help`` and config errors, ``compare.py``), where a
-    subprocess would spend seconds importing torch again; a run itself goes through a subprocess, as a user starts it."""
+    them. For scripts other than ``recipes/train.py`` and for its paths that stop before training (``--help``, config
+    errors, a refused run), where a subprocess would spend seconds importing torch again; a training run itself goes
+    through a subprocess, as a user starts it. The script's ``torch.set_num_threads`` is undone afterwards."""
     stdout, stderr, returncode = io.StringIO(), io.StringIO(), 0
-    argv, cwd_before = sys.argv, os.getcwd()
-    sys.argv = [str(script), *args]
+    argv, path, cwd_before, threads = sys.argv, sys.path, os.getcwd(), torch.get_num_threads()
+    sys.argv, sys.path = [str(script), *args], [str(Path(script).parent), *sys.path]  # as `python script` sets them
     try:
         os.chdir(cwd or cwd_before)
         with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
@@ -70,8 +71,9 @@ def run_script_in_process(script, *args, cwd=None) -> subprocess.CompletedProces
             stderr.write(exit_.code + "\n")
         returncode = 1 if isinstance(exit_.code, str) else exit_.code or 0
     finally:
-        sys.argv = argv
+        sys.argv, sys.path = argv, path
         os.chdir(cwd_before)
+        torch.set_num_threads(threads)
     return subprocess.CompletedProcess([sys.executable, str(script), *args], returncode, stdout.getvalue(), stderr.getvalue())
 
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -19,7 +17,7 @@ from torchrl_lp.envs.finite import FiniteMDPEnv
 from torchrl_lp.training import train
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
-from conftest import compose_config
+from conftest import compose_config, run_script_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["train.episodes=24", "train.num_envs=4", "eval.every=3", "eval.episodes=4", "eval.num_envs=4", "eval.final_episodes=40",
@@ -132,6 +130,8 @@ def test_docs_page_holds_the_generated_figures():
 
 def test_oracle_benchmark_runs_on_a_small_setting():
     """benchmarks/bench_oracle.py checks the oracle against its plain-Python baseline and prints the ratios."""
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_oracle.py"), "--states", "300", "--steps", "20",
-                          "--python-steps", "3", "--repeats", "1"], capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    result = run_script_in_process(ROOT / "benchmarks" / "bench_oracle.py", "--states", "300", "--steps", "20", "--python-steps",
+                                   "3", "--repeats", "1", cwd=ROOT)
+    assert result.returncode == 0, result.stderr[-2000:]
+    out = result.stdout
     assert out.count("speed-up") == 3 and "S=300 A=4 K=4 T=20" in out and "load average" in out

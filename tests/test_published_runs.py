@@ -2,12 +2,11 @@
 run (the recipe path's are covered by tests/test_reproduce.py; here the writer and the seed-batched cliff study)."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from conftest import run_script_in_process
 from torchrl_lp.tabular import TabularConfig
 from torchrl_lp.training.reproduce import dense_json, load_runs, write_published
 
@@ -28,9 +27,8 @@ def test_a_run_without_its_config_is_never_published(tmp_path):
 
 def test_the_cliff_study_publishes_runs_that_name_their_task_and_config(tmp_path):
     out = tmp_path / "runs" / "cliff"
-    command = [sys.executable, str(ROOT / "recipes" / "study_cliff.py"), "--rows", "demo", "--budgets", "20", "--seeds", "2",
-               "--only", "ql_lp", "mc_gamma", "--out", str(out)]
-    result = subprocess.run(command, capture_output=True, text=True, cwd=ROOT)
+    result = run_script_in_process(ROOT / "recipes" / "study_cliff.py", "--rows", "demo", "--budgets", "20", "--seeds", "2",
+                                   "--only", "ql_lp", "mc_gamma", "--out", str(out), cwd=ROOT)
     assert result.returncode == 0, result.stderr[-3000:]
     runs = load_runs(tmp_path / "runs")
     assert sorted((r["row"], r["seed"]) for r in runs) == [(row, seed) for row in ("mc_gamma1.0_eps0.3_ep20", "ql_lp_gamma1.0_eps0.3_ep20")

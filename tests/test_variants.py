@@ -2,6 +2,8 @@
 brute-force transcriptions of their definitions; the time-aware transforms on the real cliff env; each variant through
 the training loop."""
 
+from pathlib import Path
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -19,7 +21,7 @@ from torchrl_lp.transforms.functional import loop_mask
 from torchrl_lp.transforms.shaping import revisit_penalty
 
 from test_training import SMALL
-from conftest import compose_config
+from conftest import compose_config, run_script_in_process
 
 
 def random_episodes(generator, n_states=4, lengths=(6, 9, 5)):
@@ -171,12 +173,8 @@ def test_epsilon_decays_linearly_to_zero_over_the_episodes_learnt_from():
 
 
 def test_doom_loop_metric_script_runs_the_scripted_routes(tmp_path):
-    import subprocess
-    import sys
-    from pathlib import Path
-
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "doom_loop_metric.py"
-    result = subprocess.run([sys.executable, str(script), "--episodes", "1", "--controllers", "short_route", "detour"], capture_output=True, text=True, cwd=tmp_path)
+    result = run_script_in_process(script, "--episodes", "1", "--controllers", "short_route", "detour", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     lines = {line.split()[0]: line.split() for line in result.stdout.splitlines() if line.startswith(("short_route", "detour"))}
     # The scripted routes never come back to a cell: the new metric masks nothing of them, the old one their turns.
