@@ -217,7 +217,6 @@ def test_grasp_specs_and_pixels_match_the_gymnasium_env():
 def test_grasp_disconnected_client_names_the_slot_and_close_releases_every_client():
     env = BatchedGraspEnv(num_envs=2, seed=0, **GRASP)
     clients = [engine._scene._client for engine in env.engines]
-    scratch = [engine._scene._scratch for engine in env.engines]
     try:
         td = env.reset().set("action", torch.full((2,), PLUS_Y))
         pybullet.disconnect(physicsClientId=clients[1])
@@ -226,7 +225,6 @@ def test_grasp_disconnected_client_names_the_slot_and_close_releases_every_clien
     finally:
         env.close()
     assert not any(pybullet.isConnected(physicsClientId=client) for client in clients)
-    assert not any(path.exists() for path in scratch)
 
 
 # ---------------------------------------------------------------- batched evaluation

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tempfile
 
 import gymnasium as gym
 import numpy as np
@@ -15,6 +16,7 @@ from torchrl.envs.utils import check_env_specs
 
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
 from torchrl_lp.envs.grasp import ACTION_NAMES, GRASP_ACTION, GraspLayout, JacoGraspEnv, make_grasp_env
+from torchrl_lp.envs.grasp.scene import JacoScene
 from torchrl_lp.envs.grasp.calibration import (
     WaypointController,
     risky_controller,
@@ -188,6 +190,20 @@ def test_close_is_idempotent_and_final():
     env.close()
     with pytest.raises(RuntimeError, match="closed"):
         env.reset()
+
+
+def test_a_live_env_holds_no_scratch_dir_so_a_killed_run_leaves_none(tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where tempfile puts the URDF copy
+    env = JacoGraspEnv(obs_mode="pixels", width=16, height=16)
+    try:
+        env.reset(seed=0)
+        assert list(tmp_path.iterdir()) == [], "the URDF copy outlived its loading"
+    finally:
+        env.close()
+    kept = tmp_path / "mine"
+    kept.mkdir()
+    JacoScene(GraspLayout(), scratch_dir=kept).close()
+    assert (kept / "kinova.urdf").is_file(), "a scratch_dir of the caller's keeps its copy"
 
 
 # ---------------------------------------------------------------------------------------------------------- physics

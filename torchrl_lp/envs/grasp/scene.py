@@ -13,7 +13,6 @@ import functools
 import importlib.metadata
 import math
 import re
-import shutil
 import tempfile
 import weakref
 from dataclasses import dataclass
@@ -147,14 +146,12 @@ class GraspLayout:
         return np.clip(np.asarray(position, dtype=np.float64), self.workspace_min, self.workspace_max)
 
 
-def _release(client: int, scratch_dir: Path | None) -> None:
-    """Disconnect ``client`` and remove ``scratch_dir`` (when the scene created it)."""
+def _release(client: int) -> None:
+    """Disconnect ``client``."""
     try:
         pybullet.disconnect(physicsClientId=client)
     except pybullet.error:
         pass
-    if scratch_dir is not None:
-        shutil.rmtree(scratch_dir, ignore_errors=True)
 
 
 def _box_center_half(box_min, box_max) -> tuple[list[float], list[float]]:
@@ -194,7 +191,8 @@ class JacoScene:
     Keyword Args:
         renderer: ``"proxy"`` (one box per link for the camera, fast) or ``"mesh"`` (the stock meshes).
         camera: the camera placement.
-        scratch_dir: where the resolved URDF copy goes; a fresh temp dir (removed on :meth:`close`) when ``None``.
+        scratch_dir: where the resolved URDF copy goes (and stays); when ``None``, a temp dir removed as soon as
+            pybullet has read the file, so that a killed process leaves nothing behind.
 
     Examples:
         >>> scene = JacoScene(GraspLayout(), renderer="proxy")
@@ -225,11 +223,10 @@ class JacoScene:
         self.layout = layout
         self.renderer = renderer
         self.camera = camera if camera is not None else CameraSpec()
-        own_scratch = scratch_dir is None
-        self._scratch = Path(tempfile.mkdtemp(prefix="jaco_grasp_")) if own_scratch else Path(scratch_dir)
+        self._scratch_dir = None if scratch_dir is None else Path(scratch_dir)
         self._client: int | None = pybullet.connect(pybullet.DIRECT)
         # Also released when the scene is garbage-collected without close().
-        self._release = weakref.finalize(self, _release, self._client, self._scratch if own_scratch else None)
+        self._release = weakref.finalize(self, _release, self._client)
         self._grasp_offset = None
         self._ik_cache: dict[tuple[float, ...], np.ndarray] = {}
         try:
@@ -250,10 +247,15 @@ class JacoScene:
         collision = self._call(pybullet.createCollisionShape, pybullet.GEOM_BOX, halfExtents=half) if collide else -1
         return self._call(pybullet.createMultiBody, 0.0, collision, visual, center)
 
+    def _load_robot(self) -> int:
+        if self._scratch_dir is not None:
+            return self._call(pybullet.loadURDF, str(write_resolved_urdf(self._scratch_dir)), useFixedBase=True)
+        with tempfile.TemporaryDirectory(prefix="jaco_grasp_") as scratch:  # pybullet reads the file once, here
+            return self._call(pybullet.loadURDF, str(write_resolved_urdf(scratch)), useFixedBase=True)
+
     def _build(self) -> None:
         layout = self.layout
-        urdf = write_resolved_urdf(self._scratch)
-        self.robot = self._call(pybullet.loadURDF, str(urdf), useFixedBase=True)
+        self.robot = self._load_robot()
         self.num_links = self._call(pybullet.getNumJoints, self.robot)
         joint_info = [self._call(pybullet.getJointInfo, self.robot, j) for j in _MOVABLE_JOINTS]
         self._lower = [info[8] for info in joint_info]
@@ -484,6 +486,6 @@ class JacoScene:
         return np.isin(segmentation, bodies)
 
     def close(self) -> None:
-        """Disconnect the client and remove the scratch dir; safe to call twice."""
+        """Disconnect the client; safe to call twice."""
         self._release()
         self._client = None
