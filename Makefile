@@ -11,7 +11,7 @@ export RL_LOGGING_LEVEL ?= WARNING
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PIP) --upgrade pip
+	# The venv's own pip does (an editable install needs pip >= 21.3; Python >= 3.10 brings pip 23).
 	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
 	# gets the CPU one.
 	$(PIP) torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
@@ -43,11 +43,10 @@ bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 # The documentation site (MkDocs-Material + mkdocstrings, the docs extra) into site/; --strict: any warning fails the
-# build. `make test` builds it too (its second prerequisite line).
+# build. `make test` builds it too, in a test of its own (tests/test_docs.py), beside the others.
 .PHONY: docs
 docs: $(STAMP)
 	$(PY) -m mkdocs build --strict --site-dir site
-test: docs
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info outputs mutants

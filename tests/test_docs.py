@@ -1,7 +1,9 @@
-"""Every code block of the documentation site (``docs/**/*.md``) runs as written, and the output it shows is the
-output it prints (see ``code_blocks.py``)."""
+"""The documentation site builds with warnings as errors, and every code block of it (``docs/**/*.md``) runs as
+written, the output it shows being the output it prints (see ``code_blocks.py``)."""
 
 import pathlib
+import subprocess
+import sys
 
 import pytest
 from hydra.errors import HydraException
@@ -10,6 +12,14 @@ from code_blocks import ROOT, Block, blocks, run_block
 
 PAGES = sorted((ROOT / "docs").rglob("*.md"))
 BLOCKS = [block for page in PAGES for block in blocks(page)]
+
+
+def test_the_site_builds_with_warnings_as_errors(tmp_path):
+    """``make docs``: a broken link, a page outside the nav or a docstring mkdocstrings cannot render fails it."""
+    build = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+                           cwd=ROOT, capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr[-3000:]
+    assert (tmp_path / "site" / "results" / "index.html").is_file()
 
 
 def test_the_pages_show_code_and_its_output():
