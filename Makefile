@@ -11,7 +11,8 @@ export RL_LOGGING_LEVEL ?= WARNING
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	# The venv's own pip does (an editable install needs pip >= 21.3; Python >= 3.10 brings pip 23).
+	# An editable install needs pip >= 21.3: the venv's own pip where it is that new (no 5 s upgrade of every fresh venv).
+	$(PIP) "pip>=21.3"
 	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
 	# gets the CPU one.
 	$(PIP) torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
