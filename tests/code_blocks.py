@@ -16,14 +16,14 @@ import importlib.util
 import io
 import re
 import shlex
-import subprocess
-import sys
 from contextlib import redirect_stdout
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
+
+from conftest import run_script_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "recipes" / "conf"
@@ -76,7 +76,7 @@ def run_python(block: Block) -> None:
 
 @cache
 def script_help(script: str) -> str:
-    result = subprocess.run([sys.executable, str(ROOT / script), "--help"], capture_output=True, text=True, cwd=ROOT)
+    result = run_script_in_process(ROOT / script, "--help", cwd=ROOT)
     assert result.returncode == 0, result.stderr[-2000:]
     return result.stdout
 
