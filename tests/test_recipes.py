@@ -1,7 +1,7 @@
 """The recipes as a user runs them: a run directory per override set, a finished run never touched by a rerun,
 ``compare.py`` on folders above runs, ``--help``, ``evaluate.py`` with a video on each real env, a user's own env.
-Runs go through a subprocess; ``--help``, a refused rerun and ``compare.py``, which train nothing, run in this process (see
-``conftest.run_script_in_process``)."""
+Runs go through a subprocess; ``--help``, a refused rerun, ``evaluate.py`` and ``compare.py``, which train nothing, run
+in this process (see ``conftest.run_script_in_process``)."""
 
 import json
 import os
@@ -116,7 +116,8 @@ def video_frames(evaluation):
 def test_evaluate_recipe_on_the_cliff_writes_evaluate_json_and_a_video(tmp_path):
     run_dir = tmp_path / "run"
     train(config(*SMALL, "algo=ql_lp", "train.episodes=40"), run_dir)
-    result = recipe("evaluate.py", f"run_dir={run_dir}", "episodes=30", "num_envs=5", "video=true", "video_episodes=2", cwd=tmp_path)
+    result = run_script_in_process(ROOT / "recipes" / "evaluate.py", f"run_dir={run_dir}", "episodes=30", "num_envs=5", "video=true",
+                                   "video_episodes=2", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     evaluation = json.loads((run_dir / EVALUATION).read_text())
     assert evaluation["episodes"] == 30 and evaluation["checkpoint_episodes"] == 40 and evaluation["env"] == "cliff"
