@@ -8,7 +8,8 @@ hydra multiruns of ``recipes/train.py``, published runs and one report.
     python recipes/reproduce.py --envs cliff --rows study --docs docs --publish-only   # publish what a killed sweep finished
 
 A run that finished with the same resolved config is skipped (found in its run directory, or published with that config:
-a fresh clone continues from the committed files), an interrupted one (a checkpoint) resumed, and a new one started;
+a fresh clone continues from the committed files), an interrupted one (a checkpoint) resumed, one killed before its first
+checkpoint started again in its directory, and a new one started;
 every finished run's results.json (history thinned, its config added) is published as ``<docs>/runs/<env>/<row>/seed<k>.json``.
 Without ``--docs`` everything stays under ``--out`` (``outputs/reproduce``: runs, published copies, results.md).
 ``--also`` adds other published-run trees to the report; a seed found twice counts once. ``--readme README.md`` writes
@@ -71,9 +72,10 @@ def main() -> None:
                 return plan
 
             plan = publish(rows)
-            counts = {state: sum(run.state == state for run in plan) for state in ("finished", "published", "resume", "new")}
+            counts = {state: sum(run.state == state for run in plan) for state in ("finished", "published", "resume", "restart", "new")}
             print(f"{env}: {len(rows)} rows x {args.seeds} seeds: {counts['finished']} finished, {counts['published']} published "
-                  f"(no run directory), {counts['resume']} to resume, {counts['new']} new", flush=True)
+                  f"(no run directory), {counts['resume']} to resume, {counts['restart']} to restart (killed before a checkpoint), "
+                  f"{counts['new']} new", flush=True)
             if args.publish_only:
                 continue
             for row in rows:

@@ -31,7 +31,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     # --jobs 1: joblib runs the seeds in the multirun's own process (no worker start-up: a faster test)
     sweep = ["--envs", "cliff", "--rows", "ql_lp", "--seeds", "2", "--jobs", "1", "--out", str(out), "--docs", str(docs), *TINY]
     first = reproduce(*sweep)
-    assert "0 finished, 0 published (no run directory), 0 to resume, 2 new" in first
+    assert "0 finished, 0 published (no run directory), 0 to resume, 0 to restart (killed before a checkpoint), 2 new" in first
     published = sorted(docs.glob("runs/cliff/*/seed*.json"))
     assert [p.relative_to(docs / "runs").as_posix() for p in published] == ["cliff/ql_lp/seed0.json", "cliff/ql_lp/seed1.json"]
     runs = [json.loads(p.read_text()) for p in published]
@@ -45,10 +45,19 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     reference = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
     (out / "cliff" / "ql_lp" / "seed1" / "results.json").unlink()
     second = reproduce(*sweep)
-    assert "1 finished, 0 published (no run directory), 1 to resume, 0 new" in second and "resume=true" in second
+    assert "1 finished, 0 published (no run directory), 1 to resume, 0 to restart" in second and "resume=true" in second
     resumed = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
     assert without_wall_time(resumed["history"]) == without_wall_time(reference["history"])
     assert resumed["q_table"] == reference["q_table"]
+
+    # A run killed before its first checkpoint (its config.yaml and logs only) is started again in its directory.
+    for name in ("results.json", "checkpoint.pt", "checkpoint.prev.pt"):
+        (out / "cliff" / "ql_lp" / "seed1" / name).unlink(missing_ok=True)
+    third = reproduce(*sweep)
+    assert "1 finished, 0 published (no run directory), 0 to resume, 1 to restart" in third and "overwrite=true" in third
+    restarted = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
+    assert without_wall_time(restarted["history"]) == without_wall_time(reference["history"])
+    assert plan_runs("cliff", ["ql_lp"], [1], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY)[0].state == "finished"
 
     # Another config in the same run directories is refused, never overwritten.
     with pytest.raises(ValueError, match=r"holds a run of another config \(differing keys: \['train.episodes'\]\)"):
@@ -60,7 +69,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     assert all(r["config"]["seed"] == r["seed"] and r["config"]["algo"]["name"] == "ql_lp" for r in
                (json.loads(p.read_text()) for p in published))
     continued = reproduce(*sweep)
-    assert "0 finished, 2 published (no run directory), 0 to resume, 0 new" in continued and "$ " not in continued
+    assert "0 finished, 2 published (no run directory), 0 to resume, 0 to restart (killed before a checkpoint), 0 new" in continued and "$ " not in continued
     assert not out.exists()
     with pytest.raises(ValueError, match=r"seed0.json holds a run of another config \(differing keys: \['train.episodes'\]\)"):
         plan_runs("cliff", ["ql_lp"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",

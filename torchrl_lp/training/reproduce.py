@@ -33,6 +33,8 @@ from typing import Any, Callable, Iterable
 
 from omegaconf import OmegaConf
 
+from torchrl_lp.training.checkpoint import previous_checkpoint
+
 __all__ = ["Row", "ROWS", "ROW_SETS", "PlannedRun", "load_runs", "plan_runs", "publish_run", "published_path", "resolve_rows", "row_config",
            "run_success", "sweep_commands", "thin_history", "write_published"]
 
@@ -41,7 +43,8 @@ RESULTS = "results.json"
 CHECKPOINT = "checkpoint.pt"
 HISTORY_POINTS = 100  # a published run keeps at most this many history rows (evenly spaced, the last included)
 SMALL_TABLE_ROWS = 64  # a published run keeps a Q-table of at most this many states (the cliff's 30 cells)
-NOT_COMPARED = ("resume", "progress")  # keys that do not change what a run computes
+NOT_COMPARED = ("resume", "overwrite", "progress")  # keys that do not change what a run computes
+PENDING = {"new": [], "resume": ["resume=true"], "restart": ["overwrite=true"]}  # a pending run's state -> its overrides
 
 UNKNOWN_ENV_ERR = "No rows for env {env!r}; choose from {choices}."
 UNKNOWN_ROW_ERR = "Unknown row {row!r} for env {env!r}; rows: {rows}; row sets: {sets}."
@@ -186,7 +189,8 @@ def published_path(runs_root: str | Path, env: str, row: str, seed: int) -> Path
 def plan_runs(env: str, rows: Iterable[str], seeds: Iterable[int], *, out_dir: str | Path, config_dir: str | Path,
               overrides: Iterable[str] = (), published_root: str | Path | None = None) -> list[PlannedRun]:
     """Every (row, seed) run's state: ``finished`` (results.json of the same config), ``published`` (no run directory,
-    but a run of the same config under ``published_root``), ``resume`` (a checkpoint of the same config) or ``new``.
+    but a run of the same config under ``published_root``), ``resume`` (a checkpoint of the same config), ``restart``
+    (the same config, killed before its first checkpoint: nothing to resume from) or ``new``.
     A run directory or a published run that holds another config raises a ValueError naming the differing keys."""
     overrides = list(overrides)
     plan = []
@@ -195,10 +199,12 @@ def plan_runs(env: str, rows: Iterable[str], seeds: Iterable[int], *, out_dir: s
             run_dir = Path(out_dir) / env / row / f"seed{seed}"
             published = None if published_root is None else published_path(published_root, env, row, seed)
             state = "new"
-            if (run_dir / TRAIN_DIR_CONFIG).is_file() and ((run_dir / RESULTS).is_file() or (run_dir / CHECKPOINT).is_file()):
+            if (run_dir / TRAIN_DIR_CONFIG).is_file():
                 saved = OmegaConf.to_container(OmegaConf.load(run_dir / TRAIN_DIR_CONFIG), resolve=True)
                 _refuse_other_config(run_dir, saved, row_config(config_dir, env, row, seed, overrides))
-                state = "finished" if (run_dir / RESULTS).is_file() else "resume"
+                checkpoint = run_dir / CHECKPOINT
+                resumable = checkpoint.is_file() or previous_checkpoint(checkpoint).is_file()
+                state = "finished" if (run_dir / RESULTS).is_file() else "resume" if resumable else "restart"
             elif published is not None and published.is_file():
                 saved = json.loads(published.read_text()).get("config")
                 if saved is None:
@@ -217,25 +223,27 @@ def _refuse_other_config(path: Path, saved: dict[str, Any], wanted: dict[str, An
 
 def sweep_commands(plan: Iterable[PlannedRun], *, jobs: int, out_dir: str | Path, train_script: str | Path, launcher: str = "joblib",
                    overrides: Iterable[str] = ()) -> list[list[str]]:
-    """Hydra multiruns of the pending runs of ``plan``: per row, one over its new seeds and one (``resume=true``) over
-    its interrupted ones. ``launcher="joblib"`` runs ``jobs`` runs at a time here; another hydra launcher (e.g.
+    """Hydra multiruns of the pending runs of ``plan``: per row, one over its new seeds, one (``resume=true``) over its
+    interrupted ones and one (``overwrite=true``) over those killed before their first checkpoint. ``launcher="joblib"`` runs ``jobs`` runs at a time here; another hydra launcher (e.g.
     ``submitit_slurm``) gets them as its jobs.
 
     Examples:
         >>> plan = [PlannedRun("doom", "mc_lp", s, Path("o/doom/mc_lp/seed%d" % s), state) for s, state in
-        ...         enumerate(["finished", "resume", "new", "new"])]
-        >>> [(c[5], "resume=true" in c, c[-2]) for c in sweep_commands(plan, jobs=2, out_dir="o", train_script="t.py")]
-        [('env=doom', True, 'seed=1'), ('env=doom', False, 'seed=2,3')]
+        ...         enumerate(["finished", "resume", "new", "new", "restart"])]
+        >>> for command in sweep_commands(plan, jobs=2, out_dir="o", train_script="t.py"):
+        ...     print(command[5], [o for o in command if o in ("resume=true", "overwrite=true")], command[-2])
+        env=doom ['resume=true'] seed=1
+        env=doom [] seed=2,3
+        env=doom ['overwrite=true'] seed=4
     """
     launch = ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else [f"hydra/launcher={launcher}"]
     groups: dict[tuple[str, str, str], list[int]] = {}
     for run in plan:
-        if run.state in ("resume", "new"):
+        if run.state in PENDING:
             groups.setdefault((run.env, run.row, run.state), []).append(run.seed)
     commands = []
     for (env, row, state), seeds in groups.items():
-        resume = ["resume=true"] if state == "resume" else []
-        commands.append([sys.executable, str(train_script), "-m", *launch, *row_overrides(env, row, overrides), *resume,
+        commands.append([sys.executable, str(train_script), "-m", *launch, *row_overrides(env, row, overrides), *PENDING[state],
                          f"hydra.sweep.dir={Path(out_dir) / env / row}", "seed=" + ",".join(map(str, seeds)), "hydra.sweep.subdir=seed${seed}"])
     return commands
 
