@@ -56,9 +56,10 @@ def without_wall_time(history):
 
 def run_script_in_process(script, *args, cwd=None) -> subprocess.CompletedProcess:
     """``python script *args`` run in this process: its exit status and what it printed, as ``subprocess.run`` gives
-    them. For scripts other than ``recipes/train.py`` and for its paths that stop before training (``--help``, config
-    errors, a refused run), where a subprocess would spend seconds importing torch again; a training run itself goes
-    through a subprocess, as a user starts it. The script's ``torch.set_num_threads`` is undone afterwards."""
+    them, without the seconds a subprocess spends importing torch again: for the scripts other than ``recipes/train.py``,
+    its paths that stop before training (``--help``, config errors, a refused run) and a test's later runs; a test's
+    first training run goes through a subprocess, as a user starts it. The script's ``torch.set_num_threads`` is undone
+    afterwards."""
     stdout, stderr, returncode = io.StringIO(), io.StringIO(), 0
     argv, path, cwd_before, threads = sys.argv, sys.path, os.getcwd(), torch.get_num_threads()
     sys.argv, sys.path = [str(script), *args], [str(Path(script).parent), *sys.path]  # as `python script` sets them

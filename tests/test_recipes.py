@@ -1,7 +1,7 @@
 """The recipes as a user runs them: a run directory per override set, a finished run never touched by a rerun,
 ``compare.py`` on folders above runs, ``--help``, ``evaluate.py`` with a video on each real env, a user's own env.
-Runs go through a subprocess; ``--help``, a refused rerun, ``evaluate.py`` and ``compare.py``, which train nothing, run
-in this process (see ``conftest.run_script_in_process``)."""
+A test's first run goes through a subprocess, as a user starts it; what follows it (a refused rerun, a second sweep),
+``--help``, ``evaluate.py`` and ``compare.py`` run in this process (see ``conftest.run_script_in_process``)."""
 
 import json
 import os
@@ -61,7 +61,8 @@ def test_each_override_set_gets_its_own_directory_and_compare_reads_the_folder_a
     assert runs == [f"cliff/mc_lp_gamma{g}/algo.lr:0.05+{suffix}/seed{s}" for g in ("0.9", "1.0") for s in (0, 1)]
     assert [json.loads((tmp_path / "outputs" / run / "results.json").read_text())["seed"] for run in runs] == [0, 1, 0, 1]
     before = {path: path.read_bytes() for path in tmp_path.glob("outputs/**/results.json")}
-    overlapping = recipe("train.py", "-m", "algo=mc_lp", "algo.lr=0.05,0.02", "gamma=1.0", *SMALL, cwd=tmp_path)
+    overlapping = run_script_in_process(ROOT / "recipes" / "train.py", "-m", "algo=mc_lp", "algo.lr=0.05,0.02", "gamma=1.0", *SMALL,
+                                        cwd=tmp_path)  # a second sweep: the first went through a subprocess
     assert overlapping.returncode != 0 and "is not empty" in overlapping.stderr, "the finished lr=0.05 run is refused"
     assert (tmp_path / f"outputs/cliff/mc_lp_gamma1.0/algo.lr:0.02+{suffix}/seed0/results.json").is_file(), "the sweep's new run ran"
     assert all(path.read_bytes() == content for path, content in before.items())
