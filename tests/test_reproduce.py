@@ -192,4 +192,7 @@ def test_a_claim_takes_the_first_alternative_row_that_has_runs():
     rows = [summary("recipe_lp", [0.2, 0.3]), summary("engine_lp", [0.9, 0.95, 0.92]), summary("base", [0.5, 0.52, 0.51])]
     judged = judge_claim(Claim("x", "LP wins", ("engine_lp", "recipe_lp"), (("engine_base", "base"),)), rows)
     assert judged["verdict"] == "holds" and judged["figures"].startswith("`engine_lp` 0.923")
+    assert judged["figures"] == "`engine_lp` 0.923 [0.861, 0.986] (3 seeds); `base` 0.510 [0.485, 0.535] (3 seeds)"
+    alone = judge_claim(Claim("x", "LP wins", "lp", ("base",)), [summary("lp", [0.9]), summary("base", [0.5, 0.52, 0.51])])
+    assert alone["figures"].startswith("`lp` 0.900 (1 seed); ") and alone["verdict"] == "too few seeds"
     assert "missing rows: `a or b`" in judge_claim(Claim("x", "LP wins", ("a", "b")), rows)["figures"]
