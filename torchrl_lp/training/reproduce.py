@@ -8,7 +8,7 @@
 :func:`plan_runs` decides, per (row, seed), whether a run is finished (its ``results.json`` exists and its saved
 ``config.yaml`` is the config the row resolves to now), published (no run directory, but ``runs/<env>/<row>/seed<k>.json``
 holds a run of that config: a fresh clone continues a sweep from the committed files alone), interrupted (a checkpoint
-of the same config: resumed) or new; a run directory or a published run holding another config is refused, never
+of the same config: resumed), killed before its first checkpoint (started again in its directory) or new; a run directory or a published run holding another config is refused, never
 overwritten. :func:`sweep_commands` turns the pending runs
 into hydra multiruns of ``recipes/train.py``; :func:`publish_run` copies a finished run's ``results.json`` (history
 thinned) to ``runs/<env>/<row>/seed<k>.json`` through :func:`write_published`, the writer of every producer's
@@ -224,8 +224,9 @@ def _refuse_other_config(path: Path, saved: dict[str, Any], wanted: dict[str, An
 def sweep_commands(plan: Iterable[PlannedRun], *, jobs: int, out_dir: str | Path, train_script: str | Path, launcher: str = "joblib",
                    overrides: Iterable[str] = ()) -> list[list[str]]:
     """Hydra multiruns of the pending runs of ``plan``: per row, one over its new seeds, one (``resume=true``) over its
-    interrupted ones and one (``overwrite=true``) over those killed before their first checkpoint. ``launcher="joblib"`` runs ``jobs`` runs at a time here; another hydra launcher (e.g.
-    ``submitit_slurm``) gets them as its jobs.
+    interrupted ones and one (``overwrite=true``) over those killed before their first checkpoint.
+    ``launcher="joblib"`` runs ``jobs`` runs at a time here; another hydra launcher (e.g. ``submitit_slurm``) gets them
+    as its jobs.
 
     Examples:
         >>> plan = [PlannedRun("doom", "mc_lp", s, Path("o/doom/mc_lp/seed%d" % s), state) for s, state in
