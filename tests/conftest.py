@@ -3,6 +3,7 @@
 import contextlib
 import dataclasses
 import io
+import multiprocessing
 import os
 import runpy
 import subprocess
@@ -18,6 +19,13 @@ import torch  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 
 torch.set_num_threads(1)
+
+# Worker processes that the tests start in this process (MultiSyncCollector, ParallelEnv without an explicit start
+# method) come from a forkserver that has imported torch, TorchRL and this package once. Each starts as TorchRL's
+# default "spawn" starts it (pickled, inheriting nothing of the test process) but without importing torch again, which
+# costs seconds per worker. The runs of recipes/train.py in a subprocess keep the default spawn, as a user's run does.
+multiprocessing.set_forkserver_preload(["torch", "tensordict", "torchrl.envs", "torchrl.collectors", "torchrl_lp"])
+multiprocessing.set_start_method("forkserver")
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "recipes" / "conf")
 
