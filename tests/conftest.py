@@ -25,7 +25,7 @@ torch.set_num_threads(1)
 # default "spawn" starts it (pickled, inheriting nothing of the test process) but without importing torch again, which
 # costs seconds per worker. The runs of recipes/train.py in a subprocess keep the default spawn, as a user's run does.
 multiprocessing.set_forkserver_preload(["torch", "tensordict", "torchrl.envs", "torchrl.collectors", "torchrl_lp"])
-multiprocessing.set_start_method("forkserver")
+multiprocessing.set_start_method("forkserver", force=True)  # force: even where torchrl, imported first, chose spawn
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "recipes" / "conf")
 
