@@ -176,7 +176,7 @@ def check_pixel_learner(learner, env, episode, *, privileged_key: str, minibatch
 
 
 # Markers for subsets (registered in pyproject.toml): by file or name for the engines; for Ray, the tests that start
-# a Ray collector (collector name "ray" as a parameter, or a name ending in "_through_ray").
+# a Ray collector (collector name "ray" as a parameter).
 ENGINE_TEST_FILES = {"test_batched_engines.py", "test_doom_env.py", "test_doom_training.py", "test_engine_faults.py", "test_grasp_env.py",
                      "test_grasp_training.py"}
 
@@ -199,5 +199,5 @@ def pytest_collection_modifyitems(config, items):
         if item.path.name in ENGINE_TEST_FILES or "doom" in item.name or "grasp" in item.name:
             item.add_marker(pytest.mark.engine)
         params = getattr(getattr(item, "callspec", None), "params", {})
-        if (params.get("name") == "ray" and "message" not in params) or item.originalname.endswith("_through_ray"):
+        if params.get("name") == "ray" and "message" not in params:
             item.add_marker(pytest.mark.ray)

@@ -1,6 +1,6 @@
 """The training loop's collectors with worker processes: TorchRL's ``MultiSyncCollector`` and its ``RayCollector`` on a
-local Ray instance (2 workers each), on the real cliff, ViZDoom and PyBullet envs. Every batch must hold one whole
-episode per env, so that the loop masks stay exact."""
+local Ray instance (2 workers each), on the real cliff and ViZDoom envs (PyBullet in workers: tests/test_grasp_env.py).
+Every batch must hold one whole episode per env, so that the loop masks stay exact."""
 
 import json
 import os
@@ -15,7 +15,6 @@ from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.loop import build_task
 from torchrl_lp.transforms import LoopMaskTransform
 
-WORKERS = ["multisync", "ray"]
 SMALL = ["train.episodes=40", "train.num_envs=4", "eval.every=5", "eval.final_episodes=20", "eval.final_num_envs=10",
          "progress=false", "plots=false", "collector.num_workers=2"]
 
@@ -61,17 +60,21 @@ def built_collectors(monkeypatch):
     return built
 
 
-# The first run through Ray starts and stops its own local instance, as a user's run does; the rerun shares the module's.
-@pytest.mark.parametrize("name", WORKERS)
-def test_ql_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(name, tmp_path, request, brute_force,
-                                                                                      built_collectors):
-    results = train(config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL), tmp_path / "a")
+# Worker processes with a Q-table (QL-LP), Ray actors with networks (PPO-LP): each a whole run and a rerun of it. The first
+# run through Ray starts and stops its own local instance, as a user's run does; the rerun shares the module's. (The
+# engines in workers: doom through MultiSyncCollector below; Ray starts cost seconds, so no engine run goes through Ray.)
+@pytest.mark.parametrize("name, algo", [("multisync", "ql_lp"), ("ray", "ppo_lp")])
+def test_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(name, algo, tmp_path, request, brute_force,
+                                                                                  built_collectors):
+    overrides = ["env=cliff", f"algo={algo}", f"collector={name}", *SMALL]
+    results = train(config(*overrides), tmp_path / "a")
     saved = json.loads((tmp_path / "a" / "results.json").read_text())
     assert saved["train_episodes"] == 40 and len(saved["history"]) == 10 and saved["eval_episodes"] == 20
     assert 40 <= saved["train_frames"] == saved["history"][-1]["frames"] <= 40 * 30
     assert saved["ci_low"] <= saved["success_rate"] <= saved["ci_high"]
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"])
-    assert torch.tensor(saved["q_table"]).abs().sum() > 0, "the workers' episodes reached the learner"
+    learnt = torch.tensor(saved["q_table"]).abs().sum() > 0 if algo == "ql_lp" else any(row["loss"] != 0 for row in saved["history"])
+    assert learnt, "the workers' episodes reached the learner"
     # Every batch the workers gave the loop: one whole episode per env, trajectory ids unique across workers and batches,
     # and the loop mask of each equal to the brute-force one.
     (collector,) = built_collectors
@@ -87,12 +90,13 @@ def test_ql_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_mas
         assert len(torch.unique_consecutive(ids)) == 4 and not seen_ids & set(ids.tolist()), "ids unique across workers and batches"
         seen_ids |= set(ids.tolist())
         assert episodes["loop_mask"].reshape(-1).tolist() == brute_force(episodes["observation"].tolist(), done.tolist())
-    # Weights reach the workers after every update: the greedy evaluations use the same table the workers act with, and
-    # a rerun with the same seed (worker RNGs seeded from it) collects the same episodes.
+    # Weights reach the workers after every update: the greedy evaluations use the same policy the workers act with, and
+    # a rerun with the same seed (worker RNGs seeded from it) collects the same episodes and learns the same values.
     if name == "ray":
         request.getfixturevalue("ray_runtime")
-    again = train(config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL), tmp_path / "b")
-    assert without_wall_time(again["history"]) == without_wall_time(results["history"]) and again["q_table"] == results["q_table"]
+    again = train(config(*overrides), tmp_path / "b")
+    assert without_wall_time(again["history"]) == without_wall_time(results["history"])
+    assert again["success_rate"] == results["success_rate"] and again.get("q_table") == results.get("q_table")
 
 
 def test_mc_lp_trains_on_doom_through_multisync(tmp_path):
@@ -101,15 +105,6 @@ def test_mc_lp_trains_on_doom_through_multisync(tmp_path):
                  "eval.final_num_envs=2", "progress=false"]
     saved = train(config(*overrides), tmp_path)
     assert saved["train_episodes"] == 4 and len(saved["history"]) == 2 and 4 <= saved["train_frames"] <= 4 * 40
-    assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"]) and saved["eval_episodes"] == 2
-
-
-def test_ppo_lp_trains_on_grasp_through_ray(tmp_path, ray_runtime):
-    overrides = ["env=grasp", "algo=ppo_lp", "collector=ray", "collector.num_workers=2", "train.episodes=4", "train.num_envs=2",
-                 "eval.every=1", "eval.episodes=1", "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=2",
-                 "progress=false", "plots=false"]
-    saved = train(config(*overrides), tmp_path)
-    assert saved["train_episodes"] == 4 and len(saved["history"]) == 2 and 4 <= saved["train_frames"] <= 4 * 30
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"]) and saved["eval_episodes"] == 2
 
 

@@ -140,7 +140,8 @@ def test_torchrl_factory_specs_and_keys(obs_mode):
 
 
 def test_torchrl_factory_two_workers():
-    env = make_grasp_env(num_workers=2, seed=3, obs_mode="state", max_steps=5, mp_start_method="fork")
+    # The default start method: each worker gets the env factory pickled, as with TorchRL's spawn.
+    env = make_grasp_env(num_workers=2, seed=3, obs_mode="state", max_steps=5)
     try:
         check_env_specs(env)
         td = env.rollout(5, break_when_any_done=False)
