@@ -15,9 +15,13 @@ $(STAMP): pyproject.toml
 	$(PIP) "pip>=21.3"
 	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
 	# gets the CPU one.
-	$(PIP) torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
+	$(PIP) --no-compile torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	# One resolve and one editable build for everything `make test` needs, the docs extra included.
-	$(PIP) -e ".[test,ray,docs]"
+	$(PIP) --no-compile -e ".[test,ray,docs]"
+	# The bytecode, on every core (pip compiles one file at a time: ~10 s more here). It must exist: where
+	# PYTHONDONTWRITEBYTECODE is set, every process would compile torch again. `|| true`: as pip does, skip the few
+	# files that are not Python 3.11 (torch's py312 test helpers).
+	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null || true
 	touch $(STAMP)
 
 install: $(STAMP)
