@@ -297,7 +297,10 @@ def write_results_markdown(runs: list[dict[str, Any]], path: str | Path, *, mach
              f"(do not edit by hand). Machine of the last sweep: {machine}.", "",
              "Success of a run: the exact success probability of its greedy policy where the env has an exact model (the cliff's "
              "tabular rows, marked *exact*), else its final greedy evaluation (1000 episodes). The interval is a Student-t 95 % "
-             "interval of the mean over seeds, clipped to [0, 1]. Frames / run: the training transitions learnt from.", "",
+             "interval of the mean over seeds, clipped to [0, 1]. Frames / run: the training transitions learnt from. On the "
+             "cliff, the rows with short names (`ql_lp`, `mc_gamma1.0`, ...) run through `recipes/train.py` on a few seeds, a "
+             "check of the recipe path; the study's rows, named `<algo>_gamma<g>_eps<epsilon>_ep<episodes>`, run through the "
+             "seed-batched tabular engine (`torchrl_lp.tabular`).", "",
              "Verdicts: " + VERDICT_RULE, ""]
     verdicts = []
     envs = [e for e in ROWS if any(r["env"] == e for r in runs)] + sorted({r["env"] for r in runs} - set(ROWS))
