@@ -96,7 +96,9 @@ def test_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(
         request.getfixturevalue("ray_runtime")
     again = train(config(*overrides), tmp_path / "b")
     assert without_wall_time(again["history"]) == without_wall_time(results["history"])
-    assert again["success_rate"] == results["success_rate"] and again.get("q_table") == results.get("q_table")
+    assert again["success_rate"] == results["success_rate"]
+    if algo == "ql_lp":  # PPO's networks are not in results.json: its losses in the history stand for them
+        assert again["q_table"] == results["q_table"]
 
 
 def test_mc_lp_trains_on_doom_through_multisync(tmp_path):

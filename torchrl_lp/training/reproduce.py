@@ -8,10 +8,10 @@
 :func:`plan_runs` decides, per (row, seed), whether a run is finished (its ``results.json`` exists and its saved
 ``config.yaml`` is the config the row resolves to now), published (no run directory, but ``runs/<env>/<row>/seed<k>.json``
 holds a run of that config: a fresh clone continues a sweep from the committed files alone), interrupted (a checkpoint
-of the same config: resumed), killed before its first checkpoint (started again in its directory) or new; a run directory or a published run holding another config is refused, never
-overwritten. :func:`sweep_commands` turns the pending runs
-into hydra multiruns of ``recipes/train.py``; :func:`publish_run` copies a finished run's ``results.json`` (history
-thinned) to ``runs/<env>/<row>/seed<k>.json`` through :func:`write_published`, the writer of every producer's
+of the same config: resumed), killed before its first checkpoint (started again in its directory) or new; a run
+directory or a published run holding another config is refused, never overwritten. :func:`sweep_commands` turns the
+pending runs into hydra multiruns of ``recipes/train.py``; :func:`publish_run` copies a finished run's ``results.json``
+(history thinned) to ``runs/<env>/<row>/seed<k>.json`` through :func:`write_published`, the writer of every producer's
 published runs; :func:`load_runs` reads such a tree back, one run per (env, row, seed).
 
 A published run is a JSON object with at least ``seed``, ``success_rate`` (the final greedy evaluation) and ``config``
