@@ -6,22 +6,24 @@ TORCH_INDEX ?=
 STAMP := $(VENV)/.installed
 PIP := $(PY) -m pip install -q
 export RL_LOGGING_LEVEL ?= WARNING
+# Bytecode is written as each module is first imported, into .venv/pycache (nothing beside the sources), even where
+# PYTHONDONTWRITEBYTECODE is set: else every test process would compile torch again. Compiling all of site-packages at
+# install instead took 28 s here, for modules the tests never import.
+export PYTHONPYCACHEPREFIX ?= $(CURDIR)/$(VENV)/pycache
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: install demo test mutate bench clean
 
 $(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	# An editable install needs pip >= 21.3: the venv's own pip where it is that new (no 5 s upgrade of every fresh venv).
-	$(PIP) "pip>=21.3"
+	# pip comes from the interpreter's own pip where it has one new enough (22.3, `--python`): 2 s, against 5-7 s for
+	# ensurepip. An editable install needs pip >= 21.3.
+	$(PYTHON) -m venv --without-pip $(VENV)
+	$(PYTHON) -m pip --python $(PY) install -q --no-compile "pip>=21.3" || ($(PY) -m ensurepip -q && $(PIP) "pip>=21.3")
 	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
 	# gets the CPU one.
 	$(PIP) --no-compile torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	# One resolve and one editable build for everything `make test` needs, the docs extra included.
 	$(PIP) --no-compile -e ".[test,ray,docs]"
-	# The bytecode, on every core (pip compiles one file at a time: ~10 s more here). It must exist: where
-	# PYTHONDONTWRITEBYTECODE is set, every process would compile torch again. `|| true`: as pip does, skip the few
-	# files that are not Python 3.11 (torch's py312 test helpers).
-	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null || true
 	touch $(STAMP)
 
 install: $(STAMP)
