@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	# pip comes from the interpreter's own pip where it has one new enough (22.3, `--python`): 2 s, against 5-7 s for
 	# ensurepip. An editable install needs pip >= 21.3.
 	$(PYTHON) -m venv --without-pip $(VENV)
-	$(PYTHON) -m pip --python $(PY) install -q --no-compile "pip>=21.3" || ($(PY) -m ensurepip -q && $(PIP) "pip>=21.3")
+	$(PYTHON) -m pip --python $(PY) install -q --no-compile "pip>=21.3" || ($(PY) -m ensurepip && $(PIP) "pip>=21.3")
 	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
 	# gets the CPU one.
 	$(PIP) --no-compile torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
