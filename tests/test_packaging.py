@@ -1,5 +1,6 @@
 """The wheel installs `transforms/` as `torchrl_lp.transforms` and no top-level `transforms` module."""
 
+import os
 import pathlib
 import shutil
 import subprocess
@@ -58,6 +59,7 @@ def test_installed_wheel_imports_from_a_clean_directory(wheel, tmp_path):
         "from torchrl_lp.transforms import LoopMaskTransform, GridCell;"
         "assert importlib.util.find_spec('transforms') is None; print('ok')"
     )
-    result = subprocess.run([sys.executable, "-c", code, str(target)], cwd=tmp_path, capture_output=True, text=True)
+    clean = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}  # a PYTHONPATH=. run, too
+    result = subprocess.run([sys.executable, "-c", code, str(target)], cwd=tmp_path, capture_output=True, text=True, env=clean)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ok"
