@@ -1,16 +1,21 @@
 """The training loop's collectors with worker processes: TorchRL's ``MultiSyncCollector`` and its ``RayCollector`` on a
 local Ray instance (2 workers each), on the real cliff and ViZDoom envs (PyBullet in workers: tests/test_grasp_env.py).
-Every batch must hold one whole episode per env, so that the loop masks stay exact."""
+Every batch must hold one whole episode per env, so that the loop masks stay exact; a worker killed mid-run stops the
+run with a clear error."""
 
 import json
 import os
+import signal
 import sys
+import threading
+import time
 
 import pytest
 import torch
 
 from conftest import compose_config as config, without_wall_time
-from torchrl_lp.training import train
+from test_engine_faults import STOP_WITHIN_S, wait_for
+from torchrl_lp.training import load_checkpoint, train
 from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.loop import build_task
 from torchrl_lp.transforms import LoopMaskTransform
@@ -99,6 +104,43 @@ def test_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(
     assert again["success_rate"] == results["success_rate"]
     if algo == "ql_lp":  # PPO's networks are not in results.json: its losses in the history stand for them
         assert again["q_table"] == results["q_table"]
+
+
+def worker_pid(collector, name: str) -> int:
+    """The pid of the last worker process of a multisync collector, or of the last actor of a Ray collector."""
+    if name == "multisync":
+        return collector.procs[-1].pid
+    import ray
+
+    return ray.get(collector.remote_collectors[-1].__ray_call__.remote(lambda actor: os.getpid()))
+
+
+# A worker process that dies mid-run (SIGKILL, as the OOM killer sends) stops the run within seconds with the error of
+# any other failure: it names the env and says how to resume, and the last checkpoint loads (resuming is the path
+# tested in test_engine_faults.py). Never a hang.
+@pytest.mark.parametrize("name, names_the_worker", [("multisync", "worker 1 (exit code -9)"), ("ray", "The actor died")])
+def test_a_killed_worker_stops_the_run_naming_the_env_and_its_checkpoint_loads(name, names_the_worker, tmp_path, request,
+                                                                                built_collectors):
+    if name == "ray":
+        request.getfixturevalue("ray_runtime")  # the actors start in seconds; the own-start path is tested above
+    killed = []
+
+    def kill_a_worker_after_the_first_checkpoint():
+        wait_for(lambda: built_collectors and (tmp_path / "checkpoint.pt").exists(), 120, "the first checkpoint")
+        os.kill(worker_pid(built_collectors[0].collector.collector, name), signal.SIGKILL)  # past FirstEpisodes
+        killed.append(time.monotonic())
+
+    saboteur = threading.Thread(target=kill_a_worker_after_the_first_checkpoint, daemon=True)
+    saboteur.start()
+    with pytest.raises(Exception) as failure:  # a run this long (500 iterations) would outlast the kill by far
+        train(config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL, "train.episodes=2000", "checkpoint.every=1"),
+              tmp_path)
+    stopped = time.monotonic()
+    saboteur.join(timeout=5)
+    assert killed and stopped - killed[0] < STOP_WITHIN_S
+    message = "\n".join([str(failure.value), *getattr(failure.value, "__notes__", [])])
+    assert names_the_worker in message and "env=cliff" in message and "resume=true" in message, message
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["iteration"] >= 1 and not (tmp_path / "results.json").exists()
 
 
 def test_mc_lp_trains_on_doom_through_multisync(tmp_path):
