@@ -6,6 +6,7 @@ run with a clear error."""
 import json
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -13,11 +14,11 @@ import time
 import pytest
 import torch
 
-from conftest import compose_config as config, without_wall_time
+from conftest import CONFIG_DIR, compose_config as config, without_wall_time
 from test_engine_faults import STOP_WITHIN_S, wait_for
 from torchrl_lp.training import load_checkpoint, train
 from torchrl_lp.training.collectors import check_collector, make_collector
-from torchrl_lp.training.loop import build_task
+from torchrl_lp.training.loop import STARTING_WORKER_ERR, build_task
 from torchrl_lp.transforms import LoopMaskTransform
 
 SMALL = ["train.episodes=40", "train.num_envs=4", "eval.every=5", "eval.final_episodes=20", "eval.final_num_envs=10",
@@ -141,6 +142,32 @@ def test_a_killed_worker_stops_the_run_naming_the_env_and_its_checkpoint_loads(n
     message = "\n".join([str(failure.value), *getattr(failure.value, "__notes__", [])])
     assert names_the_worker in message and "env=cliff" in message and "resume=true" in message, message
     assert load_checkpoint(tmp_path / "checkpoint.pt")["iteration"] >= 1 and not (tmp_path / "results.json").exists()
+
+
+# A user's script that calls train() with worker processes, not under `if __name__ == "__main__":`. Each worker
+# ('spawn', a user's default) imports it and so calls train() again.
+UNGUARDED_SCRIPT = """
+import sys
+from hydra import compose, initialize_config_dir
+from torchrl_lp.training import train
+with initialize_config_dir(config_dir=sys.argv[1], version_base="1.3"):
+    cfg = compose("config", overrides=["env=cliff", "collector=multisync", "collector.num_workers=2", "train.num_envs=2",
+                                       "train.episodes=4", "progress=false", "plots=false"])
+train(cfg, sys.argv[2])
+"""
+
+
+def test_an_unguarded_script_with_workers_fails_saying_what_to_do_instead_of_hanging(tmp_path):
+    script = tmp_path / "unguarded.py"
+    script.write_text(UNGUARDED_SCRIPT)
+    try:  # before the fix, the workers and then the script itself hung at their exits
+        run = subprocess.run([sys.executable, str(script), CONFIG_DIR, str(tmp_path / "run")], capture_output=True,
+                             text=True, cwd=tmp_path, timeout=180)
+    except subprocess.TimeoutExpired as hang:
+        raise AssertionError(f"the script still ran after 180 s: {hang.stderr[-3000:] if hang.stderr else ''}") from None
+    assert run.returncode != 0 and not (tmp_path / "run" / "results.json").exists()
+    assert STARTING_WORKER_ERR in run.stderr, run.stderr[-3000:]  # each worker's own error says what to change
+    assert "Training env=cliff (ql_lp, seed 0) stopped in" in run.stderr, run.stderr[-3000:]  # and the script's
 
 
 def test_mc_lp_trains_on_doom_through_multisync(tmp_path):

@@ -19,7 +19,9 @@ them the new weights after every update (:meth:`update_policy_weights_`).
 
 from __future__ import annotations
 
+import gc
 import os
+import traceback
 from typing import Callable
 
 import torch
@@ -304,7 +306,15 @@ def make_collector(
     common = dict(frames_per_batch=frames_per_batch, total_frames=total_frames, reset_at_each_iter=True)
     factories = [WorkerEnvFactory(make_env, num_envs=num_envs // num_workers, seed=seed, worker=w) for w in range(num_workers)]
     if name == "multisync":
-        return FirstEpisodes(MultiSyncCollector(factories, policy, **common))
+        try:
+            return FirstEpisodes(MultiSyncCollector(factories, policy, **common))
+        except Exception as err:
+            # A worker that died before it started leaves a half-built collector in the traceback's frames. Left to
+            # the interpreter's exit, its weight-sync scheme's __del__ starts a thread there and hangs the process:
+            # collected now instead (the traceback keeps its lines, not its locals).
+            traceback.clear_frames(err.__traceback__)
+            gc.collect()
+            raise
     try:
         from torchrl.collectors.distributed import RayCollector
         import ray  # noqa: F401  (RayCollector imports lazily; fail here, clearly)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import time
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,11 @@ LAST_CHECKPOINT = "Its last checkpoint, {path}, is intact."
 NO_CHECKPOINT = "It wrote no checkpoint yet: resume=true would have nothing to start from, start it again instead."
 BAD_VALUE_ERR = "Config error: {name} must be {rule}, got {value!r}."
 EVAL_EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
+STARTING_WORKER_ERR = (
+    "train() was called while this process was starting as a worker process of another: under the 'spawn' and "
+    "'forkserver' start methods a worker imports the script's main module, which called train() again. Put the "
+    "script's call to train() under `if __name__ == \"__main__\":`."
+)
 CONFIG_ERROR_OWNER = "Config error"  # how a bad ``device`` key is named by :func:`check_device`
 
 
@@ -102,8 +108,14 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Trains one (env, algo, gamma, seed) run in ``run_dir`` and returns its ``results.json`` content.
 
     The run holds ``run_dir``'s lock (:class:`~torchrl_lp.training.checkpoint.RunDirLock`) throughout: a second run on
-    the same directory is refused. An unwritable directory fails here, before anything is built.
+    the same directory is refused. An unwritable directory fails here, before anything is built. With worker processes
+    (``collector=multisync``), a script calls it under ``if __name__ == "__main__":``, as for any multiprocessing: a
+    worker imports the script, and a call made there is refused.
     """
+    # The check multiprocessing makes before starting a process, made before anything is built: a worker that trains in
+    # its import would fail later, and TorchRL's collector it built then hangs the worker's exit (its parent waits).
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise RuntimeError(STARTING_WORKER_ERR)
     validate_config(cfg)
     run_dir = check_writable(run_dir)
     with RunDirLock(run_dir):  # before the claim, so that overwrite=true cannot delete a directory another run is using
