@@ -5,6 +5,7 @@ run with a clear error."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -119,7 +120,10 @@ def worker_pid(collector, name: str) -> int:
 # A worker process that dies mid-run (SIGKILL, as the OOM killer sends) stops the run within seconds with the error of
 # any other failure: it names the env and says how to resume, and the last checkpoint loads (resuming is the path
 # tested in test_engine_faults.py). Never a hang.
-@pytest.mark.parametrize("name, names_the_worker", [("multisync", "worker 1 (exit code -9)"), ("ray", "The actor died")])
+# Ray reports it where the run meets the dead actor first: a batch it waits for (Ray's ActorDiedError) or a weight
+# update (TorchRL's weight sync over torch.distributed's gloo).
+@pytest.mark.parametrize("name, names_the_worker", [("multisync", r"worker 1 \(exit code -9\)"),
+                                                    ("ray", r"The actor died|caused by a remote worker crashing")])
 def test_a_killed_worker_stops_the_run_naming_the_env_and_its_checkpoint_loads(name, names_the_worker, tmp_path, request,
                                                                                 built_collectors):
     if name == "ray":
@@ -140,7 +144,7 @@ def test_a_killed_worker_stops_the_run_naming_the_env_and_its_checkpoint_loads(n
     saboteur.join(timeout=5)
     assert killed and stopped - killed[0] < STOP_WITHIN_S
     message = "\n".join([str(failure.value), *getattr(failure.value, "__notes__", [])])
-    assert names_the_worker in message and "env=cliff" in message and "resume=true" in message, message
+    assert re.search(names_the_worker, message) and "env=cliff" in message and "resume=true" in message, message
     assert load_checkpoint(tmp_path / "checkpoint.pt")["iteration"] >= 1 and not (tmp_path / "results.json").exists()
 
 
