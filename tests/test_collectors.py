@@ -9,14 +9,12 @@ import re
 import signal
 import subprocess
 import sys
-import threading
-import time
 
 import pytest
 import torch
 
 from conftest import CONFIG_DIR, compose_config as config, without_wall_time
-from test_engine_faults import STOP_WITHIN_S, wait_for
+from test_engine_faults import STOP_WITHIN_S, train_and_sabotage_after_the_first_checkpoint
 from torchrl_lp.training import load_checkpoint, train
 from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.loop import STARTING_WORKER_ERR, build_task
@@ -128,22 +126,15 @@ def test_a_killed_worker_stops_the_run_naming_the_env_and_its_checkpoint_loads(n
                                                                                 built_collectors):
     if name == "ray":
         request.getfixturevalue("ray_runtime")  # the actors start in seconds; the own-start path is tested above
-    killed = []
 
-    def kill_a_worker_after_the_first_checkpoint():
-        wait_for(lambda: built_collectors and (tmp_path / "checkpoint.pt").exists(), 120, "the first checkpoint")
+    def kill_a_worker():
         os.kill(worker_pid(built_collectors[0].collector.collector, name), signal.SIGKILL)  # past FirstEpisodes
-        killed.append(time.monotonic())
+        return True
 
-    saboteur = threading.Thread(target=kill_a_worker_after_the_first_checkpoint, daemon=True)
-    saboteur.start()
-    with pytest.raises(Exception) as failure:  # a run this long (500 iterations) would outlast the kill by far
-        train(config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL, "train.episodes=2000", "checkpoint.every=1"),
-              tmp_path)
-    stopped = time.monotonic()
-    saboteur.join(timeout=5)
-    assert killed and stopped - killed[0] < STOP_WITHIN_S
-    message = "\n".join([str(failure.value), *getattr(failure.value, "__notes__", [])])
+    # a run this long (500 iterations) would outlast the kill by far
+    cfg = config("env=cliff", "algo=ql_lp", f"collector={name}", *SMALL, "train.episodes=2000", "checkpoint.every=1")
+    message, stopped_after = train_and_sabotage_after_the_first_checkpoint(cfg, tmp_path, kill_a_worker)
+    assert stopped_after < STOP_WITHIN_S
     assert re.search(names_the_worker, message) and "env=cliff" in message and "resume=true" in message, message
     assert load_checkpoint(tmp_path / "checkpoint.pt")["iteration"] >= 1 and not (tmp_path / "results.json").exists()
 

@@ -58,6 +58,27 @@ def wait_for(condition, timeout_s: float, what: str):
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
+def train_and_sabotage_after_the_first_checkpoint(cfg, run_dir: Path, sabotage) -> tuple[str, float]:
+    """Runs ``train(cfg, run_dir)`` in this process while a thread waits for its first checkpoint and calls
+    ``sabotage()`` (true when it broke something). The run must fail: returns its error's text, notes included, and the
+    seconds from the sabotage to the failure."""
+    sabotaged = []
+
+    def saboteur():
+        wait_for(lambda: (run_dir / "checkpoint.pt").exists(), 240, "the first checkpoint")
+        if sabotage():
+            sabotaged.append(time.monotonic())
+
+    thread = threading.Thread(target=saboteur, daemon=True)
+    thread.start()
+    with pytest.raises(Exception) as failure:
+        train(cfg, run_dir)
+    stopped = time.monotonic()
+    thread.join(timeout=5)
+    assert sabotaged, "the run failed without its sabotage"
+    return "\n".join([str(failure.value), *getattr(failure.value, "__notes__", [])]), stopped - sabotaged[0]
+
+
 @pytest.mark.parametrize("collector", ["sync", pytest.param("multisync", marks=pytest.mark.slow)])
 def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(collector, tmp_path):
     envs = ["collector.num_workers=2", "train.num_envs=2"] if collector == "multisync" else ["train.num_envs=1"]
@@ -94,23 +115,15 @@ def test_disconnected_pybullet_client_stops_the_run_naming_the_env_and_resume_fi
             "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false",
             "plots=false"]
     connected_before = {client for client in range(64) if pybullet.isConnected(physicsClientId=client)}
-    disconnected = []
 
-    def disconnect_after_the_first_checkpoint():
-        wait_for(lambda: (tmp_path / "checkpoint.pt").exists(), 240, "the first checkpoint")
-        for client in range(64):  # this run's clients: the training env's and the evaluation env's
-            if client not in connected_before and pybullet.isConnected(physicsClientId=client):
-                pybullet.disconnect(physicsClientId=client)
-                disconnected.append(time.monotonic())
+    def disconnect_this_runs_clients():  # the training env's and the evaluation env's
+        clients = [c for c in range(64) if c not in connected_before and pybullet.isConnected(physicsClientId=c)]
+        for client in clients:
+            pybullet.disconnect(physicsClientId=client)
+        return bool(clients)
 
-    saboteur = threading.Thread(target=disconnect_after_the_first_checkpoint, daemon=True)
-    saboteur.start()
-    with pytest.raises(Exception) as failure:
-        train(config(*args), tmp_path)
-    stopped = time.monotonic()
-    saboteur.join(timeout=5)
-    assert disconnected and stopped - disconnected[0] < STOP_WITHIN_S
-    message = "\n".join([str(failure.value), *getattr(failure.value, "__notes__", [])])
+    message, stopped_after = train_and_sabotage_after_the_first_checkpoint(config(*args), tmp_path, disconnect_this_runs_clients)
+    assert stopped_after < STOP_WITHIN_S
     assert "grasp" in message and "resume=true" in message, message
     iteration = load_checkpoint(tmp_path / "checkpoint.pt")["iteration"]
     assert 1 <= iteration < 6 and not (tmp_path / "results.json").exists()
