@@ -28,8 +28,8 @@ warnings.filterwarnings("ignore", category=FutureWarning)
 import torch  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 
-from torchrl_lp.analysis.finite_mdp import FiniteMDP  # noqa: E402
-from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT  # noqa: E402
+from torchrl_lp.mdp.finite_mdp import FiniteMDP  # noqa: E402
+from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT  # noqa: E402
 from torchrl_lp.tabular import TabularConfig, evaluate_sampled, exact_greedy_success, train_seeds  # noqa: E402
 from torchrl_lp.training import train  # noqa: E402
 

@@ -41,7 +41,7 @@ from torchrl.envs import StepCounter, TransformedEnv
 
 from torchrl_lp.envs.doom import ACTIONS, BatchedDoomEnv, make_doom_env
 from torchrl_lp.envs.grasp import BatchedGraspEnv, make_grasp_env
-from torchrl_lp.eval import evaluate_success
+from torchrl_lp.evaluation import evaluate_success
 from torchrl_lp.training.tasks import doom_task, grasp_task
 from torchrl_lp.transforms import GridCell
 

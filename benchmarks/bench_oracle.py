@@ -23,7 +23,7 @@ import torch
 from _timing import best_times  # noqa: E402
 
 from torchrl_lp.analysis import FiniteMDP, optimal_success_rate
-from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, parse_layout
+from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, parse_layout
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
 

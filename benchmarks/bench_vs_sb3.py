@@ -91,9 +91,9 @@ from tensordict.nn import TensorDictSequential  # noqa: E402
 
 import torchrl_lp.envs  # noqa: E402,F401  (registers the gymnasium ids)
 from torchrl_lp.analysis import evaluate_policy, greedy_policy  # noqa: E402
-from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, N_ACTIONS  # noqa: E402
+from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, N_ACTIONS  # noqa: E402
 from torchrl_lp.envs.grasp import ACTION_NAMES, make_grasp_env  # noqa: E402
-from torchrl_lp.eval import evaluate_success, wilson_interval  # noqa: E402
+from torchrl_lp.evaluation import evaluate_success, wilson_interval  # noqa: E402
 from torchrl_lp.models import MLPQNet, PPOConvNet, PPOMLPNet, make_ppo_actor_critic, make_q_value_actor, split_ppo_actor_critic  # noqa: E402
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss  # noqa: E402
 from torchrl_lp.training.algorithms import write_gae  # noqa: E402

@@ -9,7 +9,9 @@ import argparse
 import json
 from pathlib import Path
 
-from torchrl_lp.training.report import compare_table, plot_runs
+from torchrl_lp.evaluation.compare import compare_table
+from torchrl_lp.plotting.curves import plot_runs
+from torchrl_lp.training.run_dir import RESULTS_FILE
 
 NO_RESULTS_ERR = "no results.json in or below: {paths} (is the run finished? a run writes results.json at its end)"
 
@@ -19,7 +21,7 @@ def results_files(paths: list[Path]) -> tuple[list[Path], list[Path]]:
     that hold none."""
     found, missing = {}, []
     for path in paths:
-        files = [path / "results.json"] if (path / "results.json").is_file() else sorted(path.glob("**/results.json"))
+        files = [path / RESULTS_FILE] if (path / RESULTS_FILE).is_file() else sorted(path.glob(f"**/{RESULTS_FILE}"))
         if not files:
             missing.append(path)
         found.update((file.resolve(), file) for file in files)

@@ -9,7 +9,8 @@ records ``video_episodes`` episodes through TorchRL's ``VideoRecorder`` (CSV log
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_lp.training.evaluation import EVALUATION, evaluate_run
+from torchrl_lp.training.evaluate_checkpoint import evaluate_run
+from torchrl_lp.training.run_dir import EVALUATION_FILE
 
 
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
@@ -18,7 +19,7 @@ def main(cfg: DictConfig) -> float:
                           video_episodes=cfg.video_episodes if cfg.video else 0, logger=cfg.logger)
     print(f"{result['env']}/{result['algo']} gamma={result['gamma']} seed={result['seed']} (checkpoint after "
           f"{result['checkpoint_episodes']} episodes): success {result['success_rate']:.3f} [{result['ci_low']:.3f}, "
-          f"{result['ci_high']:.3f}] over {result['episodes']} episodes -> {cfg.run_dir}/{EVALUATION}")
+          f"{result['ci_high']:.3f}] over {result['episodes']} episodes -> {cfg.run_dir}/{EVALUATION_FILE}")
     if result["video"]:
         print(f"video: {result['video']}")
     return result["success_rate"]

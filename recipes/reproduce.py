@@ -1,4 +1,4 @@
-"""The success-rate study over seeds, resumable across sessions: named rows (``torchrl_lp.training.reproduce.ROWS``),
+"""The success-rate study over seeds, resumable across sessions: named rows (``torchrl_lp.study.sweep.ROWS``),
 hydra multiruns of ``recipes/train.py``, published runs and one report.
 
     python recipes/reproduce.py --envs cliff                         # the paper's cliff rows, 5 seeds, into outputs/reproduce/
@@ -25,8 +25,8 @@ import platform
 import subprocess
 from pathlib import Path
 
-from torchrl_lp.training.report import write_results_markdown, write_status
-from torchrl_lp.training.reproduce import ROWS, ROW_SETS, load_runs, plan_runs, publish_run, resolve_rows, sweep_commands
+from torchrl_lp.study.report import write_results_markdown, write_status
+from torchrl_lp.study.sweep import ROWS, ROW_SETS, load_runs, plan_runs, publish_run, resolve_rows, sweep_commands
 
 HERE = Path(__file__).resolve().parent
 TRAIN = HERE / "train.py"

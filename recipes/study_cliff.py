@@ -1,9 +1,9 @@
 """The cliff study with the seed-batched tabular engine: ``python recipes/study_cliff.py`` (resumable).
 
-Every row of :func:`torchrl_lp.tabular.study.study_rows` at ``--seeds`` seeds, rows of one shape in one batch; each (row, seed) is
+Every row of :func:`torchrl_lp.study.cliff.study_rows` at ``--seeds`` seeds, rows of one shape in one batch; each (row, seed) is
 written to ``<out>/<row>/seed<k>.json`` and skipped when that file exists, so an interrupted study continues where it
-stopped. ``--rows search`` runs :func:`~torchrl_lp.tabular.study.search_rows` instead (beyond the issue's list), ``--rows demo``
-``make demo``'s seven rows. ``--figures DIR`` writes the figures of :func:`~torchrl_lp.tabular.figures.write_study_figures`
+stopped. ``--rows search`` runs :func:`~torchrl_lp.study.cliff.search_rows` instead (beyond the issue's list), ``--rows demo``
+``make demo``'s seven rows. ``--figures DIR`` writes the figures of :func:`~torchrl_lp.study.figures.write_study_figures`
 and prints the hypothesis table. ``--only`` keeps the rows whose name contains any of its words; ``--summary`` prints the table of what exists.
 """
 
@@ -15,9 +15,9 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from torchrl_lp.analysis.finite_mdp import FiniteMDP
-from torchrl_lp.tabular.figures import write_study_figures
-from torchrl_lp.tabular.study import ROW_SETS, cliff_references, format_summary, row_name, run_rows, summarise
+from torchrl_lp.mdp.finite_mdp import FiniteMDP
+from torchrl_lp.study.figures import write_study_figures
+from torchrl_lp.study.cliff import ROW_SETS, cliff_references, format_summary, row_name, run_rows, summarise
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
 

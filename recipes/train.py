@@ -14,7 +14,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_lp.training import train
-from torchrl_lp.training.logging import LOGGERS
+from torchrl_lp.training.loggers import LOGGERS
 
 CONF = Path(__file__).resolve().parent / "conf"
 

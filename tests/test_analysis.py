@@ -22,13 +22,12 @@ from torchrl_lp.analysis import (
     greedy_policy,
     looping_classes,
     optimal_success_rate,
-    plot_trajectories,
-    plot_value_heatmap,
     policy_transition_matrix,
     value_plateaus,
 )
 from torchrl_lp.envs import DEFAULT_LAYOUT, SlipCliffEnv
-from torchrl_lp.envs.cliff_layout import DOWN, LEFT, RIGHT, UP, parse_layout, transition_probabilities
+from torchrl_lp.plotting.grid import plot_trajectories, plot_value_heatmap
+from torchrl_lp.mdp.cliff_layout import DOWN, LEFT, RIGHT, UP, parse_layout, transition_probabilities
 
 ONLY_SLIP_ROUTE = "S~~G\nCCCC"  # every route acts from two slip cells: optimum (1 - p_slip)^2
 WALLED_LAYOUT = """

@@ -20,7 +20,7 @@ from torchrl.envs.utils import check_env_specs
 from torchrl_lp.envs.batched import BatchedEngineEnv, EngineSlotError
 from torchrl_lp.envs.doom import ACTIONS, BatchedDoomEnv, DoomTwoRoutesEnv
 from torchrl_lp.envs.grasp import GRASP_ACTION, BatchedGraspEnv, JacoGraspEnv
-from torchrl_lp.eval import evaluate_success
+from torchrl_lp.evaluation import evaluate_success
 
 DOOM = {"frame_size": (24, 32), "max_steps": 12}
 GRASP = {"obs_mode": "state", "max_steps": 8, "p_noise": 0.5}

@@ -12,7 +12,7 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 from torchrl.modules import QValueActor
 
 from torchrl_lp.envs import DEFAULT_LAYOUT, SlipCliffEnv
-from torchrl_lp.envs.cliff_layout import DOWN, LEFT, RIGHT, UP, parse_layout, transition_probabilities
+from torchrl_lp.mdp.cliff_layout import DOWN, LEFT, RIGHT, UP, parse_layout, transition_probabilities
 
 WALLED_LAYOUT = """
     S.#.G

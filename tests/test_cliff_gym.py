@@ -13,7 +13,7 @@ from torchrl.envs.utils import check_env_specs
 
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
 from torchrl_lp.envs import DEFAULT_LAYOUT, SlipCliffEnv, SlipCliffGymEnv
-from torchrl_lp.envs.cliff_layout import LEFT, RIGHT, UP, transition_probabilities
+from torchrl_lp.mdp.cliff_layout import LEFT, RIGHT, UP, transition_probabilities
 
 ENV_ID = "torchrl_lp/SlipCliff-v0"
 

@@ -22,15 +22,19 @@ MODULES = sorted(
 WITHOUT_EXAMPLES = {
     "torchrl_lp.analysis": "package index: re-exports, examples live in its modules",
     "torchrl_lp.envs": "package index",
+    "torchrl_lp.evaluation": "package index: re-exports, examples live in its modules",
+    "torchrl_lp.mdp": "package index: re-exports, examples live in its modules",
+    "torchrl_lp.plotting": "package index",
+    "torchrl_lp.study": "package index",
     "torchrl_lp.objectives": "package index",
     "torchrl_lp.training": "package index",
     "torchrl_lp.tabular": "package index",
     "torchrl_lp.objectives._common": "private helpers, exercised by the losses' examples",
-    "torchrl_lp.envs.doom.figures": "writes figure files (README's)",
+    "torchrl_lp.plotting.doom": "writes figure files (README's)",
     "torchrl_lp.training.algorithms": "learners need a task and an env: tests/test_training.py",
-    "torchrl_lp.training.logging": "loggers write to a run directory",
+    "torchrl_lp.training.loggers": "loggers write to a run directory",
     "torchrl_lp.training.loop": "a training run: recipes/train.py",
-    "torchrl_lp.training.report": "writes plots and tables of finished runs",
+    "torchrl_lp.study.report": "writes plots and tables of finished runs",
     "torchrl_lp.training.tasks": "tasks build engine-backed envs",
 }
 

@@ -1,4 +1,4 @@
-"""Tests of torchrl_lp.eval: the Wilson interval against an independent root-finding reference, and evaluate_success on a
+"""Tests of torchrl_lp.evaluation: the Wilson interval against an independent root-finding reference, and evaluate_success on a
 native batched TorchRL env whose episodes (outcome, length, risk) are logged, so the expected counts are exact."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_lp.eval import evaluate_success, wilson_interval
+from torchrl_lp.evaluation import evaluate_success, wilson_interval
 
 torch.set_num_threads(1)
 

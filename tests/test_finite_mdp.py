@@ -23,7 +23,7 @@ from torchrl_lp.analysis import (
     policy_transition_matrix,
     value_plateaus,
 )
-from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, parse_layout, transition_probabilities
+from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, parse_layout, transition_probabilities
 
 WALLED_LAYOUT = "S.#.G\n.~~~.\nCC.CC"
 

@@ -23,7 +23,7 @@ from torchrl_lp.envs.grasp.calibration import (
     run_controller,
     safe_controller,
 )
-from torchrl_lp.eval import wilson_interval
+from torchrl_lp.evaluation import wilson_interval
 
 torch.set_num_threads(1)
 

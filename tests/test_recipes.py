@@ -15,7 +15,8 @@ import torch
 
 from conftest import compose_config as config, run_script_in_process
 from torchrl_lp.training import train
-from torchrl_lp.training.evaluation import EVALUATION, evaluate_run
+from torchrl_lp.training.evaluate_checkpoint import evaluate_run
+from torchrl_lp.training.run_dir import EVALUATION_FILE
 from torchrl_lp.training.run_dir import claim_run_dir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -120,7 +121,7 @@ def test_evaluate_recipe_on_the_cliff_writes_evaluate_json_and_a_video(tmp_path)
     result = run_script_in_process(ROOT / "recipes" / "evaluate.py", f"run_dir={run_dir}", "episodes=30", "num_envs=5", "video=true",
                                    "video_episodes=2", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
-    evaluation = json.loads((run_dir / EVALUATION).read_text())
+    evaluation = json.loads((run_dir / EVALUATION_FILE).read_text())
     assert evaluation["episodes"] == 30 and evaluation["checkpoint_episodes"] == 40 and evaluation["env"] == "cliff"
     assert evaluation["ci_low"] <= evaluation["success_rate"] <= evaluation["ci_high"]
     assert evaluation["successes"] == round(evaluation["success_rate"] * 30)

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from conftest import run_script_in_process, without_wall_time
-from torchrl_lp.eval import mean_interval, student_t_quantile
-from torchrl_lp.training.report import STATUS_END, STATUS_START, Claim, judge_claim, status_table, write_status
-from torchrl_lp.training.reproduce import ROWS, ROW_SETS, load_runs, plan_runs, resolve_rows, thin_history
+from torchrl_lp.evaluation import mean_interval, student_t_quantile
+from torchrl_lp.study.report import STATUS_END, STATUS_START, Claim, judge_claim, status_table, write_status
+from torchrl_lp.study.sweep import ROWS, ROW_SETS, load_runs, plan_runs, resolve_rows, thin_history
 
 ROOT = Path(__file__).resolve().parents[1]
 REPRODUCE = ROOT / "recipes" / "reproduce.py"

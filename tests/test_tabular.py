@@ -6,8 +6,8 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_lp.analysis import evaluate_policy
-from torchrl_lp.analysis.finite_mdp import FiniteMDP
-from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, LEFT, RIGHT
+from torchrl_lp.mdp.finite_mdp import FiniteMDP
+from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, LEFT, RIGHT
 from torchrl_lp.tabular import (
     EpisodeBatch,
     TabularConfig,

@@ -2,9 +2,9 @@
 
 import torch
 
-from torchrl_lp.analysis.finite_mdp import FiniteMDP
-from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
-from torchrl_lp.tabular.figures import loop_free_success, plot_loop_rates, plot_route_values, route_analysis, write_q_heatmaps
+from torchrl_lp.mdp.finite_mdp import FiniteMDP
+from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
+from torchrl_lp.study.figures import loop_free_success, plot_loop_rates, plot_route_values, route_analysis, write_q_heatmaps
 
 
 def brute_force_loop_free_success(mdp, action_probs, state, visited, steps_left):

@@ -4,9 +4,9 @@ import json
 
 import torch
 
-from torchrl_lp.analysis.finite_mdp import FiniteMDP
+from torchrl_lp.mdp.finite_mdp import FiniteMDP
 from torchrl_lp.tabular import TabularConfig, exact_greedy_success, train_seeds
-from torchrl_lp.tabular.study import ROW_SETS, format_summary, row_name, run_rows, summarise
+from torchrl_lp.study.cliff import ROW_SETS, format_summary, row_name, run_rows, summarise
 
 MDP = FiniteMDP.from_cliff(["......", ".~~~~.", "S~~~~G", "CCCCCC"], p_slip=0.1, max_steps=20)
 # The keys of the recipe path's results.json (training/loop.py: finish) that a tabular run has.

@@ -35,7 +35,7 @@ from torchrl_lp.transforms import (
 from torchrl_lp.transforms.functional import loop_mask, loop_mask_pairwise
 from torchrl_lp.transforms.shaping import revisited_steps
 from torchrl_lp.transforms.similarity import revisit_keys
-from torchrl_lp.transforms.time import remaining_steps
+from torchrl_lp.transforms.time_aware import remaining_steps
 
 
 # ------------------------------------------------------------------------------------------------------- GridCell

@@ -7,7 +7,7 @@ Subpackages, one concept each:
 - :mod:`torchrl_lp.envs`: the slip cliff-walk, ViZDoom two-route navigation and PyBullet Jaco2 grasping envs.
 - :mod:`torchrl_lp.analysis`: exact oracles (optimal success rate, policy evaluation) and uniformity analysis.
 - :mod:`torchrl_lp.objectives`: the LP loss modules (QL-LP, MC-LP, PPO-LP).
-- :mod:`torchrl_lp.eval`: success-rate evaluation with confidence intervals.
+- :mod:`torchrl_lp.evaluation`: success-rate evaluation with confidence intervals.
 - :mod:`torchrl_lp.training`: readable training loops used by the hydra recipes.
 """
 

@@ -14,7 +14,7 @@ from . import functional
 from .loop_mask import LoopMaskTransform, metric_loop_mask
 from .reward import BinarySuccessReward
 from .shaping import LivingPenalty, RevisitPenalty
-from .time import RemainingStepsFeature, TimeIndexedState
+from .time_aware import RemainingStepsFeature, TimeIndexedState
 from .similarity import (
     EmbeddingBall,
     EpsilonBall,

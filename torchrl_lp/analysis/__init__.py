@@ -1,8 +1,7 @@
 """Exact analysis of finite MDPs with a success objective (the slip cliff-walk, gymnasium's toy-text envs, your own
-table): success oracles, uniformity (Theorem 2) tools and the cliff's figures.
+table): success oracles and uniformity (Theorem 2) tools, over the models of :mod:`torchrl_lp.mdp`
+(:class:`FiniteMDP`, :func:`as_finite_mdp`, re-exported here).
 
-- :mod:`~torchrl_lp.analysis.finite_mdp`: :class:`FiniteMDP` (``from_cliff``, ``from_gymnasium``, ``from_table``),
-  :func:`as_finite_mdp`.
 - :mod:`~torchrl_lp.analysis.oracle`: :func:`optimal_success_rate` (finite-horizon DP), :func:`evaluate_policy` (any
   tabular or callable policy, exact), :func:`evaluate_policies` (many deterministic policies at once), :func:`greedy_success` (a Q-table's greedy policy), :func:`discounted_optimal_policy`
   (value iteration on the discounted binary return), :func:`discounted_greedy_success`, :func:`greedy_policy`,
@@ -11,14 +10,13 @@ table): success oracles, uniformity (Theorem 2) tools and the cliff's figures.
   :func:`closed_classes`, :func:`looping_classes`, :func:`bellman_nullspace`, :func:`greedy_loop_cells`,
   :func:`value_plateaus`.
 - :mod:`~torchrl_lp.analysis.summary`: :func:`exact_references`, :func:`q_table_summary` (what a run reports).
-- :mod:`~torchrl_lp.analysis.plots`: :func:`plot_value_heatmap`, :func:`plot_trajectories` (cliff layouts).
 
 Every function takes a :class:`FiniteMDP`, or a cliff layout with its ``p_slip`` (and ``max_steps``) for the model of
 :meth:`FiniteMDP.from_cliff`. A learned model is passed as its Q-table, a ``[n_states, n_actions]`` tensor indexed by
 the env's ``observation`` (on the cliff: ``[n_cells, 4]``, the row-major cell index).
 """
 
-from torchrl_lp.analysis.finite_mdp import FiniteMDP, as_finite_mdp
+from torchrl_lp.mdp import FiniteMDP, as_finite_mdp
 from torchrl_lp.analysis.oracle import (
     DiscountedSolution,
     OptimalSuccess,
@@ -35,7 +33,6 @@ from torchrl_lp.analysis.oracle import (
     policy_distribution,
 )
 from torchrl_lp.analysis.summary import exact_references, q_table_summary
-from torchrl_lp.analysis.plots import plot_trajectories, plot_value_heatmap
 from torchrl_lp.analysis.uniformity import (
     ValuePlateaus,
     bellman_nullspace,
@@ -69,8 +66,6 @@ __all__ = [
     "greedy_table_policy",
     "looping_classes",
     "optimal_success_rate",
-    "plot_trajectories",
-    "plot_value_heatmap",
     "policy_distribution",
     "policy_transition_matrix",
     "q_table_summary",

@@ -1,6 +1,6 @@
 """Exact success rates of a finite MDP: the optimum, any tabular policy, and the discounted-optimal policy.
 
-Everything here is dynamic programming in float64 on a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, vectorised
+Everything here is dynamic programming in float64 on a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, vectorised
 over states and actions (the only Python loop is over time steps). Every function takes the model, or a slip-cliff
 layout with its ``p_slip`` (and ``max_steps``), which stands for :meth:`FiniteMDP.from_cliff` of it, the model the cliff
 envs step with. Time is counted like the env's ``step_count``: ``t`` actions taken so far, the episode is truncated (a
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_lp.analysis.finite_mdp import FiniteMDP, ModelLike, as_finite_mdp
-from torchrl_lp.envs.cliff_layout import N_ACTIONS, CliffLayout
+from torchrl_lp.mdp.finite_mdp import FiniteMDP, ModelLike, as_finite_mdp
+from torchrl_lp.mdp.cliff_layout import N_ACTIONS, CliffLayout
 
 __all__ = [
     "DiscountedSolution",
@@ -244,8 +244,8 @@ def optimal_success_rate(model: ModelLike, *, p_slip: float | None = None, max_s
     (state, steps left), with an optimal time-dependent policy.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout (ASCII map or parsed
-            :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`).
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout (ASCII map or parsed
+            :class:`~torchrl_lp.mdp.cliff_layout.CliffLayout`).
 
     Keyword Args:
         p_slip: the cliff's slip probability in [0, 1] (layouts only).
@@ -253,7 +253,7 @@ def optimal_success_rate(model: ModelLike, *, p_slip: float | None = None, max_s
 
     Examples:
         >>> from torchrl_lp.analysis import optimal_success_rate
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> optimal_success_rate(DEFAULT_LAYOUT, p_slip=0.1, max_steps=30).success_rate
         1.0
         >>> round(optimal_success_rate(DEFAULT_LAYOUT, p_slip=0.1, max_steps=5).success_rate, 4)  # only the short path
@@ -319,7 +319,7 @@ def evaluate_policy(
     """The exact success probability of a policy within the step limit.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
         policy: any form accepted by :func:`policy_distribution` (int actions ``[n_states]``, action probabilities
             ``[n_states, n_actions]``, or time-dependent ``[max_steps, n_states(, n_actions)]``), or a callable
             ``(states, t) -> actions or probabilities`` called once per time step with every state (int64
@@ -336,7 +336,7 @@ def evaluate_policy(
     Examples:
         >>> import torch
         >>> from torchrl_lp.analysis import evaluate_policy
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, RIGHT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, RIGHT
         >>> always_right = torch.full((30,), RIGHT)
         >>> round(evaluate_policy(DEFAULT_LAYOUT, always_right, p_slip=0.1, max_steps=30).success_rate, 4)
         0.6561
@@ -369,7 +369,7 @@ def evaluate_policies(
     bit.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
         policies: int ``[n_policies, 1, n_states]`` (stationary) or ``[n_policies, max_steps, n_states]`` (row ``t``
             after ``t`` actions) actions.
 
@@ -384,7 +384,7 @@ def evaluate_policies(
     Examples:
         >>> import torch
         >>> from torchrl_lp.analysis import evaluate_policies
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, RIGHT, UP
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, RIGHT, UP
         >>> policies = torch.tensor([RIGHT, UP]).view(2, 1, 1).expand(2, 1, 30)  # always right; always up
         >>> [round(p, 4) for p in evaluate_policies(DEFAULT_LAYOUT, policies, p_slip=0.1, max_steps=30).tolist()]
         [0.6561, 0.0]
@@ -423,7 +423,7 @@ def greedy_table_policy(
     (max_steps + 1) + steps left`` (:class:`~torchrl_lp.transforms.TimeIndexedState`), gives ``[max_steps, n_states]``.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
         q_values: the table.
 
     Keyword Args:
@@ -456,7 +456,7 @@ def greedy_success(
     """The exact success probability of a learned Q-table's greedy policy (see :func:`greedy_table_policy`).
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
         q_values: a time-blind ``[n_states, n_actions]`` or time-indexed ``[n_states * (max_steps + 1), n_actions]``
             table.
 
@@ -467,7 +467,7 @@ def greedy_success(
     Examples:
         >>> import torch
         >>> from torchrl_lp.analysis import greedy_success
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, RIGHT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, RIGHT
         >>> q = torch.zeros(30, 4)
         >>> q[:, RIGHT] = 1.0
         >>> round(greedy_success(DEFAULT_LAYOUT, q, p_slip=0.1, max_steps=30), 4)
@@ -484,7 +484,7 @@ def discounted_optimal_policy(
     ``gamma`` would act by), to be scored with :func:`evaluate_policy` (or see :func:`discounted_greedy_success`).
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
 
     Keyword Args:
         gamma: the discount in (0, 1]. At ``gamma = 1`` the values of the free cells of the cliff tie (the plateau of
@@ -495,7 +495,7 @@ def discounted_optimal_policy(
 
     Examples:
         >>> from torchrl_lp.analysis import discounted_optimal_policy, evaluate_policy
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> solution = discounted_optimal_policy(DEFAULT_LAYOUT, p_slip=0.1, gamma=0.9)
         >>> round(evaluate_policy(DEFAULT_LAYOUT, solution.policy, p_slip=0.1, max_steps=30).success_rate, 4)
         0.9373
@@ -529,7 +529,7 @@ def discounted_greedy_success(
     ``gamma``-discounted binary return: what a converged Q-learner at this ``gamma`` achieves.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
 
     Keyword Args:
         gamma: the discount in (0, 1].
@@ -538,7 +538,7 @@ def discounted_greedy_success(
 
     Examples:
         >>> from torchrl_lp.analysis import discounted_greedy_success
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> [round(discounted_greedy_success(DEFAULT_LAYOUT, gamma=g, p_slip=0.1, max_steps=30), 4) for g in (0.6, 0.99)]
         [0.6561, 1.0]
     """

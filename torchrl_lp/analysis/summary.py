@@ -6,7 +6,7 @@ from typing import Any
 
 import torch
 
-from torchrl_lp.analysis.finite_mdp import ModelLike, as_finite_mdp
+from torchrl_lp.mdp.finite_mdp import ModelLike, as_finite_mdp
 from torchrl_lp.analysis.oracle import discounted_greedy_success, evaluate_policy, greedy_table_policy, optimal_success_rate
 from torchrl_lp.analysis.uniformity import greedy_loop_cells, value_plateaus
 
@@ -20,7 +20,7 @@ def exact_references(
     binary return (what a converged learner at this ``gamma`` achieves).
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
 
     Keyword Args:
         gamma: the run's discount in (0, 1].
@@ -29,7 +29,7 @@ def exact_references(
 
     Examples:
         >>> from torchrl_lp.analysis import exact_references
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> {k: round(v, 4) for k, v in exact_references(DEFAULT_LAYOUT, gamma=0.9, p_slip=0.1, max_steps=30).items()}
         {'optimal_success_rate': 1.0, 'discounted_optimal_success': 0.9373}
     """
@@ -48,7 +48,7 @@ def q_table_summary(
     (see :func:`~torchrl_lp.analysis.oracle.greedy_table_policy`) gets its exact success and the table only.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout (whose uniformity measures keep
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout (whose uniformity measures keep
             the cliff's cell types: free cells, walls).
         q_table: ``[n_states, n_actions]`` or ``[n_states * (max_steps + 1), n_actions]``.
 

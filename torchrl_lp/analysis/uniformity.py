@@ -8,7 +8,7 @@ point and a learner's values there form a plateau; for ``gamma < 1`` only ``V_e 
 The tools: :func:`policy_transition_matrix`, :func:`communicating_classes`, :func:`closed_classes`,
 :func:`looping_classes`, :func:`bellman_nullspace`; and for a learned Q-table :func:`greedy_loop_cells` (where the greedy
 policy loops forever) and :func:`value_plateaus` (the spread of state values inside strongly connected regions of the free
-states: near 0 is a plateau). Each takes a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP` or a cliff layout with its
+states: near 0 is a plateau). Each takes a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP` or a cliff layout with its
 ``p_slip``.
 """
 
@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_lp.analysis.finite_mdp import FiniteMDP, ModelLike, as_finite_mdp
+from torchrl_lp.mdp.finite_mdp import FiniteMDP, ModelLike, as_finite_mdp
 from torchrl_lp.analysis.oracle import _check_q_table, greedy_policy, policy_distribution
-from torchrl_lp.envs.cliff_layout import parse_layout
+from torchrl_lp.mdp.cliff_layout import parse_layout
 
 __all__ = [
     "ValuePlateaus",
@@ -41,8 +41,8 @@ def policy_transition_matrix(model: ModelLike, policy: torch.Tensor, *, p_slip: 
     """The Markov chain ``P^pi[s, s'] = sum_a pi(a | s) P(s' | s, a)`` of a stationary tabular policy.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout (ASCII map or parsed
-            :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`).
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout (ASCII map or parsed
+            :class:`~torchrl_lp.mdp.cliff_layout.CliffLayout`).
         policy: int ``[n_states]`` actions or float ``[n_states, n_actions]`` action probabilities.
 
     Keyword Args:
@@ -53,7 +53,7 @@ def policy_transition_matrix(model: ModelLike, policy: torch.Tensor, *, p_slip: 
 
     Examples:
         >>> import torch
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, RIGHT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, RIGHT
         >>> P = policy_transition_matrix(DEFAULT_LAYOUT, torch.full((30,), RIGHT), p_slip=0.1)
         >>> P[19, 20].item(), P[19, 25].item()
         (0.9, 0.1)
@@ -142,7 +142,7 @@ def looping_classes(model: ModelLike, policy: torch.Tensor, *, p_slip: float | N
     model: classes of states that can be reached from the start.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
         policy: int ``[n_states]`` actions or float ``[n_states, n_actions]`` action probabilities.
 
     Keyword Args:
@@ -150,7 +150,7 @@ def looping_classes(model: ModelLike, policy: torch.Tensor, *, p_slip: float | N
 
     Examples:
         >>> import torch
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, LEFT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, LEFT
         >>> [c.tolist() for c in looping_classes(DEFAULT_LAYOUT, torch.full((30,), LEFT), p_slip=0.1)]
         [[0], [6], [12], [18]]
     """
@@ -212,7 +212,7 @@ def greedy_loop_cells(model: ModelLike, q_values: torch.Tensor, *, p_slip: float
     """The states where the greedy policy of a Q-table loops forever: the union of its :func:`looping_classes`.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
         q_values: ``[n_states, n_actions]`` action values (greedy ties go to the lowest allowed action index).
 
     Keyword Args:
@@ -223,7 +223,7 @@ def greedy_loop_cells(model: ModelLike, q_values: torch.Tensor, *, p_slip: float
 
     Examples:
         >>> import torch
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> q = torch.zeros(30, 4)  # a flat (uniform) table: greedy = always "up"
         >>> greedy_loop_cells(DEFAULT_LAYOUT, q, p_slip=0.1).tolist()
         [0, 1, 2, 3, 4, 5]
@@ -264,7 +264,7 @@ def value_plateaus(
     discount or the loop penalty makes them fall off with distance to the goal.
 
     Args:
-        model: a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`, or a cliff layout.
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
         q_values: ``[n_states, n_actions]`` action values.
 
     Keyword Args:
@@ -275,7 +275,7 @@ def value_plateaus(
 
     Examples:
         >>> import torch
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> plateaus = value_plateaus(DEFAULT_LAYOUT, torch.ones(30, 4))
         >>> [r.numel() for r in plateaus.regions], plateaus.max_spread
         ([15], 0.0)

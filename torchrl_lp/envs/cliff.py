@@ -9,7 +9,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite
 from torchrl.envs import EnvBase
 
-from torchrl_lp.envs.cliff_layout import (
+from torchrl_lp.mdp.cliff_layout import (
     DEFAULT_LAYOUT,
     N_ACTIONS,
     CliffLayout,
@@ -24,7 +24,7 @@ __all__ = ["DEFAULT_LAYOUT", "SlipCliffEnv"]
 class SlipCliffEnv(EnvBase):
     """The slip cliff-walk, batched in torch: every step is a handful of table look-ups over the whole batch.
 
-    The dynamics are those of :mod:`torchrl_lp.envs.cliff_layout` (the oracle in :mod:`torchrl_lp.analysis` uses the
+    The dynamics are those of :mod:`torchrl_lp.mdp.cliff_layout` (the oracle in :mod:`torchrl_lp.analysis` uses the
     same move tables): actions 0 up, 1 right, 2 down, 3 left; acting from a ``~`` cell executes "down" with probability
     ``p_slip``; entering ``C`` terminates as a failure, entering ``G`` terminates as a success with reward 1; after
     ``max_steps`` actions the episode is truncated (a failure, never a success).
@@ -47,8 +47,8 @@ class SlipCliffEnv(EnvBase):
     the flagged envs. Stepping an env that is done without resetting it is outside the contract.
 
     Args:
-        layout: the ASCII map (``S G C ~ . #``, see :func:`~torchrl_lp.envs.cliff_layout.parse_layout`) or a parsed
-            :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`. Defaults to the paper's reconstructed map.
+        layout: the ASCII map (``S G C ~ . #``, see :func:`~torchrl_lp.mdp.cliff_layout.parse_layout`) or a parsed
+            :class:`~torchrl_lp.mdp.cliff_layout.CliffLayout`. Defaults to the paper's reconstructed map.
 
     Keyword Args:
         p_slip: probability in [0, 1] that acting from a ``~`` cell executes "down". Defaults to 0.1.

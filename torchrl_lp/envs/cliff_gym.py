@@ -8,7 +8,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from torchrl_lp.envs.cliff_layout import (
+from torchrl_lp.mdp.cliff_layout import (
     DEFAULT_LAYOUT,
     N_ACTIONS,
     CliffLayout,
@@ -35,7 +35,7 @@ class SlipCliffGymEnv(gym.Env):
     ``C`` or ``G``; ``truncated`` after ``max_steps`` actions (the env counts them itself: no ``TimeLimit`` needed).
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
+        layout: the ASCII map or a parsed :class:`~torchrl_lp.mdp.cliff_layout.CliffLayout`.
 
     Keyword Args:
         p_slip: probability in [0, 1] that acting from a ``~`` cell executes "down". Defaults to 0.1.

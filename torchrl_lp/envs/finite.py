@@ -1,4 +1,4 @@
-"""Any :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP` as a native batched TorchRL env (e.g. gymnasium's FrozenLake,
+"""Any :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP` as a native batched TorchRL env (e.g. gymnasium's FrozenLake,
 stepped from its own transition table, so that the exact oracle and the env share one model)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite
 from torchrl.envs import EnvBase
 
-from torchrl_lp.analysis.finite_mdp import FiniteMDP
+from torchrl_lp.mdp.finite_mdp import FiniteMDP
 
 __all__ = ["FiniteMDPEnv"]
 

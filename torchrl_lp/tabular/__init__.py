@@ -1,4 +1,4 @@
-"""Seed-batched exact tabular learners over any :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`.
+"""Seed-batched exact tabular learners over any :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`.
 
 - :mod:`~torchrl_lp.tabular.engine`: :class:`TabularConfig` (QL / MC, Loop Penalty and its variants, ``sequential`` /
   ``episode_mean`` updates, time-aware tables, living and count penalties), :func:`train_seeds` (one row) and :func:`train_slots` (several rows in one batch),

@@ -280,7 +280,7 @@ def greedy_tables(mdp, q: torch.Tensor) -> torch.Tensor:
 
     Examples:
         >>> import torch
-        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
+        >>> from torchrl_lp.mdp.finite_mdp import FiniteMDP
         >>> mdp = FiniteMDP.from_cliff("S.G", p_slip=0.0, max_steps=4)
         >>> q = torch.zeros(1, 1, 3, 4, dtype=torch.float64)
         >>> q[0, 0, 1, 1] = q[0, 0, 1, 3] = 0.5
@@ -441,7 +441,7 @@ def _slice(batch: EpisodeBatch, episodes: slice) -> EpisodeBatch:
 
 
 def train_seeds(mdp, config: TabularConfig, seeds, *, exact_success=None, curve_every: int = 0, progress=None) -> TrainResult:
-    """Trains one table per seed on ``mdp`` (a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`) by ``config``.
+    """Trains one table per seed on ``mdp`` (a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`) by ``config``.
 
     Args:
         mdp: the finite MDP (``next_states``, ``probs``, ``goal``, ``failure``, ``start``, ``max_steps``,
@@ -455,8 +455,8 @@ def train_seeds(mdp, config: TabularConfig, seeds, *, exact_success=None, curve_
         progress: an optional tqdm-like bar, advanced by the episodes trained.
 
     Examples:
-        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.mdp.finite_mdp import FiniteMDP
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> mdp = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=0.1, max_steps=30)
         >>> result = train_seeds(mdp, TabularConfig(family="mc", loop_penalty=True, lr=0.1, episodes=300), [0, 1, 2])
         >>> [round(v, 4) for v in exact_greedy_success(mdp, result.policy).tolist()]
@@ -504,7 +504,7 @@ def evaluate_sampled(mdp, policy: torch.Tensor, seeds, *, episodes: int = 1000) 
 
     Examples:
         >>> import torch
-        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
+        >>> from torchrl_lp.mdp.finite_mdp import FiniteMDP
         >>> mdp = FiniteMDP.from_cliff("S~G", p_slip=0.5, max_steps=4)  # right, right: each slip costs a step
         >>> always_right = torch.ones(2, 1, 3, dtype=torch.int64)
         >>> result = evaluate_sampled(mdp, always_right, [0, 1], episodes=1000)
@@ -540,7 +540,7 @@ def exact_greedy_success(mdp, policy: torch.Tensor) -> torch.Tensor:
 
     Examples:
         >>> import torch
-        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
+        >>> from torchrl_lp.mdp.finite_mdp import FiniteMDP
         >>> mdp = FiniteMDP.from_cliff("S~G", p_slip=0.5, max_steps=4)
         >>> exact_greedy_success(mdp, torch.ones(1, 1, 3, dtype=torch.int64)).tolist()
         [0.875]

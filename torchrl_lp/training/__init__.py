@@ -3,8 +3,8 @@
 :func:`train` is what ``recipes/train.py`` calls: collect one episode per env with a TorchRL collector
 (:func:`~torchrl_lp.training.collectors.make_collector`: in-process, worker processes or Ray), attach loop masks with
 :class:`~torchrl_lp.transforms.LoopMaskTransform`, update, evaluate, log, checkpoint. :mod:`~torchrl_lp.training.variants`
-holds the study's baselines and LP variants (``algo`` keys); :mod:`~torchrl_lp.training.reproduce` names the study's
-rows and runs them over seeds, resumably; :mod:`~torchrl_lp.training.report` writes their report.
+holds the study's baselines and LP variants (``algo`` keys); :mod:`~torchrl_lp.study.sweep` names the study's
+rows and runs them over seeds, resumably; :mod:`~torchrl_lp.study.report` writes their report.
 """
 
 from torchrl_lp.training.algorithms import AlgoConfig, PPOLearner, ValueLearner, make_learner

@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from torchrl_lp.training.run_dir import LOCK_FILE
+
 __all__ = [
     "CheckpointError",
     "RunDirLock",
@@ -190,7 +192,7 @@ class RunDirLock:
         RuntimeError: Run directory ... is in use by another run ...
     """
 
-    FILE = "run.lock"
+    FILE = LOCK_FILE
 
     def __init__(self, run_dir: str | Path):
         self.path = Path(run_dir) / self.FILE

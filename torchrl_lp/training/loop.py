@@ -19,7 +19,7 @@ from torchrl.envs.utils import ExplorationType
 from tqdm.auto import tqdm
 
 from torchrl_lp.envs.batched import check_device
-from torchrl_lp.eval import evaluate_success
+from torchrl_lp.evaluation import evaluate_success
 from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
 from torchrl_lp.training.checkpoint import (
     RunDirLock,
@@ -33,17 +33,15 @@ from torchrl_lp.training.checkpoint import (
     set_rng_state,
 )
 from torchrl_lp.training.collectors import DevicePolicy, check_collector, make_collector
-from torchrl_lp.training.logging import flat_hparams, make_logger
-from torchrl_lp.training.report import plot_learning_curve
-from torchrl_lp.training.run_dir import claim_run_dir
+from torchrl_lp.training.loggers import flat_hparams, make_logger
+from torchrl_lp.plotting.curves import plot_learning_curve
+from torchrl_lp.training.run_dir import CHECKPOINT_FILE, CONFIG_FILE, LEARNING_CURVE_FILE, Q_VALUES_FILE, RESULTS_FILE, claim_run_dir
 from torchrl_lp.training.tasks import Task, make_task
 from torchrl_lp.training.variants import apply_variants, episode_shaping
 from torchrl_lp.transforms import LoopMaskTransform
 
 __all__ = ["algo_config", "build_task", "resolve_device", "train", "validate_config"]
 
-CHECKPOINT = "checkpoint.pt"
-RESULTS = "results.json"
 STOPPED_NOTE = (
     "Training env={env} ({algo}, seed {seed}) stopped in {run_dir}. {checkpoint} Fix the cause, then rerun with "
     "resume=true and the same hydra.run.dir."
@@ -120,12 +118,12 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     run_dir = check_writable(run_dir)
     with RunDirLock(run_dir):  # before the claim, so that overwrite=true cannot delete a directory another run is using
         claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite)  # a finished run is never touched by a rerun
-        if cfg.resume and not (run_dir / CHECKPOINT).is_file() and not previous_checkpoint(run_dir / CHECKPOINT).is_file():
-            load_checkpoint(run_dir / CHECKPOINT)  # raises the clear "no checkpoint" error before anything is built
+        if cfg.resume and not (run_dir / CHECKPOINT_FILE).is_file() and not previous_checkpoint(run_dir / CHECKPOINT_FILE).is_file():
+            load_checkpoint(run_dir / CHECKPOINT_FILE)  # raises the clear "no checkpoint" error before anything is built
         try:
             return train_locked(cfg, run_dir)
         except Exception as error:  # an engine that died, a full disk...: say which run stopped and how to go on
-            checkpoint = next((p for p in (run_dir / CHECKPOINT, previous_checkpoint(run_dir / CHECKPOINT)) if p.is_file()), None)
+            checkpoint = next((p for p in (run_dir / CHECKPOINT_FILE, previous_checkpoint(run_dir / CHECKPOINT_FILE)) if p.is_file()), None)
             found = NO_CHECKPOINT if checkpoint is None else LAST_CHECKPOINT.format(path=checkpoint)
             error.add_note(STOPPED_NOTE.format(env=cfg.env.name, algo=cfg.algo.name, seed=cfg.seed, run_dir=run_dir, checkpoint=found))
             raise
@@ -134,7 +132,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """:func:`train`'s body, run while the run directory's lock is held."""
     logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
-    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
+    OmegaConf.save(cfg, run_dir / CONFIG_FILE, resolve=True)
     logger.log_hparams(flat_hparams(cfg))
     torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
@@ -159,7 +157,7 @@ def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
             device=device,
         )
         if cfg.resume:  # after the collector, whose construction runs the policy once (and so draws random numbers)
-            state = restore(run_dir / CHECKPOINT, learner)
+            state = restore(run_dir / CHECKPOINT_FILE, learner)
             if not in_process:
                 collector.update_policy_weights_()
         started = time.perf_counter() - state["wall_time_s"]
@@ -178,7 +176,7 @@ def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
                     logger.log_scalar(name, value, step=state["episodes"])
                 state["iteration"] = iteration + 1
                 if state["iteration"] % cfg.checkpoint.every == 0 or state["iteration"] == iterations:
-                    save_checkpoint(checkpoint_state(state, learner), run_dir / CHECKPOINT)
+                    save_checkpoint(checkpoint_state(state, learner), run_dir / CHECKPOINT_FILE)
                 progress.set_postfix(success=row.get("eval_success", float("nan")), loops=f"{row['loop_rate']:.2f}")
                 progress.update()
     finally:
@@ -254,9 +252,9 @@ def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any],
     }
     if task.final_analysis is not None:
         q_table = learner.q_table() if getattr(learner, "tabular", False) else None
-        results.update(task.final_analysis(q_table, gamma=float(cfg.gamma), plot_path=run_dir / "q_values.png" if cfg.plots else None))
+        results.update(task.final_analysis(q_table, gamma=float(cfg.gamma), plot_path=run_dir / Q_VALUES_FILE if cfg.plots else None))
     if cfg.plots:
-        plot_learning_curve(state["history"], run_dir / "learning_curve.png", title=f"{cfg.env.name} {cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}",
+        plot_learning_curve(state["history"], run_dir / LEARNING_CURVE_FILE, title=f"{cfg.env.name} {cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}",
                             optimum=task.optimal_success_rate)
-    (run_dir / RESULTS).write_text(json.dumps(results, indent=2))
+    (run_dir / RESULTS_FILE).write_text(json.dumps(results, indent=2))
     return results

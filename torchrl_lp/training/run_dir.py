@@ -10,11 +10,18 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from torchrl_lp.training.checkpoint import RunDirLock
+__all__ = ["CHECKPOINT_FILE", "CONFIG_FILE", "EVALUATION_FILE", "LEARNING_CURVE_FILE", "LOCK_FILE", "Q_VALUES_FILE",
+           "RESULTS_FILE", "RUN_MARKERS", "claim_run_dir"]
 
-__all__ = ["RUN_MARKERS", "claim_run_dir"]
-
-RUN_MARKERS = ("config.yaml", "checkpoint.pt", "results.json")  # the files every run writes first or last
+# The names of a run directory's files, here and nowhere else.
+CONFIG_FILE = "config.yaml"  # the resolved config, written first
+CHECKPOINT_FILE = "checkpoint.pt"  # the latest checkpoint (the one before it: checkpoint.previous_checkpoint)
+RESULTS_FILE = "results.json"  # written last: a run with it is finished
+LEARNING_CURVE_FILE = "learning_curve.png"
+Q_VALUES_FILE = "q_values.png"  # a tabular run's learned values, where the env's layout can be drawn
+EVALUATION_FILE = "evaluate.json"  # recipes/evaluate.py's evaluation of the checkpoint
+LOCK_FILE = "run.lock"  # held by the run that is using the directory
+RUN_MARKERS = (CONFIG_FILE, CHECKPOINT_FILE, RESULTS_FILE)  # the files every run writes first or last
 NOT_EMPTY_ERR = (
     "Run directory {run_dir} is not empty (it holds {entries}); nothing in it was changed. Pass resume=true to continue "
     "its run from checkpoint.pt, overwrite=true to delete it and start again, or give this run another directory "
@@ -53,7 +60,7 @@ def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool) -> Path
     if resume and overwrite:
         raise ValueError(BOTH_ERR.format(run_dir=run_dir))
     # The run's own lock file is not a result: it is held by the caller (train() claims the dir under its lock).
-    entries = sorted(p.name for p in run_dir.iterdir() if p.name != RunDirLock.FILE) if run_dir.is_dir() else []
+    entries = sorted(p.name for p in run_dir.iterdir() if p.name != LOCK_FILE) if run_dir.is_dir() else []
     if entries and overwrite:
         if not any((run_dir / marker).exists() for marker in RUN_MARKERS):
             raise FileExistsError(NOT_A_RUN_ERR.format(run_dir=run_dir, markers=", ".join(RUN_MARKERS)))

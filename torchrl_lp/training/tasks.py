@@ -125,7 +125,8 @@ def _exact_hooks(model, plot: Callable[[torch.Tensor, Any], Any] | None, **model
 
 
 def cliff_task(*, metric: SimilarityMetric, layout: str | None = None, p_slip: float = 0.1, max_steps: int = 30) -> Task:
-    from torchrl_lp.analysis import optimal_success_rate, plot_value_heatmap
+    from torchrl_lp.analysis import optimal_success_rate
+    from torchrl_lp.plotting.grid import plot_value_heatmap
     from torchrl_lp.envs.cliff import DEFAULT_LAYOUT, SlipCliffEnv
 
     layout = DEFAULT_LAYOUT if layout is None else layout
@@ -177,7 +178,8 @@ def frozenlake_task(*, metric: SimilarityMetric, map_name: str = "4x4", is_slipp
     """
     import gymnasium as gym
 
-    from torchrl_lp.analysis import FiniteMDP, plot_value_heatmap
+    from torchrl_lp.analysis import FiniteMDP
+    from torchrl_lp.plotting.grid import plot_value_heatmap
 
     if map_name not in FROZENLAKE_IDS:
         raise ValueError(FROZENLAKE_MAP_ERR.format(choices=sorted(FROZENLAKE_IDS), value=map_name))

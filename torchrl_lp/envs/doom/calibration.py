@@ -38,7 +38,7 @@ import math
 
 import numpy as np
 
-from torchrl_lp.eval import wilson_interval
+from torchrl_lp.evaluation import wilson_interval
 from torchrl_lp.envs.doom.env import ACTIONS, DoomTwoRoutesEnv
 from torchrl_lp.envs.doom.mapgen import DoomMapConfig
 

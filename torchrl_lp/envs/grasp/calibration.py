@@ -29,7 +29,7 @@ import numpy as np
 
 from torchrl_lp.envs.grasp.env import ACTION_NAMES, GRASP_ACTION, GRASP_MODES, JacoGraspEnv
 from torchrl_lp.envs.grasp.scene import GraspLayout
-from torchrl_lp.eval import wilson_interval
+from torchrl_lp.evaluation import wilson_interval
 
 __all__ = [
     "RandomController",

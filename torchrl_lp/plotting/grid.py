@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from torchrl_lp.analysis.oracle import LayoutLike, _check_q_table, greedy_policy
-from torchrl_lp.envs.cliff_layout import CliffLayout, parse_layout
+from torchrl_lp.mdp.cliff_layout import CliffLayout, parse_layout
 
 __all__ = ["plot_trajectories", "plot_value_heatmap"]
 
@@ -72,7 +72,7 @@ def plot_value_heatmap(
     """Draws ``V(s) = max_a Q(s, a)`` as a heatmap with the greedy action as an arrow in every non-terminal cell.
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
+        layout: the ASCII map or a parsed :class:`~torchrl_lp.mdp.cliff_layout.CliffLayout`.
         q_values: ``[n_cells, 4]`` action values (a learned Q-table, or ``DiscountedSolution.q_values``).
         path: the image file to write (format from its suffix, e.g. ``.png``); parent folders are created.
 
@@ -85,8 +85,9 @@ def plot_value_heatmap(
 
     Examples:
         >>> import tempfile
-        >>> from torchrl_lp.analysis import discounted_optimal_policy, plot_value_heatmap
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.analysis import discounted_optimal_policy
+        >>> from torchrl_lp.plotting.grid import plot_value_heatmap
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> q = discounted_optimal_policy(DEFAULT_LAYOUT, p_slip=0.1, gamma=0.9).q_values
         >>> out = plot_value_heatmap(DEFAULT_LAYOUT, q, tempfile.mkdtemp() + "/values.png", show_q_values=True)
         >>> out.stat().st_size > 0
@@ -134,7 +135,7 @@ def plot_trajectories(
     """Overlays episodes on the map, each a line through the cell centres with a small per-episode offset.
 
     Args:
-        layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
+        layout: the ASCII map or a parsed :class:`~torchrl_lp.mdp.cliff_layout.CliffLayout`.
         trajectories: a sequence of 1-D int tensors of cell indices, one per episode, e.g. the start cell followed by
             ``td["next", "observation"]`` of a rollout until its first ``done``.
         path: the image file to write; parent folders are created.
@@ -149,8 +150,8 @@ def plot_trajectories(
 
     Examples:
         >>> import tempfile, torch
-        >>> from torchrl_lp.analysis import plot_trajectories
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.plotting.grid import plot_trajectories
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> short_path = torch.tensor([18, 19, 20, 21, 22, 23])
         >>> plot_trajectories(DEFAULT_LAYOUT, [short_path], tempfile.mkdtemp() + "/paths.png").suffix
         '.png'

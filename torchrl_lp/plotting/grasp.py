@@ -1,6 +1,6 @@
 """The documentation figure of the grasping env: what the policy sees along the risky route, and the layout from the side.
 
-``python -m torchrl_lp.envs.grasp.figure docs/grasp_observation.png`` writes it (the only file it writes).
+``python -m torchrl_lp.plotting.grasp docs/grasp_observation.png`` writes it (the only file it writes).
 """
 
 from __future__ import annotations

@@ -130,7 +130,7 @@ def parse_layout(layout: str | Sequence[str] | CliffLayout) -> CliffLayout:
         ValueError: no rows, ragged rows, an unknown character, not exactly one ``S``, or no ``G``.
 
     Examples:
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, RIGHT, parse_layout
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, RIGHT, parse_layout
         >>> grid = parse_layout(DEFAULT_LAYOUT)
         >>> grid.n_rows, grid.n_cols, grid.start_cell
         (5, 6, 18)
@@ -216,7 +216,7 @@ def transition_probabilities(
         A ``[n_cells, 4, n_cells]`` tensor whose rows sum to 1; terminal and wall cells are absorbing.
 
     Examples:
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT, RIGHT, transition_probabilities
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, RIGHT, transition_probabilities
         >>> P = transition_probabilities(DEFAULT_LAYOUT, p_slip=0.1)
         >>> P.shape, P[19, RIGHT, 20].item(), P[19, RIGHT, 25].item()  # from the first slip cell: on, or into C
         (torch.Size([30, 4, 30]), 0.9, 0.1)

@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 
-from torchrl_lp.envs.cliff_layout import CliffLayout, parse_layout, validate_max_steps, validate_p_slip
+from torchrl_lp.mdp.cliff_layout import CliffLayout, parse_layout, validate_max_steps, validate_p_slip
 
 __all__ = ["TERMINATION_IS_SUCCESS", "FiniteMDP", "ModelLike", "as_finite_mdp"]
 
@@ -113,7 +113,7 @@ class FiniteMDP:
 
     Examples:
         >>> import torch
-        >>> from torchrl_lp.analysis import FiniteMDP
+        >>> from torchrl_lp.mdp import FiniteMDP
         >>> mdp = FiniteMDP.from_cliff("S~G", p_slip=0.25, max_steps=5)  # no cliff below: a slip stays in place
         >>> mdp.n_states, mdp.n_actions, mdp.next_states.shape[-1]
         (3, 4, 2)
@@ -218,22 +218,22 @@ class FiniteMDP:
 
     @classmethod
     def from_cliff(cls, layout: str | Sequence[str] | CliffLayout, *, p_slip: float, max_steps: int) -> FiniteMDP:
-        """The slip cliff-walk of :mod:`torchrl_lp.envs.cliff_layout` (the model its envs step with).
+        """The slip cliff-walk of :mod:`torchrl_lp.mdp.cliff_layout` (the model its envs step with).
 
         States are the row-major cells (walls included, absorbing and unreachable); ``K = 2``: the chosen move and the
         slip "down" (merged into one outcome where they lead to the same cell). A goal that cannot be reached is
         allowed here (the cliff env accepts such layouts; every success rate is then 0).
 
         Args:
-            layout: the ASCII map or a parsed :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`.
+            layout: the ASCII map or a parsed :class:`~torchrl_lp.mdp.cliff_layout.CliffLayout`.
 
         Keyword Args:
             p_slip: the slip probability in [0, 1].
             max_steps: the step limit, >= 1.
 
         Examples:
-            >>> from torchrl_lp.analysis import FiniteMDP
-            >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+            >>> from torchrl_lp.mdp import FiniteMDP
+            >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
             >>> mdp = FiniteMDP.from_cliff(DEFAULT_LAYOUT, p_slip=0.1, max_steps=30)
             >>> mdp.n_states, int(mdp.goal.sum()), int(mdp.failure.sum()), mdp.start.argmax().item()
             (30, 1, 6, 18)
@@ -289,7 +289,7 @@ class FiniteMDP:
 
         Examples:
             >>> import torch
-            >>> from torchrl_lp.analysis import FiniteMDP
+            >>> from torchrl_lp.mdp import FiniteMDP
             >>> table = {0: {0: [(1.0, 1)], 1: [(0.5, 2), (0.5, 0)]}, 1: {0: [(1.0, 1)], 1: [(1.0, 1)]},
             ...          2: {0: [(1.0, 2)], 1: [(1.0, 2)]}}
             >>> mdp = FiniteMDP.from_table(table, goal=[2], failure=[1], start=0, max_steps=3)
@@ -341,7 +341,7 @@ class FiniteMDP:
 
         Examples:
             >>> import gymnasium as gym
-            >>> from torchrl_lp.analysis import FiniteMDP
+            >>> from torchrl_lp.mdp import FiniteMDP
             >>> mdp = FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1", is_slippery=False))
             >>> mdp.n_states, mdp.max_steps, mdp.goal.nonzero().flatten().tolist(), mdp.failure.nonzero().flatten().tolist()
             (16, 100, [15], [5, 7, 11, 12])
@@ -497,7 +497,7 @@ def as_finite_mdp(
     """The model an analysis runs on: a :class:`FiniteMDP` as is, or the slip cliff of a layout.
 
     Args:
-        model: a :class:`FiniteMDP`, or a cliff layout (ASCII map or :class:`~torchrl_lp.envs.cliff_layout.CliffLayout`).
+        model: a :class:`FiniteMDP`, or a cliff layout (ASCII map or :class:`~torchrl_lp.mdp.cliff_layout.CliffLayout`).
 
     Keyword Args:
         p_slip: the cliff's slip probability (layouts only).
@@ -509,7 +509,7 @@ def as_finite_mdp(
             ``max_steps``.
 
     Examples:
-        >>> from torchrl_lp.analysis import as_finite_mdp
+        >>> from torchrl_lp.mdp import as_finite_mdp
         >>> as_finite_mdp("S~G", p_slip=0.1, max_steps=4).max_steps
         4
     """

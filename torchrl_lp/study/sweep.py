@@ -34,13 +34,11 @@ from typing import Any, Callable, Iterable
 from omegaconf import OmegaConf
 
 from torchrl_lp.training.checkpoint import previous_checkpoint
+from torchrl_lp.training.run_dir import CHECKPOINT_FILE, CONFIG_FILE, RESULTS_FILE
 
 __all__ = ["Row", "ROWS", "ROW_SETS", "PlannedRun", "load_runs", "plan_runs", "publish_run", "published_path", "resolve_rows", "row_config",
            "run_success", "sweep_commands", "thin_history", "write_published"]
 
-TRAIN_DIR_CONFIG = "config.yaml"  # what train() saves in its run directory (the resolved config)
-RESULTS = "results.json"
-CHECKPOINT = "checkpoint.pt"
 HISTORY_POINTS = 100  # a published run keeps at most this many history rows (evenly spaced, the last included)
 SMALL_TABLE_ROWS = 64  # a published run keeps a Q-table of at most this many states (the cliff's 30 cells)
 NOT_COMPARED = ("resume", "overwrite", "progress")  # keys that do not change what a run computes
@@ -199,12 +197,12 @@ def plan_runs(env: str, rows: Iterable[str], seeds: Iterable[int], *, out_dir: s
             run_dir = Path(out_dir) / env / row / f"seed{seed}"
             published = None if published_root is None else published_path(published_root, env, row, seed)
             state = "new"
-            if (run_dir / TRAIN_DIR_CONFIG).is_file():
-                saved = OmegaConf.to_container(OmegaConf.load(run_dir / TRAIN_DIR_CONFIG), resolve=True)
+            if (run_dir / CONFIG_FILE).is_file():
+                saved = OmegaConf.to_container(OmegaConf.load(run_dir / CONFIG_FILE), resolve=True)
                 _refuse_other_config(run_dir, saved, row_config(config_dir, env, row, seed, overrides))
-                checkpoint = run_dir / CHECKPOINT
+                checkpoint = run_dir / CHECKPOINT_FILE
                 resumable = checkpoint.is_file() or previous_checkpoint(checkpoint).is_file()
-                state = "finished" if (run_dir / RESULTS).is_file() else "resume" if resumable else "restart"
+                state = "finished" if (run_dir / RESULTS_FILE).is_file() else "resume" if resumable else "restart"
             elif published is not None and published.is_file():
                 saved = json.loads(published.read_text()).get("config")
                 if saved is None:
@@ -266,12 +264,12 @@ def thin_history(history: list[dict[str, Any]], points: int = HISTORY_POINTS) ->
 def publish_run(run: PlannedRun, runs_root: str | Path) -> Path:
     """Copies the finished run's results.json, its history thinned (and a large Q-table dropped), with its resolved
     config to ``<runs_root>/<env>/<row>/seed<k>.json``: the config lets a later sweep skip it without the run directory."""
-    results = json.loads((run.run_dir / RESULTS).read_text())
+    results = json.loads((run.run_dir / RESULTS_FILE).read_text())
     results["history"] = thin_history(results.get("history", []))
     if len(results.get("q_table", [])) > SMALL_TABLE_ROWS:
         del results["q_table"]  # a time-indexed table: kilobytes per seed, and no heatmap reads it
     results["row"] = run.row
-    results["config"] = OmegaConf.to_container(OmegaConf.load(run.run_dir / TRAIN_DIR_CONFIG), resolve=True)
+    results["config"] = OmegaConf.to_container(OmegaConf.load(run.run_dir / CONFIG_FILE), resolve=True)
     return write_published(published_path(runs_root, run.env, run.row, run.seed), results)
 
 
@@ -322,7 +320,7 @@ def load_runs(*roots: str | Path) -> list[dict[str, Any]]:
 
 def seed_interval(values: list[float]) -> tuple[float, float]:
     """The Student-t 95 % interval of the mean over seeds, clipped to [0, 1] (NaN for one seed)."""
-    from torchrl_lp.eval import mean_interval
+    from torchrl_lp.evaluation import mean_interval
 
     low, high = mean_interval(values)
     return (low, high) if math.isnan(low) else (max(0.0, low), min(1.0, high))

@@ -1,6 +1,6 @@
 """Documentation figures of the Doom two-route env: a top-down map sketch and sample observations.
 
-Run ``python -m torchrl_lp.envs.doom.figures docs`` to write ``docs/doom_map.png`` and ``docs/doom_observation.png``.
+Run ``python -m torchrl_lp.plotting.doom docs`` to write ``docs/doom_map.png`` and ``docs/doom_observation.png``.
 """
 
 from __future__ import annotations

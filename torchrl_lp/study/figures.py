@@ -2,7 +2,7 @@
 
 The hypothesis under test (shared/notes/study.md): LP's target estimates the probability of a *loop-free* success
 under the *exploring* policy, which charges a longer route for every exploratory detour on it.
-:func:`loop_free_success` computes that probability exactly on a :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`
+:func:`loop_free_success` computes that probability exactly on a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`
 (a forward pass over (state, set of visited states), merging equal pairs), :func:`route_analysis` does so for the
 cliff's two routes (the short risky one, optimal at gamma 0.6, and the long safe one, optimal at gamma 0.99) under
 epsilon-greedy exploration around each, and the plots put the learned LP values next to it.
@@ -18,8 +18,9 @@ import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from torchrl_lp.analysis import discounted_optimal_policy, epsilon_greedy_policy, evaluate_policy, plot_value_heatmap
-from torchrl_lp.envs.cliff_layout import N_ACTIONS, parse_layout
+from torchrl_lp.analysis import discounted_optimal_policy, epsilon_greedy_policy, evaluate_policy
+from torchrl_lp.plotting.grid import plot_value_heatmap
+from torchrl_lp.mdp.cliff_layout import N_ACTIONS, parse_layout
 
 __all__ = ["ROUTES", "loop_free_success", "plot_loop_rates", "plot_route_values", "route_analysis", "time_slice_at_distance",
            "write_q_heatmaps", "write_study_figures"]
@@ -38,7 +39,7 @@ def loop_free_success(mdp, action_probs: torch.Tensor, *, limit: int = 5_000_000
 
     Examples:
         >>> import torch
-        >>> from torchrl_lp.analysis.finite_mdp import FiniteMDP
+        >>> from torchrl_lp.mdp.finite_mdp import FiniteMDP
         >>> mdp = FiniteMDP.from_cliff("S.G", p_slip=0.0, max_steps=10)
         >>> right_or_left = torch.tensor([[0.0, 0.5, 0.0, 0.5]] * 3, dtype=torch.float64)
         >>> loop_free_success(mdp, right_or_left)  # right, right; any left revisits a state (or stays in place)
@@ -189,7 +190,7 @@ def write_study_figures(runs_dir: str | Path, out_dir: str | Path, *, mdp, layou
     re-trained, bit-identical to the study's run), ``cliff_loop_rate_vs_epsilon_ep<episodes>.png`` (when the study has
     several epsilons) and ``cliff_route_values_ep<episodes>.png`` into ``out_dir``."""
     from torchrl_lp.tabular.engine import TabularConfig, train_seeds
-    from torchrl_lp.tabular.study import load_row, summarise
+    from torchrl_lp.study.cliff import load_row, summarise
 
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     rows = {p.name: p for p in runs_dir.iterdir() if p.is_dir() and p.name.endswith(f"_ep{episodes}")}

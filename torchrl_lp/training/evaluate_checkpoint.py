@@ -18,15 +18,15 @@ from torchrl.envs import EnvBase, UnaryTransform
 from torchrl.envs.utils import set_exploration_type
 from torchrl.record import VideoRecorder
 
-from torchrl_lp.eval import evaluate_success
+from torchrl_lp.evaluation import evaluate_success
 from torchrl_lp.training.algorithms import make_learner
 from torchrl_lp.training.checkpoint import load_checkpoint, seed_everything
-from torchrl_lp.training.logging import flat_hparams, make_logger
-from torchrl_lp.training.loop import CHECKPOINT, EVAL_EXPLORATION, algo_config, build_task
+from torchrl_lp.training.loggers import flat_hparams, make_logger
+from torchrl_lp.training.loop import EVAL_EXPLORATION, algo_config, build_task
+from torchrl_lp.training.run_dir import CHECKPOINT_FILE, CONFIG_FILE, EVALUATION_FILE
 
-__all__ = ["EVALUATION", "VIDEO_TAG", "as_uint8_frames", "evaluate_run", "record_video"]
+__all__ = ["EVALUATION_FILE", "VIDEO_TAG", "as_uint8_frames", "evaluate_run", "record_video"]
 
-EVALUATION = "evaluate.json"
 VIDEO_TAG = "episodes"
 NOT_A_RUN_ERR = "No config.yaml in {run_dir}: run_dir must be a run directory of recipes/train.py (it holds config.yaml and checkpoint.pt)."
 EXPLORATION_ERR = "exploration must be one of {choices} (or null: the run's eval.exploration), got {value!r}."
@@ -53,10 +53,10 @@ def evaluate_run(run_dir: str | Path, *, episodes: int, num_envs: int, seed: int
         The content of ``evaluate.json``: the success rate with its Wilson interval and the checkpoint's counters.
     """
     run_dir = Path(run_dir)
-    if not (run_dir / "config.yaml").is_file():
+    if not (run_dir / CONFIG_FILE).is_file():
         raise FileNotFoundError(NOT_A_RUN_ERR.format(run_dir=run_dir))
-    cfg = OmegaConf.load(run_dir / "config.yaml")
-    checkpoint = load_checkpoint(run_dir / CHECKPOINT)
+    cfg = OmegaConf.load(run_dir / CONFIG_FILE)
+    checkpoint = load_checkpoint(run_dir / CHECKPOINT_FILE)
     exploration = exploration or cfg.eval.exploration
     if exploration not in EVAL_EXPLORATION:
         raise ValueError(EXPLORATION_ERR.format(choices=list(EVAL_EXPLORATION), value=exploration))
@@ -83,7 +83,7 @@ def evaluate_run(run_dir: str | Path, *, episodes: int, num_envs: int, seed: int
         experiment = make_logger(logger, run_dir, "evaluate")
         experiment.log_hparams(flat_hparams({"evaluate": {k: v for k, v in evaluation.items() if k != "video"}}))
         evaluation["video"] = record_video(task, learner, experiment, episodes=video_episodes, seed=seed, exploration=exploration)
-    (run_dir / EVALUATION).write_text(json.dumps(evaluation, indent=2))
+    (run_dir / EVALUATION_FILE).write_text(json.dumps(evaluation, indent=2))
     return evaluation
 
 

@@ -8,7 +8,7 @@ decaying to 0), ``living<c>``, ``revisit<c>``, ``lr<lr>`` when the rate is not t
 holds the keys of the recipe path's ``results.json`` (``training/loop.py: finish``) plus ``"row"`` and the engine's
 ``config`` (a :class:`~torchrl_lp.tabular.engine.TabularConfig` as a dict; with the task's keys of
 :func:`cliff_references`, it identifies the run), so one report reads both; files are written by the published-run
-writer of the recipe path (:func:`~torchrl_lp.training.reproduce.write_published`).
+writer of the recipe path (:func:`~torchrl_lp.study.sweep.write_published`).
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ from typing import Any
 import torch
 
 from torchrl_lp.analysis import exact_references
-from torchrl_lp.eval import mean_interval, wilson_interval
+from torchrl_lp.evaluation import mean_interval, wilson_interval
 from torchrl_lp.tabular.engine import STRUCTURAL_FIELDS, TabularConfig, evaluate_sampled, exact_greedy_success, train_slots
-from torchrl_lp.training.reproduce import write_published
+from torchrl_lp.study.sweep import write_published
 
 __all__ = ["DEFAULT_LR", "ROW_SETS", "cliff_references", "demo_rows", "compact_json", "format_summary", "load_row", "row_name", "run_rows", "search_rows", "study_rows", "summarise"]
 
@@ -75,7 +75,7 @@ def cliff_references(layout, *, p_slip: float, max_steps: int, gamma: float) -> 
     (:func:`torchrl_lp.analysis.exact_references`, the keys the recipe path writes).
 
     Examples:
-        >>> from torchrl_lp.envs.cliff_layout import DEFAULT_LAYOUT
+        >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> refs = cliff_references(DEFAULT_LAYOUT, p_slip=0.1, max_steps=30, gamma=0.9)
         >>> refs["p_slip"], refs["max_steps"], refs["optimal_success_rate"], round(refs["discounted_optimal_success"], 4)
         (0.1, 30, 1.0, 0.9373)
@@ -148,7 +148,7 @@ def run_rows(mdp, configs: Iterable[TabularConfig], seeds: Sequence[int], out_di
     the files written.
 
     Args:
-        mdp: the :class:`~torchrl_lp.analysis.finite_mdp.FiniteMDP`.
+        mdp: the :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`.
         configs: the rows.
         seeds: the seeds of every row.
         out_dir: e.g. ``docs/runs/cliff``.
