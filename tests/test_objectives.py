@@ -829,3 +829,59 @@ def test_monte_carlo_returns_stay_on_the_inputs_device_whatever_the_default_devi
     with torch.device("meta"):
         returns = monte_carlo_returns(reward, done)
     assert returns.device.type == "cpu" and returns.squeeze(-1).tolist() == [1.0, 1.0, 1.0]
+
+
+# ------------------------------------------------------------------------------------- the losses as siblings (#27)
+
+
+def test_mc_lp_is_a_sibling_of_dqn_lp_not_a_subclass():
+    from torchrl_lp.objectives import QValueLPLoss
+
+    actor, _ = q_table_actor()
+    mc, dqn = MCLPLoss(copy.deepcopy(actor)), DQNLPLoss(copy.deepcopy(actor))
+    assert not isinstance(mc, DQNLPLoss) and not isinstance(dqn, MCLPLoss)
+    assert isinstance(mc, QValueLPLoss) and isinstance(dqn, QValueLPLoss)
+    assert MCLPLoss.__mro__[1] is QValueLPLoss and DQNLPLoss.__mro__[1] is QValueLPLoss
+
+
+def loss_of_each_kind():
+    actor, _ = q_table_actor()
+    ppo_actor, ppo_critic, _ = ppo_setup()
+    return [DQNLPLoss(copy.deepcopy(actor)), MCLPLoss(copy.deepcopy(actor)), ClipPPOLPLoss(ppo_actor, ppo_critic, **PPO_KWARGS)]
+
+
+@pytest.mark.parametrize("index", [0, 1, 2], ids=["DQNLPLoss", "MCLPLoss", "ClipPPOLPLoss"])
+def test_each_loss_gets_its_loop_penalty_plumbing_from_the_mixin(index):
+    from dataclasses import fields
+
+    from torchrl_lp.objectives import LoopMaskKeys, LoopPenaltyLossMixin
+
+    loss = loss_of_each_kind()[index]
+    assert isinstance(loss, LoopPenaltyLossMixin) and issubclass(loss._AcceptedKeys, LoopMaskKeys)
+    # The loop_mask entry is the mixin's (no loss redeclares it), and so are the mask's reading and the pass-through.
+    for keys in loss._AcceptedKeys.__mro__:
+        if keys is not LoopMaskKeys:
+            assert "loop_mask" not in vars(keys).get("__annotations__", {}), f"{keys.__qualname__} redeclares loop_mask"
+    assert {f.name: f.default for f in fields(loss._AcceptedKeys)}["loop_mask"] == "loop_mask"
+    for cls in type(loss).__mro__[: type(loss).__mro__.index(LoopPenaltyLossMixin)]:
+        for name in ("loop_mask", "loop_penalised", "_set_in_keys" if index != 1 else "loop_mask"):
+            assert name not in vars(cls), f"{cls.__name__} redefines the mixin's {name}"
+    assert loss.loop_penalty is True and "loop_mask" in loss.in_keys
+    loss.set_keys(loop_mask=("lp", "phi"))
+    assert ("lp", "phi") in loss.in_keys and "loop_mask" not in loss.in_keys
+    estimator = loss._value_estimator
+    if estimator is not None and hasattr(estimator, "loop_mask_key"):  # the LP estimators follow the loss's key
+        assert estimator.loop_mask_key == ("lp", "phi")
+
+
+def test_the_mixin_passes_values_through_without_the_loop_penalty():
+    actor, _ = q_table_actor()
+    loss = DQNLPLoss(actor, loop_penalty=False)
+    empty = TensorDict({}, [2])  # no mask: without the Loop Penalty it is never read
+    value = torch.ones(2, 1)
+    assert loss.loop_penalised(value, empty) is value and "loop_mask" not in loss.in_keys
+    on = DQNLPLoss(copy.deepcopy(actor))
+    masked = on.loop_penalised(value, TensorDict({"loop_mask": torch.tensor([[True], [False]])}, [2]))
+    assert masked.squeeze(-1).tolist() == [1.0, 0.0]
+    with pytest.raises(KeyError, match="'loop_mask'"):
+        on.loop_penalised(value, empty)

@@ -6,13 +6,12 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
 from torchrl.objectives import ClipPPOLoss
 
-from torchrl_lp.objectives._common import LOOP_MASK_KEY, get_loop_mask
+from torchrl_lp.objectives.loop_penalty import LoopMaskKeys, LoopPenaltyLossMixin
 
 
-class ClipPPOLPLoss(ClipPPOLoss):
+class ClipPPOLPLoss(LoopPenaltyLossMixin, ClipPPOLoss):
     """PPO-LP: :class:`~torchrl.objectives.ClipPPOLoss` with ``A_t * phi_t`` in both surrogate terms (Eq. 11).
 
     The advantage is masked AFTER any normalisation (``normalize_advantage`` / ``advantage_norm``): standardising a
@@ -55,11 +54,8 @@ class ClipPPOLPLoss(ClipPPOLoss):
     """
 
     @dataclass
-    class _AcceptedKeys(ClipPPOLoss._AcceptedKeys):
-        """ClipPPO's keys plus ``loop_mask`` (NestedKey): the mask phi, bool or float ``[*batch, 1]``. Defaults to
-        ``"loop_mask"``."""
-
-        loop_mask: NestedKey = LOOP_MASK_KEY
+    class _AcceptedKeys(LoopMaskKeys, ClipPPOLoss._AcceptedKeys):
+        """ClipPPO's keys plus ``loop_mask`` (:class:`~torchrl_lp.objectives.loop_penalty.LoopMaskKeys`)."""
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -73,14 +69,8 @@ class ClipPPOLPLoss(ClipPPOLoss):
         mask_value_target: bool = False,
         **kwargs,
     ) -> None:
-        self.loop_penalty = loop_penalty
         self.mask_value_target = mask_value_target
-        super().__init__(actor_network, critic_network, **kwargs)
-
-    def _set_in_keys(self):
-        super()._set_in_keys()
-        if self.loop_penalty:
-            self._in_keys = sorted({*self._in_keys, self.tensor_keys.loop_mask}, key=str)
+        super().__init__(actor_network, critic_network, loop_penalty=loop_penalty, **kwargs)
 
     # TorchRL has no public hook between normalising the advantage and using it; this private one is guarded by
     # tests/test_objectives.py (test_torchrl_private_hooks_are_unchanged, ..._calls_the_normalisation_hook_once).
@@ -88,17 +78,12 @@ class ClipPPOLPLoss(ClipPPOLoss):
         self, advantage: torch.Tensor, tensordict: TensorDictBase, *args, **kwargs
     ) -> torch.Tensor:
         advantage = super()._maybe_normalize_advantage(advantage, tensordict, *args, **kwargs)
-        if not self.loop_penalty:
-            return advantage
-        return advantage * get_loop_mask(tensordict, self.tensor_keys.loop_mask, like=advantage)
+        return self.loop_penalised(advantage, tensordict)
 
     def loss_critic(self, tensordict: TensorDictBase):
         if self.loop_penalty and self.mask_value_target:
             target = tensordict.get(self.tensor_keys.value_target, None)
             if target is not None:
                 tensordict = tensordict.clone(False)
-                tensordict.set(
-                    self.tensor_keys.value_target,
-                    target * get_loop_mask(tensordict, self.tensor_keys.loop_mask, like=target),
-                )
+                tensordict.set(self.tensor_keys.value_target, self.loop_penalised(target, tensordict))
         return super().loss_critic(tensordict)

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import torch
 
 from torchrl_lp.analysis.oracle import evaluate_policies
-from torchrl_lp.objectives.mc import monte_carlo_returns
+from torchrl_lp.objectives.value import monte_carlo_returns
 from torchrl_lp.tabular.streams import uniforms
 from torchrl_lp.transforms.functional import loop_mask
 from torchrl_lp.transforms.shaping import revisited_steps
