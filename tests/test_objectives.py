@@ -863,8 +863,9 @@ def test_each_loss_gets_its_loop_penalty_plumbing_from_the_mixin(index):
         if keys is not LoopMaskKeys:
             assert "loop_mask" not in vars(keys).get("__annotations__", {}), f"{keys.__qualname__} redeclares loop_mask"
     assert {f.name: f.default for f in fields(loss._AcceptedKeys)}["loop_mask"] == "loop_mask"
+    own = ("loop_mask", "loop_penalised") + (() if isinstance(loss, MCLPLoss) else ("_set_in_keys",))  # MC drops keys
     for cls in type(loss).__mro__[: type(loss).__mro__.index(LoopPenaltyLossMixin)]:
-        for name in ("loop_mask", "loop_penalised", "_set_in_keys" if index != 1 else "loop_mask"):
+        for name in own:
             assert name not in vars(cls), f"{cls.__name__} redefines the mixin's {name}"
     assert loss.loop_penalty is True and "loop_mask" in loss.in_keys
     loss.set_keys(loop_mask=("lp", "phi"))

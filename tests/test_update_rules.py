@@ -131,3 +131,48 @@ def test_update_rules_match_a_plain_python_reference_on_random_walks(family, upd
 def test_unknown_update_rule_is_named():
     with pytest.raises(ValueError, match=r"Unknown algo.update 'per_episode'; choose one of \['sequential', 'episode_mean', 'minibatch'\]"):
         learner("ql", "per_episode")
+
+
+# ------------------------------------------------- the pure core both tabular paths call (torchrl_lp.objectives.functional)
+
+
+def test_sequential_rule_is_algorithm_1_one_step_per_transition_in_time_order():
+    from torchrl_lp.objectives.functional import mean_error_step, update_steps
+
+    steps = update_steps("sequential", 3)
+    assert [(s.start, s.stop) for s in steps] == [(0, 1), (1, 2), (2, 3)]
+    # Pair 0 visited twice with targets 1 and 0: it moves once per visit, the second step reading the first's result.
+    q = torch.zeros(1, 2, dtype=torch.float64)
+    pairs, targets = torch.tensor([[0, 1, 0]]), torch.tensor([[1.0, 1.0, 0.0]], dtype=torch.float64)
+    for s in steps:
+        mean_error_step(q, pairs[:, s], targets[:, s], torch.ones(1, 1, dtype=torch.bool), 0.5)
+    assert q.tolist() == [[0.25, 0.5]]  # 0 -> 0.5 -> 0.5 + 0.5 * (0 - 0.5)
+
+
+def test_episode_mean_rule_moves_each_pair_once_by_its_mean_error():
+    from torchrl_lp.objectives.functional import mean_error_step, update_steps
+
+    assert update_steps("episode_mean", 3) == [slice(0, 3)]
+    q = torch.tensor([[0.0, 0.0, 7.0]], dtype=torch.float64)
+    pairs = torch.tensor([[0, 1, 0, 2]])
+    targets = torch.tensor([[1.0, 1.0, 0.0, 0.0]], dtype=torch.float64)
+    valid = torch.tensor([[True, True, True, False]])  # the last transition is padding: pair 2 does not move
+    mean_error_step(q, pairs, targets, valid, 0.5)
+    assert q.tolist() == [[0.25, 0.5, 7.0]]  # pair 0: mean(1 - 0, 0 - 0) = 0.5
+
+
+def test_unknown_tabular_rule_is_named():
+    from torchrl_lp.objectives.functional import update_steps
+
+    with pytest.raises(ValueError, match=r"Unknown tabular update rule 'minibatch'; choose one of \['sequential', 'episode_mean'\]"):
+        update_steps("minibatch", 3)
+
+
+def test_ql_target_keeps_terminal_rewards_and_masks_the_rest():
+    from torchrl_lp.objectives.functional import loop_penalised_return, loop_penalised_td0_target
+
+    td0 = torch.tensor([1.0, 0.7, 0.7, 0.7])
+    phi = torch.tensor([0.0, 0.0, 1.0, 0.5])
+    terminated = torch.tensor([True, False, False, False])  # a terminal step keeps r even with phi = 0
+    assert loop_penalised_td0_target(td0, phi, terminated=terminated).tolist() == pytest.approx([1.0, 0.0, 0.7, 0.35])
+    assert loop_penalised_return(td0, phi).tolist() == pytest.approx([0.0, 0.0, 0.7, 0.35])

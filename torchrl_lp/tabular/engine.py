@@ -6,13 +6,13 @@ time-aware table indexed by the step, 1 otherwise), each seed acting in its own 
 (:func:`~torchrl_lp.tabular.streams.uniforms`), so a seed gives bit for bit the same run alone or in any batch. Slots
 whose episode has ended stop: their steps are neither counted nor learnt from.
 
-The rules (``update``):
+The rules (``update``, :data:`~torchrl_lp.objectives.functional.TABULAR_UPDATE_RULES`) and the targets are those of
+:mod:`torchrl_lp.objectives.functional`, the pure core the recipe path's ``ValueLearner`` calls too:
 
 - ``sequential``: Algorithm 1 taken literally: at the end of each episode, one step per transition, in time order,
   ``Q(s_t, a_t) += lr * (y_t - Q(s_t, a_t))``, where a QL target reads the table as the episode's earlier steps left it.
 - ``episode_mean``: the targets of an episode are computed from the table before it, and each (state, action) pair
-  (with the step, for a time-aware table) moves once by its mean error over the episode: the recipe path's
-  ``ValueLearner`` with ``algo.update=episode_mean``.
+  (with the step, for a time-aware table) moves once by its mean error over the episode.
 
 Targets: QL ``y_t = r_t`` on a terminal transition, else ``(r_t + gamma * max_a Q(s_{t+1}, a)) * phi_t`` (a truncated
 transition bootstraps, as in TorchRL; a time-aware table has no value after the last step); MC
@@ -27,8 +27,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import torch
+from torchrl.objectives.value.functional import td0_return_estimate
 
 from torchrl_lp.analysis.oracle import evaluate_policies
+from torchrl_lp.objectives.functional import (
+    TABULAR_UPDATE_RULES,
+    loop_penalised_return,
+    loop_penalised_td0_target,
+    mean_error_step,
+    update_steps,
+)
 from torchrl_lp.objectives.value import monte_carlo_returns
 from torchrl_lp.tabular.streams import uniforms
 from torchrl_lp.transforms.functional import loop_mask
@@ -54,7 +62,7 @@ __all__ = [
 ]
 
 FAMILIES = ("ql", "mc")
-UPDATE_RULES = ("sequential", "episode_mean")
+UPDATE_RULES = TABULAR_UPDATE_RULES
 #: ``all``: the paper's mask (every loop); ``greedy``: only loops made entirely of greedy (not explored) actions, so that
 #: an exploratory detour does not zero the targets of the steps it encloses (the recipe path's ``loop_mask_actions``).
 LOOP_MASK_ACTIONS = ("all", "greedy")
@@ -366,35 +374,39 @@ def shaped_rewards(batch: EpisodeBatch, *, living_penalty: float | torch.Tensor 
     return torch.where(batch.valid, reward, 0.0)
 
 
-def _ql_targets(mdp, q, gamma: torch.Tensor, batch: EpisodeBatch, reward, phi, t: int | None = None) -> torch.Tensor:
-    """QL targets of steps ``t`` (``[N, E]``), or of every step (``[N, E, T]``), bootstrapping from the tables ``q``."""
-    steps = slice(None) if t is None else t
-    next_state = batch.next_states[:, :, steps]
+def _ql_targets(mdp, q, gamma: torch.Tensor, batch: EpisodeBatch, reward, phi, steps: slice) -> torch.Tensor:
+    """QL targets ``[N, L]`` of episode 0's time ``steps`` of ``batch``, bootstrapping from the tables ``q``."""
+    next_state = batch.next_states[:, 0, steps]
     time_aware = q.shape[1] > 1
     step_index = torch.arange(batch.states.shape[-1])[steps]
-    bootstraps = batch.valid[:, :, steps] & ~batch.terminated[:, :, steps]
+    terminated = batch.terminated[:, 0, steps]
+    bootstraps = batch.valid[:, 0, steps] & ~terminated
     if time_aware:  # no value is left after the last step
         bootstraps = bootstraps & (step_index + 1 < mdp.max_steps)
         next_time = (step_index + 1).clamp(max=mdp.max_steps - 1)
     else:
         next_time = torch.zeros_like(step_index)
-    seeds = torch.arange(q.shape[0]).view(-1, 1, *([1] * next_state[0, 0].ndim))
+    seeds = torch.arange(q.shape[0]).view(-1, 1)
     next_values = _masked_values(mdp, q[seeds, next_time, next_state], next_state).max(-1).values
-    gamma = gamma.view(-1, *([1] * (next_values.ndim - 1)))
-    target = reward[:, :, steps] + gamma * torch.where(bootstraps, next_values, 0.0)
-    return torch.where(batch.terminated[:, :, steps], target, target * phi[:, :, steps])
+    # A state without allowed actions has value -inf, and TorchRL's TD(0) multiplies by "not terminated" (nan for 0).
+    next_values = torch.where(bootstraps, next_values, 0.0)
+    td0 = td0_return_estimate(gamma.view(-1, 1), next_values, reward[:, 0, steps], terminated=~bootstraps)
+    return loop_penalised_td0_target(td0, phi[:, 0, steps], terminated=terminated)
 
 
 def _mc_targets(gamma: float, batch: EpisodeBatch, reward, phi) -> torch.Tensor:
     rows = reward.reshape(-1, reward.shape[-1], 1)
     returns = monte_carlo_returns(rows, batch.ends.reshape(rows.shape), gamma=gamma).reshape(reward.shape)
-    return returns * phi
+    return loop_penalised_return(returns, phi)
 
 
 def update_tables(mdp, q: torch.Tensor, configs: TabularConfig | Sequence[TabularConfig], batch: EpisodeBatch, reward: torch.Tensor,
                   phi: torch.Tensor) -> None:
     """Learns in place from ``batch``'s episodes, episode ``e = 0, 1, ...`` in turn, by the update rule of ``configs``
-    (one config, or one per slot sharing :data:`STRUCTURAL_FIELDS`); ``phi`` is used by the slots with the Loop Penalty."""
+    (one config, or one per slot sharing :data:`STRUCTURAL_FIELDS`); ``phi`` is used by the slots with the Loop Penalty.
+
+    The rule's steps (:func:`~torchrl_lp.objectives.functional.update_steps`) and each step's arithmetic
+    (:func:`~torchrl_lp.objectives.functional.mean_error_step`) are the pure core's, as are the targets."""
     n, num_episodes, horizon = batch.states.shape
     slots = _Slots.of(configs, n)
     config = slots.first
@@ -407,32 +419,16 @@ def update_tables(mdp, q: torch.Tensor, configs: TabularConfig | Sequence[Tabula
     time_index = torch.arange(horizon) if time_aware else torch.zeros(horizon, dtype=torch.int64)
     pair = (time_index * states_per_time + batch.states) * width + batch.actions  # [N, E, T] index into flat rows
     mc_targets = _mc_targets(config.gamma, batch, reward, phi) if config.family == "mc" else None
+    lengths = batch.valid.sum(-1).amax(0).tolist()  # [E] the longest of each episode over the slots (valid: a prefix)
     for e in range(num_episodes):
         episode = _slice(batch, slice(e, e + 1))
         episode_reward, episode_phi = reward[:, e : e + 1], phi[:, e : e + 1]
-        if config.update == "sequential":
-            for t in range(horizon):
-                valid = batch.valid[:, e, t]
-                if not valid.any():
-                    break
-                if mc_targets is None:
-                    target = _ql_targets(mdp, q, slots.gamma, episode, episode_reward, episode_phi, t)[:, 0]
-                else:
-                    target = mc_targets[:, e, t]
-                index = pair[:, e, t : t + 1]
-                current = flat.gather(1, index).squeeze(1)
-                flat.scatter_(1, index, torch.where(valid, current + slots.lr * (target - current), current).unsqueeze(1))
-        else:
+        for steps in update_steps(config.update, lengths[e]):
             if mc_targets is None:
-                target = _ql_targets(mdp, q, slots.gamma, episode, episode_reward, episode_phi)[:, 0]
+                target = _ql_targets(mdp, q, slots.gamma, episode, episode_reward, episode_phi, steps)
             else:
-                target = mc_targets[:, e]
-            index = pair[:, e]
-            valid = batch.valid[:, e]
-            error = torch.where(valid, target - flat.gather(1, index), 0.0)
-            sums = torch.zeros_like(flat).scatter_add_(1, index, error)
-            counts = torch.zeros_like(flat).scatter_add_(1, index, valid.to(flat.dtype))
-            flat += lr * torch.where(counts > 0, sums / counts.clamp(min=1.0), 0.0)
+                target = mc_targets[:, e, steps]
+            mean_error_step(flat, pair[:, e, steps], target, batch.valid[:, e, steps], lr)
 
 
 def _slice(batch: EpisodeBatch, episodes: slice) -> EpisodeBatch:

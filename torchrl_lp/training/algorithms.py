@@ -18,6 +18,7 @@ from torchrl.objectives.value import GAE
 
 from torchrl_lp.models import QTable, make_ppo_actor_critic, make_q_value_actor, split_ppo_actor_critic
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss, MCLPLoss
+from torchrl_lp.objectives.functional import TABULAR_UPDATE_RULES, update_steps
 from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.tasks import Task, num_actions
 from torchrl_lp.transforms.functional import episode_ids
@@ -79,12 +80,11 @@ class Learner(nn.Module):
         """The batches of one pass of ``update`` (:data:`UPDATE_RULES`): every transition alone in time order
         (``sequential``), every episode in turn (``episode_mean``), or the transitions in a random order, ``size`` at a
         time (``minibatch``; all at once for ``size == 0``)."""
-        if update == "sequential":
-            yield from episodes.split(1, 0)
-            return
-        if update == "episode_mean":
+        if update in TABULAR_UPDATE_RULES:  # the pure core's steps of each episode, as the tabular engine takes them
             lengths = torch.unique_consecutive(episode_ids(episodes.get(("next", "done")).reshape(-1)), return_counts=True)[1]
-            yield from episodes.split(lengths.tolist(), 0)
+            for episode in episodes.split(lengths.tolist(), 0):
+                for steps in update_steps(update, episode.batch_size[0]):
+                    yield episode[steps]
             return
         n = episodes.batch_size.numel()
         if size <= 0 or size >= n:
