@@ -9,6 +9,7 @@ killed run, or ``overwrite=true`` to start it again. ``python recipes/train.py -
 from pathlib import Path
 
 import hydra
+from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
@@ -20,9 +21,12 @@ CONF = Path(__file__).resolve().parent / "conf"
 
 
 def recipe_choices(group: str) -> str:
-    """The choices of a config group for ``--help``: its yaml files (the loggers: :data:`LOGGERS`)."""
-    names = LOGGERS if group == "logger" else sorted(path.stem for path in (CONF / group).glob("*.yaml"))
-    return " | ".join(names)
+    """The choices of a config group for ``--help``: its yaml files and the aliases registered in code (``algo=ql_lp``:
+    :mod:`torchrl_lp.training.configs`; the loggers: :data:`LOGGERS`)."""
+    if group == "logger":
+        return " | ".join(LOGGERS)
+    registered = ConfigStore.instance().repo.get(group, {})
+    return " | ".join(sorted({path.stem for path in (CONF / group).glob("*.yaml")} | {Path(name).stem for name in registered}))
 
 
 OmegaConf.register_new_resolver("recipe_choices", recipe_choices, replace=True)

@@ -23,6 +23,8 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
+import torchrl_lp.training  # noqa: F401  (registers hydra's algo=<family>_lp aliases, as recipes/train.py's import does)
+
 from conftest import run_script_in_process
 
 ROOT = Path(__file__).resolve().parents[1]

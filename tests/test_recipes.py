@@ -5,6 +5,7 @@ A test's first run goes through a subprocess, as a user starts it; what follows 
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -12,9 +13,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from conftest import compose_config as config, run_script_in_process
-from torchrl_lp.training import train
+from torchrl_lp.training import train, validate_config
 from torchrl_lp.training.evaluate_checkpoint import evaluate_run
 from torchrl_lp.training.run_dir import EVALUATION_FILE
 from torchrl_lp.training.run_dir import claim_run_dir
@@ -82,6 +85,34 @@ def test_help_lists_the_real_choices_of_each_group(tmp_path):
     assert "env: cliff | doom | frozenlake | grasp" in result.stdout and "algo: mc | mc_lp | ppo | ppo_lp | ql | ql_lp" in result.stdout
     assert "logger: csv | tensorboard | wandb" in result.stdout and "collector: multisync | ray | sync" in result.stdout
     assert "_shared" not in result.stdout and "env_algo" not in result.stdout
+
+
+@pytest.mark.parametrize("env", ["cliff", "doom", "grasp"])
+@pytest.mark.parametrize("family", ["ql", "mc", "ppo"])
+def test_an_lp_alias_is_its_family_with_loop_penalty(env, family):
+    alias = OmegaConf.to_container(config(f"env={env}", f"algo={family}_lp"), resolve=True)
+    spelled_out = OmegaConf.to_container(config(f"env={env}", f"algo={family}", "algo.loop_penalty=true"), resolve=True)
+    assert alias["algo"].pop("name") == f"{family}_lp" and spelled_out["algo"].pop("name") == family
+    assert alias == spelled_out and alias["algo"]["loop_penalty"] is True
+    plain = OmegaConf.to_container(config(f"env={env}", f"algo={family}"), resolve=True)
+    assert plain["algo"]["loop_penalty"] is False
+    if (env, family) == ("grasp", "ppo"):  # env_algo/grasp_ppo.yaml: LP on the critic too, only for PPO-LP
+        assert alias["algo"]["mask_value_target"] is True and plain["algo"]["mask_value_target"] is False
+    if env == "doom":  # env_algo/doom_<family>.yaml, through the alias as through the family's file
+        assert alias["algo"]["minibatch_size"] == 64 and alias["train"]["num_envs"] == 1
+
+
+def test_an_env_with_per_algo_settings_refuses_a_family_without_its_file(tmp_path):
+    conf = tmp_path / "conf"
+    shutil.copytree(ROOT / "recipes" / "conf", conf)
+    (conf / "env_algo" / "doom_mc.yaml").unlink()
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["env=doom", "algo=mc_lp"])
+    message = (r"env=doom sets per-algorithm settings \(recipes/conf/env_algo/doom_<family>.yaml\), but none for the mc "
+               r"family of algo=mc_lp: add recipes/conf/env_algo/doom_mc.yaml")
+    with pytest.raises(ValueError, match=message):
+        validate_config(cfg)
+    validate_config(config("env=cliff", "algo=mc_lp"))  # an env without per-algo settings needs no file
 
 
 def test_claim_run_dir_refuses_resumes_and_overwrites_only_runs(tmp_path):

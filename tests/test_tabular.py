@@ -22,7 +22,8 @@ from torchrl_lp.tabular import (
     uniforms,
     update_tables,
 )
-from torchrl_lp.training.algorithms import AlgoConfig, ValueLearner
+from torchrl_lp.training.algorithms import ValueLearner
+from torchrl_lp.training.configs import AlgoConfig, make_algo_config
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.training.variants import apply_variants, episode_shaping
 from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
@@ -169,7 +170,7 @@ def recipe_batch(batch: EpisodeBatch, task, config: AlgoConfig) -> TensorDict:
     ],
 )
 def test_updates_match_the_recipe_value_learner(family, loop_penalty, update, variants):
-    config = AlgoConfig(family=family, loop_penalty=loop_penalty, gamma=0.875, lr=0.1, update=update, **variants)
+    config = make_algo_config(family, loop_penalty=loop_penalty, gamma=0.875, lr=0.1, update=update, **variants)
     task = apply_variants(make_task("cliff", metric=ExactMatch("observation")), config)
     env = task.make_env(1, 0)
     learner = ValueLearner(task, env, config)

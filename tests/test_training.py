@@ -72,6 +72,9 @@ def test_checkpoint_loads_with_weights_only(tmp_path):
         ("train.episodes=0", r"train.episodes must be a positive integer, got 0"),
         ("eval.episodes=-3", r"eval.episodes must be a positive integer, got -3"),
         ("eval.exploration=greedy", r"eval.exploration must be one of \['deterministic', 'random'\], got 'greedy'"),
+        ("algo.update=nope", r"algo.update must be one of \['sequential', 'episode_mean', 'minibatch'\], got 'nope'"),
+        ("algo.family=sac", r"algo.family must be one of \['ql', 'mc', 'ppo'\], got 'sac'"),
+        ("+algo.clip_epsilon=0.2", r"algo.clip_epsilon is not a setting of the ql family \(QLConfig\); its settings: \['loop_penalty'"),
     ],
 )
 def test_bad_config_fails_before_training(override, message, tmp_path):

@@ -10,7 +10,8 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_lp.models import QTable
-from torchrl_lp.training.algorithms import AlgoConfig, ValueLearner
+from torchrl_lp.training.algorithms import ValueLearner
+from torchrl_lp.training.configs import make_algo_config
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
 
@@ -18,7 +19,7 @@ from torchrl_lp.transforms import ExactMatch
 def learner(family, update, *, loop_penalty=False, lr=0.5, gamma=1.0, start=None):
     task = make_task("cliff", metric=ExactMatch("observation"))
     env = task.make_env(1, 0)
-    value_learner = ValueLearner(task, env, AlgoConfig(family=family, loop_penalty=loop_penalty, gamma=gamma, lr=lr, update=update))
+    value_learner = ValueLearner(task, env, make_algo_config(family, loop_penalty=loop_penalty, gamma=gamma, lr=lr, update=update))
     if start is not None:
         table = next(m for m in value_learner.greedy.modules() if isinstance(m, QTable)).table
         with torch.no_grad():

@@ -12,7 +12,7 @@ from torchrl.envs.utils import check_env_specs
 
 from torchrl_lp.analysis import evaluate_policy, greedy_table_policy
 from torchrl_lp.envs import SlipCliffEnv
-from torchrl_lp.training import train
+from torchrl_lp.training import QLConfig, train
 from torchrl_lp.training.loop import algo_config, build_task
 from torchrl_lp.training.variants import episode_shaping
 from torchrl_lp.transforms import (ExactMatch, GreedyLoops, GridCellRevisits, LivingPenalty, RemainingStepsFeature, RevisitPenalty,
@@ -150,17 +150,16 @@ def test_shaping_and_greedy_loops_and_epsilon_decay_train(tmp_path):
     assert results["train_episodes"] == 40
     with pytest.raises(ValueError, match=r"algo.loop_mask_actions must be one of \['all', 'greedy'\], got 'some'"):
         build_task(config("algo=ql_lp", "algo.loop_mask_actions=some"))
-    with pytest.raises(ValueError, match="loop_mask_actions=greedy needs epsilon-greedy exploration"):
-        build_task(config("algo=ppo_lp", "+algo.loop_mask_actions=greedy"))
+    with pytest.raises(ValueError, match=r"algo.loop_mask_actions is not a setting of the ppo family \(PPOConfig\)"):
+        build_task(config("algo=ppo_lp", "+algo.loop_mask_actions=greedy"))  # epsilon-greedy's: PPO samples its actions
 
 
 def test_epsilon_decays_linearly_to_zero_over_the_episodes_learnt_from():
-    from torchrl_lp.training.algorithms import AlgoConfig, ValueLearner
+    from torchrl_lp.training.algorithms import ValueLearner
     from test_update_rules import EPISODE, episodes
 
     task = build_task(config("algo=ql"))
-    value_learner = ValueLearner(task, task.make_env(1, 0), AlgoConfig(family="ql", loop_penalty=False, gamma=1.0, lr=0.1,
-                                                                     update="episode_mean", epsilon_decay_episodes=4))
+    value_learner = ValueLearner(task, task.make_env(1, 0), QLConfig(update="episode_mean", epsilon_decay_episodes=4))
     scales = []
     for _ in range(5):
         value_learner.update(episodes(**EPISODE))

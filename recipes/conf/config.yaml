@@ -1,11 +1,10 @@
 # torchrl-lp training recipe. Override anything on the command line, e.g.
 #   python recipes/train.py env=cliff algo=ql gamma=0.9 seed=3 train.episodes=2000
 defaults:
-  - env: cliff
-  - algo: ql_lp
+  - _self_             # first: the per-(env, algo family) settings (env_algo/, e.g. doom_mc.yaml) override this file's
+  - algo: ql_lp        # ql | mc | ppo (conf/algo/), and <family>_lp: the same with algo.loop_penalty=true
+  - env: cliff         # after algo: algo/<family>.yaml's defaults read the env's name (env_algo/${env}_<family>)
   - collector: sync    # sync | multisync | ray (conf/collector/)
-  - _self_
-  - optional env_algo: ${env}_${algo}   # per-(env, algo) settings (e.g. doom_mc.yaml) override this file's
   - override hydra/job_logging: stdout  # no train.log: a refused second run must not touch the first one's folder
 
 seed: 0

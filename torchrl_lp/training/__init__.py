@@ -3,13 +3,15 @@
 :func:`train` is what ``recipes/train.py`` calls: collect one episode per env with a TorchRL collector
 (:func:`~torchrl_lp.training.collectors.make_collector`: in-process, worker processes or Ray), attach loop masks with
 :class:`~torchrl_lp.transforms.LoopMaskTransform`, update, evaluate, log, checkpoint. :mod:`~torchrl_lp.training.variants`
-holds the study's baselines and LP variants (``algo`` keys); :mod:`~torchrl_lp.study.sweep` names the study's
+holds the study's baselines and LP variants (``algo`` keys); :mod:`~torchrl_lp.training.configs` the per-family
+hyper-parameters (:class:`QLConfig`, :class:`MCConfig`, :class:`PPOConfig`); :mod:`~torchrl_lp.study.sweep` names the study's
 rows and runs them over seeds, resumably; :mod:`~torchrl_lp.study.report` writes their report.
 """
 
-from torchrl_lp.training.algorithms import AlgoConfig, PPOLearner, ValueLearner, make_learner
+from torchrl_lp.training.algorithms import PPOLearner, ValueLearner, make_learner
 from torchrl_lp.training.checkpoint import load_checkpoint, save_checkpoint
 from torchrl_lp.training.collectors import COLLECTORS, make_collector
+from torchrl_lp.training.configs import FAMILIES, AlgoConfig, MCConfig, PPOConfig, QLConfig, make_algo_config
 from torchrl_lp.training.episodes import first_episodes
 from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.loop import train, validate_config
@@ -19,12 +21,17 @@ __all__ = [
     "AlgoConfig",
     "COLLECTORS",
     "EpisodeEpsilonGreedy",
+    "FAMILIES",
+    "MCConfig",
+    "PPOConfig",
+    "QLConfig",
     "PPOLearner",
     "TASKS",
     "Task",
     "ValueLearner",
     "first_episodes",
     "load_checkpoint",
+    "make_algo_config",
     "make_collector",
     "make_learner",
     "make_task",

@@ -6,8 +6,6 @@ All three learn from a flat batch of whole episodes that carries the loop mask (
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
@@ -18,51 +16,12 @@ from torchrl.objectives.value import GAE
 
 from torchrl_lp.models import QTable, make_ppo_actor_critic, make_q_value_actor, split_ppo_actor_critic
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss, MCLPLoss
+from torchrl_lp.training.configs import AlgoConfig, PPOConfig, QLConfig, ValueConfig
 from torchrl_lp.training.exploration import EpisodeEpsilonGreedy
 from torchrl_lp.training.tasks import Task, num_actions
 from torchrl_lp.transforms.functional import episode_ids
 
-__all__ = ["AlgoConfig", "Learner", "ValueLearner", "PPOLearner", "make_learner", "write_gae", "FAMILIES", "UPDATE_RULES"]
-
-FAMILIES = ("ql", "mc", "ppo")
-#: How a value learner turns a batch of whole episodes into SGD steps (``algo.update``):
-#: ``sequential``: Algorithm 1 taken literally, one step per transition in time order (a QL target reads the table as
-#: the episode's earlier steps left it); ``episode_mean``: one step per episode, in which a Q-table's (state, action)
-#: pair moves once by its mean error over the episode; ``minibatch``: ``epochs`` passes of random minibatches of
-#: ``minibatch_size`` transitions over the whole batch (the neural networks' rule, and PPO's).
-UPDATE_RULES = ("sequential", "episode_mean", "minibatch")
-UNKNOWN_FAMILY_ERR = "Unknown algorithm family {family!r}; choose one of {choices}."
-UNKNOWN_UPDATE_ERR = "Unknown algo.update {update!r}; choose one of {choices}."
-
-
-@dataclass
-class AlgoConfig:
-    """Hyper-parameters of one run (defaults: the paper's Tables 2-3 and Appendix A.3)."""
-
-    family: str
-    loop_penalty: bool
-    gamma: float
-    lr: float
-    epsilon_low: float = 0.3
-    epsilon_high: float = 0.3
-    epochs: int = 1
-    minibatch_size: int = 0  # 0: the whole batch of episodes at once
-    update: str = "minibatch"  # one of UPDATE_RULES: sequential | episode_mean | minibatch
-    target_update_interval: int = 0  # QL with a neural network: hard target updates every N gradient steps (0: none)
-    entropy_coeff: float = 2e-4
-    clip_epsilon: float = 0.1
-    gae_lambda: float = 0.95
-    mask_value_target: bool = False
-    # PPO: standardise advantages per minibatch. With a {0, 1} reward and no success in the batch this blows value
-    # noise up to unit scale; unnormalised gamma-1 advantages already lie in [-1, 1].
-    normalize_advantage: bool = True
-    max_grad_norm: float = 10.0
-    # The study's baselines and LP variants (torchrl_lp.training.variants); the defaults leave every algorithm as it was.
-    time_aware: bool = False  # the remaining steps in the input: a table axis, or one more network input
-    living_penalty: float = 0.0  # a cost per step, subtracted from the reward
-    revisit_penalty: float = 0.0  # a cost per transition into a state already visited in the episode (loop metric)
-    loop_mask_actions: str = "all"  # all | greedy: LP masks only loops made entirely of greedy actions
-    epsilon_decay_episodes: int = 0  # QL/MC: epsilon falls linearly to 0 over this many training episodes (0: fixed)
+__all__ = ["Learner", "ValueLearner", "PPOLearner", "make_learner", "write_gae"]
 
 
 class Learner(nn.Module):
@@ -76,7 +35,7 @@ class Learner(nn.Module):
         raise NotImplementedError
 
     def minibatches(self, episodes: TensorDictBase, size: int, *, update: str = "minibatch"):
-        """The batches of one pass of ``update`` (:data:`UPDATE_RULES`): every transition alone in time order
+        """The batches of one pass of ``update`` (:data:`~torchrl_lp.training.configs.UPDATE_RULES`): every transition alone in time order
         (``sequential``), every episode in turn (``episode_mean``), or the transitions in a random order, ``size`` at a
         time (``minibatch``; all at once for ``size == 0``)."""
         if update == "sequential":
@@ -98,7 +57,7 @@ class Learner(nn.Module):
 class ValueLearner(Learner):
     """QL (Eq. 10) or MC (Eq. 9): regress ``Q(s_t, a_t)`` on the (loop-penalised) target, on whole episodes.
 
-    ``config.update`` (:data:`UPDATE_RULES`) sets how a batch of episodes becomes SGD steps. A Q-table learns by SGD
+    ``config.update`` (:data:`~torchrl_lp.training.configs.UPDATE_RULES`) sets how a batch of episodes becomes SGD steps. A Q-table learns by SGD
     on ``0.5 * (y - Q)^2`` summed over each step's transitions, each (state, action) pair's terms averaged over its
     occurrences in the step: ``Q(s, a) += lr * mean(y - Q(s, a))``.
 
@@ -113,10 +72,8 @@ class ValueLearner(Learner):
     ``target_update_interval > 0``.
     """
 
-    def __init__(self, task: Task, env: EnvBase, config: AlgoConfig):
+    def __init__(self, task: Task, env: EnvBase, config: ValueConfig):
         super().__init__()
-        if config.update not in UPDATE_RULES:
-            raise ValueError(UNKNOWN_UPDATE_ERR.format(update=config.update, choices=list(UPDATE_RULES)))
         q_net, in_key = task.q_network(env)
         self.tabular = task.tabular
         self.num_actions = num_actions(env)
@@ -131,7 +88,8 @@ class ValueLearner(Learner):
             self.loss = MCLPLoss(self.greedy, **loss_kwargs)
         else:
             self.loss = DQNLPLoss(self.greedy, delay_value=config.target_update_interval > 0, **loss_kwargs)
-        self.target_updater = HardUpdate(self.loss, value_network_update_interval=config.target_update_interval) if config.target_update_interval > 0 else None
+        target_network = isinstance(config, QLConfig) and config.target_update_interval > 0  # MC has no target network
+        self.target_updater = HardUpdate(self.loss, value_network_update_interval=config.target_update_interval) if target_network else None
         self.is_mc = config.family == "mc"
         self.config = config
         optimizer = torch.optim.SGD if self.tabular else torch.optim.Adam
@@ -182,7 +140,7 @@ class PPOLearner(Learner):
     and the loss works on the heads, from a torso output computed once per minibatch for both.
     """
 
-    def __init__(self, task: Task, env: EnvBase, config: AlgoConfig):
+    def __init__(self, task: Task, env: EnvBase, config: PPOConfig):
         super().__init__()
         net, in_key = task.ppo_network(env)
         actor, self.critic = make_ppo_actor_critic(net, num_actions=num_actions(env), in_key=in_key)
@@ -272,6 +230,6 @@ def write_gae(batch: TensorDictBase, critic, estimator: GAE, *, in_key, value: t
 
 
 def make_learner(task: Task, env: EnvBase, config: AlgoConfig) -> Learner:
-    if config.family not in FAMILIES:
-        raise ValueError(UNKNOWN_FAMILY_ERR.format(family=config.family, choices=list(FAMILIES)))
-    return PPOLearner(task, env, config) if config.family == "ppo" else ValueLearner(task, env, config)
+    """The learner of ``config``'s family: :class:`PPOLearner` for a :class:`~torchrl_lp.training.configs.PPOConfig`,
+    :class:`ValueLearner` for QL and MC."""
+    return PPOLearner(task, env, config) if isinstance(config, PPOConfig) else ValueLearner(task, env, config)

@@ -20,7 +20,7 @@ from tqdm.auto import tqdm
 
 from torchrl_lp.envs.batched import check_device
 from torchrl_lp.evaluation import evaluate_success
-from torchrl_lp.training.algorithms import AlgoConfig, Learner, make_learner
+from torchrl_lp.training.algorithms import Learner, make_learner
 from torchrl_lp.training.checkpoint import (
     RunDirLock,
     check_writable,
@@ -33,6 +33,7 @@ from torchrl_lp.training.checkpoint import (
     set_rng_state,
 )
 from torchrl_lp.training.collectors import DevicePolicy, check_collector, make_collector
+from torchrl_lp.training.configs import BAD_VALUE_ERR, AlgoConfig, check_values, make_algo_config
 from torchrl_lp.training.loggers import flat_hparams, make_logger
 from torchrl_lp.plotting.curves import plot_learning_curve
 from torchrl_lp.training.run_dir import CHECKPOINT_FILE, CONFIG_FILE, LEARNING_CURVE_FILE, Q_VALUES_FILE, RESULTS_FILE, claim_run_dir
@@ -48,7 +49,10 @@ STOPPED_NOTE = (
 )
 LAST_CHECKPOINT = "Its last checkpoint, {path}, is intact."
 NO_CHECKPOINT = "It wrote no checkpoint yet: resume=true would have nothing to start from, start it again instead."
-BAD_VALUE_ERR = "Config error: {name} must be {rule}, got {value!r}."
+MISSING_ENV_ALGO_ERR = (
+    "Config error: env={env} sets per-algorithm settings (recipes/conf/env_algo/{env}_<family>.yaml), but none for "
+    "the {family} family of algo={algo}: add recipes/conf/env_algo/{env}_{family}.yaml."
+)
 EVAL_EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
 STARTING_WORKER_ERR = (
     "train() was called while this process was starting as a worker process of another: under the 'spawn' and "
@@ -70,10 +74,9 @@ def resolve_device(name: str) -> torch.device:
 
 
 def validate_config(cfg: DictConfig) -> None:
-    """Rejects bad values before anything is built or trained."""
-    checks = [
+    """Rejects bad values before anything is built or trained (the ``algo`` keys: :func:`algo_config`)."""
+    check_values([
         ("gamma", cfg.gamma, lambda v: 0.0 < v <= 1.0, "in (0, 1]"),
-        ("algo.lr", cfg.algo.lr, lambda v: v > 0, "> 0"),
         ("train.episodes", cfg.train.episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
         ("train.num_envs", cfg.train.num_envs, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
         ("eval.episodes", cfg.eval.episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
@@ -81,19 +84,22 @@ def validate_config(cfg: DictConfig) -> None:
         ("eval.final_num_envs", cfg.eval.final_num_envs, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
         ("eval.every", cfg.eval.every, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
         ("checkpoint.every", cfg.checkpoint.every, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
-    ]
-    for name, value, ok, rule in checks:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not ok(value):
-            raise ValueError(BAD_VALUE_ERR.format(name=name, rule=rule, value=value))
+    ])
     if cfg.eval.exploration not in EVAL_EXPLORATION:
         raise ValueError(BAD_VALUE_ERR.format(name="eval.exploration", rule=f"one of {list(EVAL_EXPLORATION)}", value=cfg.eval.exploration))
+    algo_config(cfg)
+    # An env with per-algorithm settings declares env.algo_settings: ??? and each env_algo/<env>_<family>.yaml fills it.
+    if OmegaConf.is_missing(cfg.env, "algo_settings"):
+        raise ValueError(MISSING_ENV_ALGO_ERR.format(env=cfg.env.name, family=cfg.algo.family, algo=cfg.algo.name))
     check_collector(cfg.collector.name, num_envs=cfg.train.num_envs, num_workers=cfg.collector.num_workers)
     resolve_device(cfg.device)
 
 
 def algo_config(cfg: DictConfig) -> AlgoConfig:
-    fields = {k: v for k, v in OmegaConf.to_container(cfg.algo, resolve=True).items() if k != "name"}
-    return AlgoConfig(gamma=float(cfg.gamma), **fields)
+    """The learner's config of a recipe config: its ``algo`` keys (but ``name``, the run's label) and ``gamma``."""
+    values = OmegaConf.to_container(cfg.algo, resolve=True)
+    values.pop("name")
+    return make_algo_config(values.pop("family"), gamma=float(cfg.gamma), **values)
 
 
 def build_task(cfg: DictConfig) -> Task:

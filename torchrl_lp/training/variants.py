@@ -34,15 +34,13 @@ from tensordict import TensorDictBase
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 
 from torchrl_lp.models import QTable
+from torchrl_lp.training.configs import AlgoConfig, ValueConfig
 from torchrl_lp.training.tasks import Task
 from torchrl_lp.transforms import GreedyLoops, KeyedMetric, LivingPenalty, RemainingStepsFeature, RevisitPenalty, TimeIndexedState
 
-__all__ = ["LOOP_MASK_ACTIONS", "TIME_INDEXED_KEY", "apply_variants", "episode_shaping"]
+__all__ = ["TIME_INDEXED_KEY", "apply_variants", "episode_shaping"]
 
-LOOP_MASK_ACTIONS = ("all", "greedy")
 TIME_INDEXED_KEY = "observation_time"
-LOOP_MASK_ACTIONS_ERR = "algo.loop_mask_actions must be one of {choices}, got {value!r}."
-GREEDY_PPO_ERR = "algo.loop_mask_actions=greedy needs epsilon-greedy exploration (ql, mc); {family} samples its actions."
 KEYED_ERR = "algo.{name} needs a keyed similarity metric (env.metric), got {metric}."
 
 
@@ -80,30 +78,26 @@ def _time_aware(task: Task) -> Task:
                                make_eval_env=None if make_eval_env is None else with_time(make_eval_env))
 
 
-def apply_variants(task: Task, config) -> Task:
-    """``task`` with the ``algo`` variants that change the env or the loop metric (``config``: an
-    :class:`~torchrl_lp.training.algorithms.AlgoConfig`)."""
-    if config.loop_mask_actions not in LOOP_MASK_ACTIONS:
-        raise ValueError(LOOP_MASK_ACTIONS_ERR.format(choices=list(LOOP_MASK_ACTIONS), value=config.loop_mask_actions))
-    if config.loop_mask_actions == "greedy":
-        if config.family == "ppo":
-            raise ValueError(GREEDY_PPO_ERR.format(family=config.family))
+def apply_variants(task: Task, config: AlgoConfig) -> Task:
+    """``task`` with the ``algo`` variants that change the env or the loop metric (``loop_mask_actions``: a
+    :class:`~torchrl_lp.training.configs.ValueConfig`'s, epsilon-greedy exploration's; PPO samples its actions)."""
+    if isinstance(config, ValueConfig) and config.loop_mask_actions == "greedy":
         if not isinstance(task.metric, KeyedMetric):
             raise ValueError(KEYED_ERR.format(name="loop_mask_actions=greedy", metric=type(task.metric).__name__))
         task = dataclasses.replace(task, metric=GreedyLoops(task.metric))
     return _time_aware(task) if config.time_aware else task
 
 
-def episode_shaping(task: Task, config) -> Callable[[TensorDictBase], TensorDictBase]:
+def episode_shaping(task: Task, config: AlgoConfig) -> Callable[[TensorDictBase], TensorDictBase]:
     """The reward costs of ``config`` (living, revisit), applied to collected whole episodes; the identity if none.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from torchrl_lp.training import AlgoConfig, make_task
+        >>> from torchrl_lp.training import QLConfig, make_task
         >>> from torchrl_lp.transforms import ExactMatch
         >>> task = make_task("cliff", metric=ExactMatch("observation"))
-        >>> config = AlgoConfig(family="ql", loop_penalty=False, gamma=1.0, lr=0.1, living_penalty=0.01, revisit_penalty=0.1)
+        >>> config = QLConfig(living_penalty=0.01, revisit_penalty=0.1)
         >>> episode = TensorDict({"observation": torch.tensor([18, 12, 18]), ("next", "reward"): torch.tensor([[0.0], [0.0], [1.0]]),
         ...                       ("next", "done"): torch.tensor([[False], [False], [True]])}, [3])
         >>> episode_shaping(task, config)(episode)["next", "reward"].squeeze(-1)  # 12 -> 18 returns to the start

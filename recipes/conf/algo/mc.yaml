@@ -1,7 +1,12 @@
-# Monte-Carlo control: lr 0.01, epsilon drawn from [0, 0.5] per episode.
+# Monte-Carlo control (MC-LP with loop_penalty: true, Eq. 9): lr 0.01, epsilon drawn from [0, 0.5] per episode.
+# The fields: torchrl_lp.training.configs.MCConfig.
+defaults:
+  - _self_
+  # The env's settings for this family, where it has some (env.algo_settings: ??? in its env file): after this file.
+  - optional /env_algo: ${env}_mc
 name: mc
 family: mc
-loop_penalty: false
+loop_penalty: false  # true: the LP variant; algo=mc_lp is this file with loop_penalty: true
 lr: 0.01
 epsilon_low: 0.0
 epsilon_high: 0.5

@@ -1,7 +1,12 @@
-# Clipped PPO: lr 1e-4, clip 0.1, entropy 2e-4.
+# Clipped PPO (PPO-LP with loop_penalty: true, Eq. 11: advantage x phi after normalisation): lr 1e-4, clip 0.1,
+# entropy 2e-4. The fields: torchrl_lp.training.configs.PPOConfig.
+defaults:
+  - _self_
+  # The env's settings for this family, where it has some (env.algo_settings: ??? in its env file): after this file.
+  - optional /env_algo: ${env}_ppo
 name: ppo
 family: ppo
-loop_penalty: false
+loop_penalty: false  # true: the LP variant; algo=ppo_lp is this file with loop_penalty: true
 lr: 1.0e-4
 clip_epsilon: 0.1
 entropy_coeff: 2.0e-4

@@ -1,7 +1,12 @@
-# Q-learning: lr and epsilon from the paper's Tables 2-3.
+# Q-learning (QL-LP with loop_penalty: true, Eq. 10; Algorithm 1's update rule is `update: sequential`): lr and
+# epsilon from the paper's Tables 2-3. The fields: torchrl_lp.training.configs.QLConfig.
+defaults:
+  - _self_
+  # The env's settings for this family, where it has some (env.algo_settings: ??? in its env file): after this file.
+  - optional /env_algo: ${env}_ql
 name: ql
 family: ql
-loop_penalty: false
+loop_penalty: false  # true: the LP variant; algo=ql_lp is this file with loop_penalty: true
 lr: 0.1
 epsilon_low: 0.3
 epsilon_high: 0.3

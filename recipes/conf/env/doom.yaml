@@ -1,5 +1,7 @@
 # The ViZDoom two-route navigation (the paper's Fig. 5b): pixels in, success = reaching the goal room.
 name: doom
+# Per-algorithm settings: env_algo/doom_<family>.yaml fills this in (an algo family without one is refused).
+algo_settings: ???
 kwargs:
   # 262 actions = 1048 tics = 30 s of game time: 3.6x the scripted detour's 72 steps, and a uniformly random policy
   # still succeeds 3.5 % of the time (docs/envs/doom.md). An episode that times out costs max_steps agent steps (the

@@ -1,5 +1,7 @@
 # The PyBullet Kinova Jaco2 grasp past a wall with a noisy gap (the paper's Fig. 5c): pixels in, success = the cube lifted.
 name: grasp
+# Per-algorithm settings: env_algo/grasp_<family>.yaml fills this in (an algo family without one is refused).
+algo_settings: ???
 kwargs:
   # 30 actions: 2.7x the safe route's 11 steps (the risky one takes 5); a truncated episode is a failure. Every training
   # episode costs at most max_steps agent steps (the collector steps an env only while its episode runs).

@@ -3,6 +3,8 @@
 defaults:
   - doom_shared
   - _self_
+env:
+  algo_settings: doom_mc  # this file, for the check that env=doom has settings for algo family mc
 algo:
   lr: 1.0e-4          # Adam; Table 2's 0.01 (a table's SGD step) diverges here: loss 0.003 -> 79 after one update (measured)
   update: minibatch   # random minibatches over the episode's transitions instead of one whole-episode step

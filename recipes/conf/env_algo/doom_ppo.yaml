@@ -4,5 +4,7 @@
 defaults:
   - doom_shared
   - _self_
+env:
+  algo_settings: doom_ppo  # this file, for the check that env=doom has settings for algo family ppo
 algo:
   minibatch_size: 64  # an episode of 30-262 transitions gives 1-5 minibatches per epoch (4 epochs)

@@ -4,6 +4,8 @@
 defaults:
   - doom_shared
   - _self_
+env:
+  algo_settings: doom_ql  # this file, for the check that env=doom has settings for algo family ql
 algo:
   lr: 1.0e-4          # Adam; Table 2's 0.1 is a Q-table's SGD step
   update: minibatch   # random minibatches over the episode's transitions

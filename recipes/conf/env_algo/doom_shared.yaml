@@ -1,10 +1,8 @@
 # @package _global_
-# Run-level settings shared by every algorithm on env=doom (each doom_<algo>.yaml includes this file), sized so that
-# one run fits in 60 minutes on this 2-core CPU machine. Measured before whole-episode collection (docs/benchmarks.md): a training
-# iteration (262 collected steps + the update) takes 0.9 s on a quiet machine and 2.7 s under the other agents' load;
-# greedy evaluation runs 150-390 steps/s.
+# Run-level settings shared by every algorithm on env=doom (each doom_<family>.yaml includes this file), sized so that
+# one run fits in about an hour on CPUs (docs/recipes.md, "Run budgets").
 train:
-  episodes: 400       # 18 min of training under load (400 x 2.7 s); raise it on a quiet machine (0.9 s per episode)
+  episodes: 400
   num_envs: 1         # one episode per update, the setting every doom figure so far was measured with. N > 1 runs N
                       # engines in one BatchedDoomEnv (this process, no workers) but makes N times fewer updates
 eval:
@@ -15,4 +13,4 @@ eval:
   final_episodes: 1000  # the issue's final evaluation: 100 episodes per engine, each engine stopping at its last one
   final_num_envs: 10  # 10 engines in one process, stepped in threads, one policy call per step for all 10
 checkpoint:
-  every: 25           # a checkpoint every ~1-2 minutes of training
+  every: 25

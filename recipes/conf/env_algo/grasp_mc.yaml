@@ -4,10 +4,12 @@
 defaults:
   - grasp_shared
   - _self_
+env:
+  algo_settings: grasp_mc  # this file, for the check that env=grasp has settings for algo family mc
 train:
-  episodes: 8000      # 0.17 s per episode, evaluations included (measured): ~23 min, plus ~2.5 min of final evaluation
+  episodes: 8000
 checkpoint:
-  every: 500          # every 500 episodes, ~1-2 min of training
+  every: 500
 algo:
   lr: 1.0e-4          # Adam; Table 2's 0.01 is a Q-table's SGD step
   update: minibatch   # random minibatches over the episode's transitions instead of one whole-episode step

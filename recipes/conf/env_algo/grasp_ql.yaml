@@ -4,10 +4,12 @@
 defaults:
   - grasp_shared
   - _self_
+env:
+  algo_settings: grasp_ql  # this file, for the check that env=grasp has settings for algo family ql
 train:
-  episodes: 6000      # 0.27 s per episode, evaluations included (measured): ~27 min, plus ~2.5 min of final evaluation
+  episodes: 6000
 checkpoint:
-  every: 500          # every 500 episodes, ~1.5-2 min of training
+  every: 500
 algo:
   lr: 1.0e-4          # Adam; Table 2's 0.1 is a Q-table's SGD step
   update: minibatch   # random minibatches over the episode's transitions
