@@ -35,6 +35,9 @@ import torch
 
 #: The tabular update rules, in the order the docs list them.
 TABULAR_UPDATE_RULES = ("sequential", "episode_mean")
+#: Which loops LP masks: ``all``, the paper's mask (every loop); ``greedy``, only loops made entirely of greedy (not
+#: explored) actions, so that an exploratory detour does not zero the targets of the steps it encloses.
+LOOP_MASK_ACTIONS = ("all", "greedy")
 UNKNOWN_RULE_ERR = "Unknown tabular update rule {rule!r}; choose one of {choices}."
 
 

@@ -31,6 +31,7 @@ from torchrl.objectives.value.functional import td0_return_estimate
 
 from torchrl_lp.analysis.oracle import evaluate_policies
 from torchrl_lp.objectives.functional import (
+    LOOP_MASK_ACTIONS,
     TABULAR_UPDATE_RULES,
     loop_penalised_return,
     loop_penalised_td0_target,
@@ -63,9 +64,6 @@ __all__ = [
 
 FAMILIES = ("ql", "mc")
 UPDATE_RULES = TABULAR_UPDATE_RULES
-#: ``all``: the paper's mask (every loop); ``greedy``: only loops made entirely of greedy (not explored) actions, so that
-#: an exploratory detour does not zero the targets of the steps it encloses (the recipe path's ``loop_mask_actions``).
-LOOP_MASK_ACTIONS = ("all", "greedy")
 
 # Random streams: one uniform per (seed, phase, episode, step, stream).
 TRAIN, EVALUATION = 0, 1
