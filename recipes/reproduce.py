@@ -1,9 +1,9 @@
-"""The success-rate study over seeds, resumable across sessions: named rows (``torchrl_lp.study.sweep.ROWS``),
+"""The success-rate study over seeds, resumable across sessions: named rows (``torchrl_lp.study.rows.ROWS``),
 hydra multiruns of ``recipes/train.py``, published runs and one report.
 
     python recipes/reproduce.py --envs cliff                         # the paper's cliff rows, 5 seeds, into outputs/reproduce/
     python recipes/reproduce.py --envs doom --rows study --seeds 5 --docs docs   # continue the doom study; publish to docs/
-    python recipes/reproduce.py --envs cliff --rows ql_time_aware ql_lp --seeds 3 train.episodes=2000   # rows + overrides
+    python recipes/reproduce.py --envs cliff --rows ql_time_gamma1.0 ql_lp_gamma1.0 --seeds 3 train.episodes=2000   # rows + overrides
     python recipes/reproduce.py --aggregate-only --docs docs          # rebuild docs/results.md from docs/runs/ alone
     python recipes/reproduce.py --envs cliff --rows study --docs docs --publish-only   # publish what a killed sweep finished
 
@@ -25,8 +25,10 @@ import platform
 import subprocess
 from pathlib import Path
 
+from torchrl_lp.study.published import load_runs, publish_run
 from torchrl_lp.study.report import write_results_markdown, write_status
-from torchrl_lp.study.sweep import ROWS, ROW_SETS, load_runs, plan_runs, publish_run, resolve_rows, sweep_commands
+from torchrl_lp.study.rows import ROW_SETS, ROWS, resolve_rows
+from torchrl_lp.study.sweep import plan_runs, sweep_commands
 
 HERE = Path(__file__).resolve().parent
 TRAIN = HERE / "train.py"

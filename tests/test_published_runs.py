@@ -8,7 +8,7 @@ import pytest
 
 from conftest import run_script_in_process
 from torchrl_lp.tabular import TabularConfig
-from torchrl_lp.study.sweep import dense_json, load_runs, write_published
+from torchrl_lp.study.published import dense_json, load_runs, write_published
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -11,8 +11,11 @@ import pytest
 
 from conftest import run_script_in_process, without_wall_time
 from torchrl_lp.evaluation import mean_interval, student_t_quantile
-from torchrl_lp.study.report import STATUS_END, STATUS_START, Claim, judge_claim, status_table, write_status
-from torchrl_lp.study.sweep import ROWS, ROW_SETS, load_runs, plan_runs, resolve_rows, thin_history
+from torchrl_lp.study.claims import CLAIMS, Claim
+from torchrl_lp.study.published import load_runs, thin_history
+from torchrl_lp.study.report import STATUS_END, STATUS_START, judge_claim, status_table, write_status
+from torchrl_lp.study.rows import ROW_SETS, ROWS, Row, resolve_rows, row_name, row_overrides, tabular_config
+from torchrl_lp.study.sweep import plan_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 REPRODUCE = ROOT / "recipes" / "reproduce.py"
@@ -29,11 +32,11 @@ def reproduce(*args):
 def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_runs_alone(tmp_path):
     out, docs = tmp_path / "runs", tmp_path / "docs"
     # --jobs 1: joblib runs the seeds in the multirun's own process (no worker start-up: a faster test)
-    sweep = ["--envs", "cliff", "--rows", "ql_lp", "--seeds", "2", "--jobs", "1", "--out", str(out), "--docs", str(docs), *TINY]
+    sweep = ["--envs", "cliff", "--rows", "ql_lp_gamma1.0", "--seeds", "2", "--jobs", "1", "--out", str(out), "--docs", str(docs), *TINY]
     first = reproduce(*sweep)
     assert "0 finished, 0 published (no run directory), 0 to resume, 0 to restart (killed before a checkpoint), 2 new" in first
     published = sorted(docs.glob("runs/cliff/*/seed*.json"))
-    assert [p.relative_to(docs / "runs").as_posix() for p in published] == ["cliff/ql_lp/seed0.json", "cliff/ql_lp/seed1.json"]
+    assert [p.relative_to(docs / "runs").as_posix() for p in published] == ["cliff/ql_lp_gamma1.0/seed0.json", "cliff/ql_lp_gamma1.0/seed1.json"]
     runs = [json.loads(p.read_text()) for p in published]
     assert {(r["algo"], r["seed"], r["train_episodes"]) for r in runs} == {("ql_lp", s, 16) for s in (0, 1)}
     report = (docs / "results.md").read_text()
@@ -42,26 +45,26 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     assert "## cliff" in report and "QL-LP beats QL" in report and (docs / "results_cliff.png").stat().st_size > 0
 
     # An interrupted run (results.json gone, checkpoint kept) is resumed; finished ones are skipped.
-    reference = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
-    (out / "cliff" / "ql_lp" / "seed1" / "results.json").unlink()
+    reference = json.loads((out / "cliff" / "ql_lp_gamma1.0" / "seed1" / "results.json").read_text())
+    (out / "cliff" / "ql_lp_gamma1.0" / "seed1" / "results.json").unlink()
     second = reproduce(*sweep)
     assert "1 finished, 0 published (no run directory), 1 to resume, 0 to restart" in second and "resume=true" in second
-    resumed = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
+    resumed = json.loads((out / "cliff" / "ql_lp_gamma1.0" / "seed1" / "results.json").read_text())
     assert without_wall_time(resumed["history"]) == without_wall_time(reference["history"])
     assert resumed["q_table"] == reference["q_table"]
 
     # A run killed before its first checkpoint (its config.yaml and logs only) is started again in its directory.
     for name in ("results.json", "checkpoint.pt", "checkpoint.prev.pt"):
-        (out / "cliff" / "ql_lp" / "seed1" / name).unlink(missing_ok=True)
+        (out / "cliff" / "ql_lp_gamma1.0" / "seed1" / name).unlink(missing_ok=True)
     third = reproduce(*sweep)
     assert "1 finished, 0 published (no run directory), 0 to resume, 1 to restart" in third and "overwrite=true" in third
-    restarted = json.loads((out / "cliff" / "ql_lp" / "seed1" / "results.json").read_text())
+    restarted = json.loads((out / "cliff" / "ql_lp_gamma1.0" / "seed1" / "results.json").read_text())
     assert without_wall_time(restarted["history"]) == without_wall_time(reference["history"])
-    assert plan_runs("cliff", ["ql_lp"], [1], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY)[0].state == "finished"
+    assert plan_runs("cliff", ["ql_lp_gamma1.0"], [1], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY)[0].state == "finished"
 
     # Another config in the same run directories is refused, never overwritten.
     with pytest.raises(ValueError, match=r"holds a run of another config \(differing keys: \['train.episodes'\]\)"):
-        plan_runs("cliff", ["ql_lp"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",
+        plan_runs("cliff", ["ql_lp_gamma1.0"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",
                   overrides=[*TINY, "train.episodes=32"])
 
     # A fresh clone has the published runs and no run directories: the sweep skips them, it reruns nothing.
@@ -72,13 +75,13 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     assert "0 finished, 2 published (no run directory), 0 to resume, 0 to restart (killed before a checkpoint), 0 new" in continued and "$ " not in continued
     assert not out.exists()
     with pytest.raises(ValueError, match=r"seed0.json holds a run of another config \(differing keys: \['train.episodes'\]\)"):
-        plan_runs("cliff", ["ql_lp"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",
+        plan_runs("cliff", ["ql_lp_gamma1.0"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",
                   overrides=[*TINY, "train.episodes=32"], published_root=docs / "runs")
-    legacy = tmp_path / "legacy" / "cliff" / "ql_lp" / "seed0.json"
+    legacy = tmp_path / "legacy" / "cliff" / "ql_lp_gamma1.0" / "seed0.json"
     legacy.parent.mkdir(parents=True)
     legacy.write_text(json.dumps({k: v for k, v in runs[0].items() if k != "config"}))
     with pytest.raises(ValueError, match=r"seed0.json holds no 'config'.*--publish-only"):
-        plan_runs("cliff", ["ql_lp"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY,
+        plan_runs("cliff", ["ql_lp_gamma1.0"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY,
                   published_root=tmp_path / "legacy")
 
     # --aggregate-only reads docs/runs alone: the run directories are not needed.
@@ -104,7 +107,7 @@ def test_row_sets_name_rows_of_the_table_and_unknown_rows_are_named():
     for env, sets in ROW_SETS.items():
         for rows in sets.values():
             assert set(rows) <= set(ROWS[env])
-    assert resolve_rows("grasp", ["study"])[:3] == ["ppo_gamma0.7", "ppo_gamma1.0", "ppo_lp_eq11"]
+    assert resolve_rows("grasp", ["study"])[:3] == ["ppo_gamma0.7", "ppo_gamma1.0", "ppo_lp_eq11_gamma1.0"]
     with pytest.raises(ValueError, match=r"Unknown row 'ppo_lp' for env 'grasp'"):
         resolve_rows("grasp", ["ppo_lp"])
     with pytest.raises(ValueError, match=r"No rows for env 'atari'"):
@@ -188,11 +191,30 @@ def test_mean_interval_of_one_value_is_undefined_and_bad_confidence_is_named():
         student_t_quantile(0.2, 3)
 
 
-def test_a_claim_takes_the_first_alternative_row_that_has_runs():
-    rows = [summary("recipe_lp", [0.2, 0.3]), summary("engine_lp", [0.9, 0.95, 0.92]), summary("base", [0.5, 0.52, 0.51])]
-    judged = judge_claim(Claim("x", "LP wins", ("engine_lp", "recipe_lp"), (("engine_base", "base"),)), rows)
-    assert judged["verdict"] == "holds" and judged["figures"].startswith("`engine_lp` 0.923")
+def test_a_claim_names_its_rows_exactly():
+    rows = [summary("engine_lp", [0.9, 0.95, 0.92]), summary("base", [0.5, 0.52, 0.51])]
+    judged = judge_claim(Claim("x", "LP wins", "engine_lp", ("base",)), rows)
     assert judged["figures"] == "`engine_lp` 0.923 [0.861, 0.986] (3 seeds); `base` 0.510 [0.485, 0.535] (3 seeds)"
     alone = judge_claim(Claim("x", "LP wins", "lp", ("base",)), [summary("lp", [0.9]), summary("base", [0.5, 0.52, 0.51])])
     assert alone["figures"].startswith("`lp` 0.900 (1 seed); ") and alone["verdict"] == "too few seeds"
-    assert "missing rows: `a or b`" in judge_claim(Claim("x", "LP wins", ("a", "b")), rows)["figures"]
+    assert judge_claim(Claim("x", "LP wins", "engine_lp", ("a", "base", "b")), rows)["figures"] == "missing rows: `a`, `b`"
+
+
+def test_every_claim_names_published_rows():
+    for claim in CLAIMS:
+        for row in (claim.row, *claim.baselines):
+            assert list((ROOT / "docs" / "runs" / claim.env / row).glob("seed*.json")), (claim.text, row)
+
+
+def test_every_row_is_named_by_its_declaration_and_runs_on_one_path():
+    for env, rows in ROWS.items():
+        for name, row in rows.items():
+            assert row_name(row) == name and row.episodes is None
+            assert row_overrides(env, name)[1] == f"algo={row.algo}"
+    assert row_overrides("cliff", "ql_lp_decay_gamma1.0")[-1] == "algo.epsilon_decay_episodes=${train.episodes}"
+    assert row_overrides("grasp", "ppo_lp_maskedcritic_gamma1.0")[-1] == "algo.mask_value_target=true"
+    with pytest.raises(ValueError, match=r"Row 'ql_lp_gamma1.0' pins no epsilon and episodes: it runs through recipes/train.py"):
+        tabular_config(ROWS["cliff"]["ql_lp_gamma1.0"])
+    with pytest.raises(ValueError, match=r"Row 'ppo_gamma1.0' has no tabular family"):
+        tabular_config(ROWS["grasp"]["ppo_gamma1.0"])
+    assert tabular_config(Row("ql", loop_penalty=True, greedy_loops=True, epsilon=0.1, episodes=500)).loop_mask_actions == "greedy"

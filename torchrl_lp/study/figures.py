@@ -1,4 +1,5 @@
-"""Why the cliff study comes out as it does, in exact numbers and pictures.
+"""The study's figures: every row's learning curves over seeds (:func:`plot_row_bands`, for ``docs/results.md``), and
+why the cliff study comes out as it does, in exact numbers and pictures (:func:`write_study_figures`).
 
 The hypothesis under test (shared/notes/study.md): LP's target estimates the probability of a *loop-free* success
 under the *exploring* policy, which charges a longer route for every exploratory detour on it.
@@ -10,20 +11,29 @@ epsilon-greedy exploration around each, and the plots put the learned LP values 
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from torchrl_lp.analysis import discounted_optimal_policy, epsilon_greedy_policy, evaluate_policy
-from torchrl_lp.plotting.grid import plot_value_heatmap
+from torchrl_lp.evaluation import student_t_quantile
 from torchrl_lp.mdp.cliff_layout import N_ACTIONS, parse_layout
+from torchrl_lp.plotting.curves import history_points
+from torchrl_lp.plotting.grid import plot_value_heatmap
+from torchrl_lp.study.cliff import summarise
+from torchrl_lp.study.published import load_row
+from torchrl_lp.study.rows import Row, row_name
+from torchrl_lp.tabular.engine import TabularConfig, train_seeds
 
-__all__ = ["ROUTES", "loop_free_success", "plot_loop_rates", "plot_route_values", "route_analysis", "time_slice_at_distance",
-           "write_q_heatmaps", "write_study_figures"]
+__all__ = ["ROUTES", "loop_free_success", "plot_loop_rates", "plot_route_values", "plot_row_bands", "route_analysis",
+           "time_slice_at_distance", "write_q_heatmaps", "write_study_figures"]
 
 #: The cliff's two routes, each as the greedy policy that is optimal for the discounted binary return at this gamma.
 ROUTES = {"short, risky": 0.6, "long, safe": 0.99}
@@ -189,32 +199,31 @@ def write_study_figures(runs_dir: str | Path, out_dir: str | Path, *, mdp, layou
     the hypothesis test. Writes ``cliff_q_<row>.png`` (QL-LP and time-aware QL, seed 0; the time-aware table is
     re-trained, bit-identical to the study's run), ``cliff_loop_rate_vs_epsilon_ep<episodes>.png`` (when the study has
     several epsilons) and ``cliff_route_values_ep<episodes>.png`` into ``out_dir``."""
-    from torchrl_lp.tabular.engine import TabularConfig, train_seeds
-    from torchrl_lp.study.cliff import load_row, summarise
-
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     rows = {p.name: p for p in runs_dir.iterdir() if p.is_dir() and p.name.endswith(f"_ep{episodes}")}
 
-    def row(prefix: str, epsilon: float) -> str:
-        return f"{prefix}_gamma1.0_eps{epsilon:g}_ep{episodes}"
+    def row(variant: Row, epsilon: float) -> str:
+        return row_name(dataclasses.replace(variant, epsilon=epsilon, episodes=episodes))
 
+    ql_lp, time_aware_ql = Row("ql", loop_penalty=True), Row("ql", time_aware=True)
     paths = []
     tables = {}
-    if row("ql_lp", 0.3) in rows:
-        tables[row("ql_lp", 0.3)] = torch.tensor(load_row(rows[row("ql_lp", 0.3)])[0]["q_table"])
-    if row("ql_time", 0.3) in rows:
-        first = load_row(rows[row("ql_time", 0.3)])[0]
-        tables[row("ql_time", 0.3)] = train_seeds(mdp, TabularConfig(**first["config"]), [first["seed"]]).q[0]
+    if row(ql_lp, 0.3) in rows:
+        tables[row(ql_lp, 0.3)] = torch.tensor(load_row(rows[row(ql_lp, 0.3)])[0]["q_table"])
+    if row(time_aware_ql, 0.3) in rows:
+        first = load_row(rows[row(time_aware_ql, 0.3)])[0]
+        tables[row(time_aware_ql, 0.3)] = train_seeds(mdp, TabularConfig(**first["config"]), [first["seed"]]).q[0]
     paths += write_q_heatmaps(layout, tables, out_dir, mdp=mdp)
 
-    families = {"QL-LP": "ql_lp", "QL-LP greedy loops": "ql_lp_greedy", "QL-LP epsilon decay": "ql_lp_decay",
-                "time-aware QL-LP": "ql_lp_time", "time-aware QL": "ql_time"}
+    families = {"QL-LP": ql_lp, "QL-LP greedy loops": Row("ql", loop_penalty=True, greedy_loops=True),
+                "QL-LP epsilon decay": Row("ql", loop_penalty=True, epsilon_decay=True),
+                "time-aware QL-LP": Row("ql", loop_penalty=True, time_aware=True), "time-aware QL": time_aware_ql}
     epsilons = sorted({float(name.split("_eps")[1].split("_")[0]) for name in rows})
     series = {}
-    for label, prefix in families.items():
-        names = [row(prefix, e) for e in epsilons if row(prefix, e) in rows]
-        summary = summarise(runs_dir, names)
-        series[label] = [(float(s["row"].split("_eps")[1].split("_")[0]), s["loop_rate"], s["exact_mean"]) for s in summary]
+    for label, variant in families.items():
+        summary = {s["row"]: s for s in summarise(runs_dir, [row(variant, e) for e in epsilons if row(variant, e) in rows])}
+        series[label] = [(e, summary[name]["loop_rate"], summary[name]["exact_mean"]) for e in epsilons
+                         if (name := row(variant, e)) in summary]
     if any(len(points) > 1 for points in series.values()):
         paths.append(plot_loop_rates(series, out_dir / f"cliff_loop_rate_vs_epsilon_ep{episodes}.png"))
 
@@ -223,9 +232,9 @@ def write_study_figures(runs_dir: str | Path, out_dir: str | Path, *, mdp, layou
     learned, table = {}, ["| epsilon | route | loop-free success, exploring (exact) | success, exploring (exact) | learned QL-LP "
                           "Q(S, first action), mean [min, max] | seeds whose greedy policy takes it |", "| --- | --- | --- | --- | --- | --- |"]
     for epsilon in epsilons:
-        if row("ql_lp", epsilon) not in rows:
+        if row(ql_lp, epsilon) not in rows:
             continue
-        runs = load_row(rows[row("ql_lp", epsilon)])
+        runs = load_row(rows[row(ql_lp, epsilon)])
         learned[epsilon] = {}
         for name, route in analysis.items():
             mean, low, high = _learned_first_action_values(runs, start, route["first_action"])
@@ -235,3 +244,43 @@ def write_study_figures(runs_dir: str | Path, out_dir: str | Path, *, mdp, layou
                          f"{mean:.3f} [{low:.3f}, {high:.3f}] | {takes} of {len(runs)} |")
     paths.append(plot_route_values(analysis, learned, out_dir / f"cliff_route_values_ep{episodes}.png"))
     return paths, "\n".join(table)
+
+
+def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, Any]], path: str | Path) -> Path:
+    """One panel per row: each seed's learning curve (thin), their mean (thick) and its 95 % band across seeds (grey;
+    the min-max band for one seed), against training episodes. The exact greedy success where logged (the cliff),
+    else the periodic greedy evaluation; the dashed line is the exact optimum where known."""
+    columns = min(4, len(rows))
+    height = math.ceil(len(rows) / columns)
+    figure = Figure(figsize=(3.4 * columns, 2.5 * height))
+    FigureCanvasAgg(figure)
+    panels = figure.subplots(height, columns, sharey=True, squeeze=False)
+    for axes in panels.flat[len(rows):]:
+        axes.set_visible(False)
+    for axes, row in zip(panels.flat, rows):
+        seeds = [r for r in runs if r["env"] == env and r["row"] == row["row"] and r.get("history")]
+        key = "exact_success" if seeds and any("exact_success" in h for h in seeds[0]["history"]) else "eval_success"
+        curves = [c for c in (history_points(r["history"], key) for r in seeds) if c]
+        if curves:
+            length = min(len(c) for c in curves)
+            episodes = np.array([e for e, _ in curves[0][:length]])
+            values = np.array([[v for _, v in c[:length]] for c in curves])
+            for curve in values:
+                axes.plot(episodes, curve, lw=0.6, alpha=0.5)
+            if len(values) > 1:  # the Student-t interval of every point's mean: one quantile for the row's seed count
+                half = student_t_quantile(0.975, len(values) - 1) * values.std(0, ddof=1) / math.sqrt(len(values))
+                low, high = np.clip(values.mean(0) - half, 0, 1), np.clip(values.mean(0) + half, 0, 1)
+            else:
+                low, high = values.min(0), values.max(0)
+            axes.fill_between(episodes, low, high, color="grey", alpha=0.25, lw=0)
+            axes.plot(episodes, values.mean(0), color="k", lw=1.6)
+        if row["optimum"] is not None:
+            axes.axhline(row["optimum"], color="k", ls="--", lw=0.8)
+        axes.set_title(f"{row['row']} ({row['seeds']} seed{'s' if row['seeds'] != 1 else ''})", fontsize=7)
+        axes.set_ylim(-0.02, 1.05)
+        axes.set_xlabel("training episodes", fontsize=8)
+        axes.set_ylabel("exact greedy success" if key == "exact_success" else "greedy eval success", fontsize=8)
+    figure.suptitle(f"{env}: per seed (thin), mean (thick), 95 % interval across seeds (grey)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=60)
+    return Path(path)

@@ -1,25 +1,24 @@
-"""The study's report over published runs: ``docs/results.md`` with the paper's claims judged from the data, and the
-README's reproduction-status table."""
+"""The study's report, from the published runs alone (:mod:`torchrl_lp.study.published`): ``docs/results.md``, per env
+its rows' table (:func:`summarise_rows`, :func:`rows_table`), learning-curve bands
+(:func:`torchrl_lp.study.figures.plot_row_bands`) and the claims of :mod:`torchrl_lp.study.claims` judged by
+:data:`VERDICT_RULE` (:func:`judge_claim`); and the README's reproduction-status table (:func:`write_status`)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+import torch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+from torchrl_lp.plotting.grid import plot_value_heatmap
+from torchrl_lp.study.claims import CLAIMS, Claim
+from torchrl_lp.study.figures import plot_row_bands
+from torchrl_lp.study.published import run_success, seed_interval
+from torchrl_lp.study.rows import ROWS
 
-from torchrl_lp.plotting.curves import history_points  # noqa: E402
-from torchrl_lp.plotting.grid import plot_value_heatmap  # noqa: E402
-
-__all__ = ["CLAIMS", "Claim", "judge_claim", "plot_row_bands", "rows_table",
-           "status_table", "summarise_rows", "write_results_markdown", "write_status"]
+__all__ = ["judge_claim", "rows_table", "status_table", "summarise_rows", "write_results_markdown", "write_status"]
 
 
 # -- The study's report (docs/results.md) and the README's reproduction status, from published runs alone -------------
@@ -38,55 +37,6 @@ VERDICT_RULE = (
 )
 
 
-@dataclass(frozen=True)
-class Claim:
-    """A claim of the paper, checked on one env: ``row`` beats every row of ``baselines`` (or, with ``baselines``
-    empty, reaches the exact optimum on every seed). Each is a row name or a tuple of alternatives, the first one with
-    runs taken: on the cliff the seed-batched engine's rows (``torchrl_lp.tabular``, Algorithm 1's sequential update,
-    20 seeds), else the recipe path's."""
-
-    env: str
-    text: str
-    row: str | tuple[str, ...]
-    baselines: tuple[str | tuple[str, ...], ...] = ()
-
-
-def _cliff(algo: str, gamma: float, recipe_row: str, episodes: int = 1000) -> tuple[str, ...]:
-    """The engine's row at ``episodes`` training episodes; at the recipes' default budget, the recipe row as fallback."""
-    engine_row = f"{algo}_gamma{gamma}_eps0.3_ep{episodes}"
-    return (engine_row, recipe_row) if episodes == 1000 else (engine_row,)
-
-
-def _cliff_claims(episodes: int) -> tuple[Claim, ...]:
-    at = f" ({episodes} episodes)"
-    return (
-        Claim("cliff", "At gamma 1, LP cures looping: QL-LP beats QL" + at, _cliff("ql_lp", 1.0, "ql_lp", episodes),
-              (_cliff("ql", 1.0, "ql_gamma1.0", episodes),)),
-        Claim("cliff", "LP beats discounting: QL-LP beats QL at gamma < 1" + at, _cliff("ql_lp", 1.0, "ql_lp", episodes),
-              tuple(_cliff("ql", g, f"ql_gamma{g}", episodes) for g in (0.6, 0.9, 0.99, 0.999))),
-        Claim("cliff", "MC-LP beats MC at gamma 1" + at, _cliff("mc_lp", 1.0, "mc_lp", episodes), (_cliff("mc", 1.0, "mc_gamma1.0", episodes),)),
-        Claim("cliff", "QL-LP reaches the optimal success rate" + at, _cliff("ql_lp", 1.0, "ql_lp", episodes)),
-    )
-
-
-CLAIMS = (
-    *_cliff_claims(1000),
-    *_cliff_claims(10000),
-    # This project's variant (torchrl_lp.training.variants): the mask only on loops made of greedy actions.
-    Claim("cliff", "QL-LP on greedy loops only reaches the optimal success rate (10000 episodes)", "ql_lp_greedy_gamma1.0_eps0.3_ep10000"),
-    Claim("doom", "MC-LP beats MC at gamma 1", "mc_lp", ("mc_gamma1.0",)),
-    Claim("doom", "MC-LP beats discounted MC", "mc_lp", ("mc_gamma0.9",)),
-    # This project's metric and the finite-horizon baseline (the study's rows; not claims of the paper).
-    Claim("doom", "MC-LP with a revisit metric (turning in place is no loop) beats MC at gamma 1", "mc_lp_revisit", ("mc_gamma1.0",)),
-    Claim("doom", "Time-aware MC at gamma 1 beats MC at gamma 1", "mc_time_aware", ("mc_gamma1.0",)),
-    Claim("grasp", "PPO-LP (Eq. 11) beats PPO at gamma 1", "ppo_lp_eq11", ("ppo_gamma1.0",)),
-    Claim("grasp", "PPO-LP (Eq. 11) beats discounted PPO", "ppo_lp_eq11", ("ppo_gamma0.7",)),
-    Claim("grasp", "PPO-LP with the masked critic (this project's extension) beats PPO at gamma 1 and discounted PPO",
-          "ppo_lp_masked_critic", ("ppo_gamma1.0", "ppo_gamma0.7")),
-    Claim("grasp", "Time-aware PPO at gamma 1 beats PPO at gamma 1", "ppo_time_aware", ("ppo_gamma1.0",)),
-)
-
-
 def summarise_rows(runs: list[dict[str, Any]], env: str) -> list[dict[str, Any]]:
     """One summary per row of ``env`` that has runs (table order, then rows of other producers by name).
 
@@ -96,8 +46,6 @@ def summarise_rows(runs: list[dict[str, Any]], env: str) -> list[dict[str, Any]]
         >>> row["seeds"], round(row["mean"], 2), [round(v, 2) for v in row["per_seed"]]
         (2, 0.6, [0.5, 0.7])
     """
-    from torchrl_lp.study.sweep import ROWS, run_success, seed_interval
-
     names = [r["row"] for r in runs if r["env"] == env]
     order = [n for n in ROWS.get(env, {}) if n in names] + sorted(set(names) - set(ROWS.get(env, {})))
     out = []
@@ -163,9 +111,8 @@ def judge_claim(claim: Claim, rows: list[dict[str, Any]]) -> dict[str, Any]:
         'holds'
     """
     by_name = {r["row"]: r for r in rows}
-    wanted = [(name,) if isinstance(name, str) else tuple(name) for name in (claim.row, *claim.baselines)]
-    chosen = [next((n for n in alternatives if n in by_name), None) for alternatives in wanted]
-    missing = [" or ".join(alternatives) for alternatives, name in zip(wanted, chosen) if name is None]
+    chosen = [claim.row, *claim.baselines]
+    missing = [name for name in chosen if name not in by_name]
     if missing:
         return {"verdict": NOT_RUN, "figures": "missing rows: " + ", ".join(f"`{n}`" for n in missing)}
     row, baselines = by_name[chosen[0]], chosen[1:]
@@ -183,55 +130,12 @@ def judge_claim(claim: Claim, rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {"verdict": TOO_FEW_SEEDS if too_few else VERDICTS[level], "figures": "; ".join(figures)}
 
 
-def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, Any]], path: str | Path) -> Path:
-    """One panel per row: each seed's learning curve (thin), their mean (thick) and its 95 % band across seeds (grey;
-    the min-max band for one seed), against training episodes. The exact greedy success where logged (the cliff),
-    else the periodic greedy evaluation; the dashed line is the exact optimum where known."""
-    from torchrl_lp.evaluation import student_t_quantile
-
-    columns = min(4, len(rows))
-    height = math.ceil(len(rows) / columns)
-    figure, panels = plt.subplots(height, columns, figsize=(3.4 * columns, 2.5 * height), sharey=True, squeeze=False)
-    for axes in panels.flat[len(rows):]:
-        axes.set_visible(False)
-    for axes, row in zip(panels.flat, rows):
-        seeds = [r for r in runs if r["env"] == env and r["row"] == row["row"] and r.get("history")]
-        key = "exact_success" if seeds and any("exact_success" in h for h in seeds[0]["history"]) else "eval_success"
-        curves = [c for c in (history_points(r["history"], key) for r in seeds) if c]
-        if curves:
-            length = min(len(c) for c in curves)
-            episodes = np.array([e for e, _ in curves[0][:length]])
-            values = np.array([[v for _, v in c[:length]] for c in curves])
-            for curve in values:
-                axes.plot(episodes, curve, lw=0.6, alpha=0.5)
-            if len(values) > 1:  # the Student-t interval of every point's mean: one quantile for the row's seed count
-                half = student_t_quantile(0.975, len(values) - 1) * values.std(0, ddof=1) / math.sqrt(len(values))
-                low, high = np.clip(values.mean(0) - half, 0, 1), np.clip(values.mean(0) + half, 0, 1)
-            else:
-                low, high = values.min(0), values.max(0)
-            axes.fill_between(episodes, low, high, color="grey", alpha=0.25, lw=0)
-            axes.plot(episodes, values.mean(0), color="k", lw=1.6)
-        if row["optimum"] is not None:
-            axes.axhline(row["optimum"], color="k", ls="--", lw=0.8)
-        axes.set_title(f"{row['row']} ({row['seeds']} seed{'s' if row['seeds'] != 1 else ''})", fontsize=7)
-        axes.set_ylim(-0.02, 1.05)
-        axes.set_xlabel("training episodes", fontsize=8)
-        axes.set_ylabel("exact greedy success" if key == "exact_success" else "greedy eval success", fontsize=8)
-    figure.suptitle(f"{env}: per seed (thin), mean (thick), 95 % interval across seeds (grey)")
-    figure.tight_layout()
-    figure.savefig(path, dpi=60)
-    plt.close(figure)
-    return Path(path)
-
-
-HEATMAP_ROWS = ("ql_gamma0.6", "ql_gamma1.0", "ql_lp")  # the paper's Fig. 9, seed 0 (q_values_<algo>_gamma<gamma>.png)
+HEATMAP_ROWS = ("ql_gamma0.6", "ql_gamma1.0", "ql_lp_gamma1.0")  # the paper's Fig. 9, seed 0 (q_values_<algo>_gamma<gamma>.png)
 
 
 def write_results_markdown(runs: list[dict[str, Any]], path: str | Path, *, machine: str) -> tuple[Path, list[dict[str, Any]]]:
     """``path`` (``docs/results.md``) from published runs alone: per env its rows' table, learning-curve bands and the
     paper's claims judged by :data:`VERDICT_RULE`; the figures go next to it. Returns the path and every claim's verdict."""
-    from torchrl_lp.study.sweep import ROWS
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     lines = ["# Results", "", "Generated by `python recipes/reproduce.py --aggregate-only` from the published runs in `runs/<env>/<row>/seed<k>.json` "
@@ -239,9 +143,10 @@ def write_results_markdown(runs: list[dict[str, Any]], path: str | Path, *, mach
              "Success of a run: the exact success probability of its greedy policy where the env has an exact model (the cliff's "
              "tabular rows, marked *exact*), else its final greedy evaluation (1000 episodes). The interval is a Student-t 95 % "
              "interval of the mean over seeds, clipped to [0, 1]. Frames / run: the training transitions learnt from. On the "
-             "cliff, the rows with short names (`ql_lp`, `mc_gamma1.0`, ...) run through `recipes/train.py` on a few seeds, a "
-             "check of the recipe path; the study's rows, named `<algo>_gamma<g>_eps<epsilon>_ep<episodes>`, run through the "
-             "seed-batched tabular engine (`torchrl_lp.tabular`).", "",
+             "cliff, the rows named `<algo>[_<variant>...]_gamma<g>` (`ql_lp_gamma1.0`, `mc_gamma1.0`, ...) run through "
+             "`recipes/train.py` on a few seeds, a check of the recipe path; the study's rows, which pin their exploration and "
+             "budget (`<algo>[_<variant>...]_gamma<g>_eps<epsilon>_ep<episodes>`), run through the seed-batched tabular "
+             "engine (`torchrl_lp.tabular`).", "",
              "Verdicts: " + VERDICT_RULE, ""]
     verdicts = []
     envs = [e for e in ROWS if any(r["env"] == e for r in runs)] + sorted({r["env"] for r in runs} - set(ROWS))
