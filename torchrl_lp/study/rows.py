@@ -4,7 +4,7 @@ A row's name is ``<algo>[_<variant>...]_gamma<g>[_eps<e>_ep<episodes>]``: ``algo
 (``ql``, ``ql_lp``, ``mc``, ``mc_lp``, ``ppo``, ``ppo_lp``), then what the row changes, in this order: the update rule
 where the row pins it (``sequential``, ``mean`` for ``episode_mean``), ``time`` (the time-aware table or input),
 ``greedy`` (LP on loops of greedy actions only), ``decay`` (epsilon falling linearly to 0 over the run),
-``living<c>``, ``revisit<c>`` (the penalties), ``lr<lr>`` (a rate other than the paper's) and an env's own variants
+``living<c>``, ``revisit<c>`` (the penalties), ``lr<lr>`` (a rate the row pins) and an env's own variants
 (:attr:`Row.variants`); then the discount. The name is the directory of the row's runs everywhere
 (``<out>/<env>/<row>/seed<k>/`` while running, ``docs/runs/<env>/<row>/seed<k>.json`` once published).
 
