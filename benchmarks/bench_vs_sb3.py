@@ -125,9 +125,13 @@ class DQNConfig:
     max_grad_norm: float = 10.0
     adam_eps: float = 1e-5  # SB3's policies' default
 
+    INTERVAL_ERR = (
+        "target_update_interval must be a multiple of train_freq (both count frames), got {interval} and {train_freq}."
+    )
+
     def __post_init__(self) -> None:
         if self.target_update_interval % self.train_freq:
-            raise ValueError("target_update_interval must be a multiple of train_freq (both count frames).")
+            raise ValueError(self.INTERVAL_ERR.format(interval=self.target_update_interval, train_freq=self.train_freq))
 
 
 @dataclass(frozen=True)

@@ -349,9 +349,9 @@ def test_bad_policy_raises(policy, message):
 
 
 def test_bad_arguments_raise():
-    with pytest.raises(ValueError, match="gamma must be in"):
+    with pytest.raises(ValueError, match=r"gamma must lie in \(0, 1\], got 0.0"):
         discounted_optimal_policy(DEFAULT_LAYOUT, p_slip=0.1, gamma=0.0)
-    with pytest.raises(ValueError, match="gamma must be in"):
+    with pytest.raises(ValueError, match=r"gamma must lie in \(0, 1\], got 1.5"):
         discounted_optimal_policy(DEFAULT_LAYOUT, p_slip=0.1, gamma=1.5)
     with pytest.raises(ValueError, match="p_slip must be"):
         optimal_success_rate(DEFAULT_LAYOUT, p_slip=2.0, max_steps=30)

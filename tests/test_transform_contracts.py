@@ -549,7 +549,7 @@ def test_time_transforms_need_a_positive_integer_limit_and_a_step_counter():
             TimeIndexedState(max_steps=bad)
     assert RemainingStepsFeature(max_steps=1, in_keys=["x"]).max_steps == 1
     env = TransformedEnv(GymEnv("FrozenLake-v1"), TimeIndexedState(max_steps=30))  # a real env without a step counter
-    with pytest.raises(KeyError, match=re.escape("TimeIndexedState: the env emits no 'step_count'; add a StepCounter transform before this one.")):
+    with pytest.raises(KeyError, match=re.escape("TimeIndexedState: the env emits no 'step_count'; add a StepCounter transform to the env")):
         env.reset()
 
 

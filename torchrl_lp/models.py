@@ -24,8 +24,6 @@ from torchrl.modules.tensordict_module import SafeProbabilisticTensorDictSequent
 from torchrl.modules.distributions import OneHotCategorical
 from torch.distributions import Categorical as CategoricalDistribution
 
-OBS_DTYPE_ERR = "QTable needs an integer cell-index observation, got dtype {dtype}."
-OBS_RANGE_ERR = "QTable observation indices must lie in [0, {num_states}), got values from {low} to {high}."
 IMAGE_SHAPE_ERR = "{name} expects images [*batch, {channels}, H, W], got shape {shape}."
 ACTION_SPACE_ERR = "action_space must be 'categorical' or 'one_hot', got {action_space!r}."
 
@@ -46,24 +44,28 @@ class QTable(nn.Module):
         torch.Size([2, 2])
     """
 
+    SIZE_ERR = "QTable: num_states and num_actions must be positive, got {num_states} and {num_actions}."
+    OBS_DTYPE_ERR = "QTable needs an integer cell-index observation, got dtype {dtype}."
+    OBS_RANGE_ERR = "QTable observation indices must lie in [0, {num_states}), got values from {low} to {high}."
+
     def __init__(
         self, *, num_states: int, num_actions: int, init_value: float = 0.0, observation_has_feature_dim: bool = False
     ) -> None:
         super().__init__()
         if num_states < 1 or num_actions < 1:
-            raise ValueError(f"num_states and num_actions must be positive, got {num_states} and {num_actions}.")
+            raise ValueError(self.SIZE_ERR.format(num_states=num_states, num_actions=num_actions))
         self.num_states = num_states
         self.observation_has_feature_dim = observation_has_feature_dim
         self.table = nn.Parameter(torch.full((num_states, num_actions), float(init_value)))
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         if observation.is_floating_point() or observation.dtype == torch.bool:
-            raise TypeError(OBS_DTYPE_ERR.format(dtype=observation.dtype))
+            raise TypeError(self.OBS_DTYPE_ERR.format(dtype=observation.dtype))
         if self.observation_has_feature_dim:
             observation = observation.squeeze(-1)
         if observation.numel() and (observation.min() < 0 or observation.max() >= self.num_states):
             raise ValueError(
-                OBS_RANGE_ERR.format(
+                self.OBS_RANGE_ERR.format(
                     num_states=self.num_states, low=observation.min().item(), high=observation.max().item()
                 )
             )
@@ -227,7 +229,7 @@ class PPOConvNet(nn.Module):
         self.value_head = nn.Sequential(nn.Linear(flat, 150), nn.ReLU(), nn.Linear(150, 1))
 
     #: Images per forward without a gradient: their activations then stay in the CPU caches, which made a pass over ~50
-    #: images 1.0-1.9x faster on the 2-core machine (measured; more under its background load), with the same values
+    #: images 1.0-1.9x faster on CPU (measured), with the same values
     #: (each image's forward is its own: the tests check it).
     NO_GRAD_CHUNK = 16
 

@@ -24,8 +24,10 @@ from .similarity import as_nested_key
 
 __all__ = ["RemainingStepsFeature", "TimeIndexedState", "remaining_steps"]
 
-MAX_STEPS_ERR = "{name}: max_steps must be a positive integer, got {max_steps!r}."
-MISSING_ERR = "{name}: the env emits no {key!r}; add a StepCounter transform before this one."
+# Every reader of step_count says this one sentence: the time-aware transforms and the exploration modules.
+STEP_COUNT_MISSING_ERR = (
+    "{name}: the env emits no {key!r}; add a StepCounter transform to the env (ahead of any transform that reads it)."
+)
 RANGE_ERR = "{name}: step_count must lie in [0, {max_steps}], got values from {low} to {high}."
 
 
@@ -43,9 +45,11 @@ def remaining_steps(step_count: torch.Tensor, max_steps: int) -> torch.Tensor:
 
 
 class _TimeTransform(Transform):
+    MAX_STEPS_ERR = "{name}: max_steps must be a positive integer, got {max_steps!r}."
+
     def __init__(self, max_steps: int, step_count_key: NestedKey, in_keys, out_keys):
         if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-            raise ValueError(MAX_STEPS_ERR.format(name=type(self).__name__, max_steps=max_steps))
+            raise ValueError(self.MAX_STEPS_ERR.format(name=type(self).__name__, max_steps=max_steps))
         self.max_steps = max_steps
         self.step_count_key = as_nested_key(step_count_key)
         super().__init__(in_keys=[*in_keys, self.step_count_key], out_keys=out_keys)
@@ -53,7 +57,7 @@ class _TimeTransform(Transform):
     def _remaining(self, tensordict: TensorDictBase) -> torch.Tensor:
         step_count = tensordict.get(self.step_count_key, None)
         if step_count is None:
-            raise KeyError(MISSING_ERR.format(name=type(self).__name__, key=self.step_count_key))
+            raise KeyError(STEP_COUNT_MISSING_ERR.format(name=type(self).__name__, key=self.step_count_key))
         return remaining_steps(step_count, self.max_steps)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:

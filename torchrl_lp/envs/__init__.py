@@ -19,6 +19,8 @@ import importlib
 
 import gymnasium as gym
 
+NO_ATTRIBUTE_ERR = "module 'torchrl_lp.envs' has no attribute {name!r}"
+
 _GYM_IDS = {
     "torchrl_lp/SlipCliff-v0": "torchrl_lp.envs.cliff_gym:SlipCliffGymEnv",
     "torchrl_lp/DoomTwoRoutes-v0": "torchrl_lp.envs.doom.env:DoomTwoRoutesEnv",
@@ -44,4 +46,4 @@ __all__ = sorted(_LAZY)
 def __getattr__(name: str):
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'torchrl_lp.envs' has no attribute {name!r}")
+    raise AttributeError(NO_ATTRIBUTE_ERR.format(name=name))

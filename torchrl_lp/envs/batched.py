@@ -33,22 +33,13 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_lp.envs._common import CLOSED_ERR
+
 __all__ = ["BatchedEngineEnv", "EngineSlotError", "check_device"]
 
-NUM_ENVS_ERROR = "{env}: num_envs must be an int >= 1, got {value!r}."
-THREADS_ERROR = "{env}: threads must be an int >= 1, got {value!r}."
 DEVICES = "'cpu', 'cuda' or 'cuda:<index>'"  # what check_device accepts (and 'auto' where allowed)
-DEVICE_ERROR = "{owner}: device must be {choices}, got {device!r}."
-MISSING_DEVICE_ERROR = "{owner}: device={device!r}, but torch sees {count} CUDA device(s) on this machine; use {fallback}."
-SEED_ERROR = "{env}: seed must be a non-negative int or None, got {seed!r}."
-ACTION_SHAPE_ERROR = "{env}: 'action' must have shape {expected}, got {shape}."
-STEP_DONE_ERROR = (
-    "{env}: slot(s) {slots} finished their episode and were not reset; reset them (\"_reset\") or leave them out of "
-    "the step (\"_step\")."
-)
-SLOT_FAILED_ERROR = "{env}: the engine of slot {slot} failed during {phase} ({error}); close() this env and build a new one."
-SPACE_ERROR = "{env}: unsupported observation space {key!r}: {space}."
-CLOSED_ERROR = "{env}: the env is closed."
+DEVICE_ERR = "{owner}: device must be {choices}, got {device!r}."
+MISSING_DEVICE_ERR = "{owner}: device={device!r}, but torch sees {count} CUDA device(s) on this machine; use {fallback}."
 
 
 def _close_all(engines: list[gym.Env]) -> None:
@@ -99,11 +90,11 @@ def check_device(device: torch.device | str, *, owner: str, allow_auto: bool = F
     try:
         parsed = torch.device(device)
     except (RuntimeError, TypeError):
-        raise ValueError(DEVICE_ERROR.format(owner=owner, choices=choices, device=device)) from None
+        raise ValueError(DEVICE_ERR.format(owner=owner, choices=choices, device=device)) from None
     if parsed.type not in ("cpu", "cuda") or (parsed.type == "cpu" and parsed.index is not None):
-        raise ValueError(DEVICE_ERROR.format(owner=owner, choices=choices, device=device))
+        raise ValueError(DEVICE_ERR.format(owner=owner, choices=choices, device=device))
     if parsed.type == "cuda" and (parsed.index or 0) >= torch.cuda.device_count():  # no CUDA at all: 0 devices
-        raise ValueError(MISSING_DEVICE_ERROR.format(owner=owner, device=device, count=torch.cuda.device_count(), fallback=fallback))
+        raise ValueError(MISSING_DEVICE_ERR.format(owner=owner, device=device, count=torch.cuda.device_count(), fallback=fallback))
     return parsed
 
 
@@ -167,6 +158,16 @@ class BatchedEngineEnv(EnvBase):
     """
 
     batch_locked = True
+    NUM_ENVS_ERR = "{env}: num_envs must be an int >= 1, got {value!r}."
+    THREADS_ERR = "{env}: threads must be an int >= 1, got {value!r}."
+    SEED_ERR = "{env}: seed must be a non-negative int or None, got {seed!r}."
+    ACTION_SHAPE_ERR = "{env}: 'action' must have shape {expected}, got {shape}."
+    STEP_DONE_ERR = (
+        "{env}: slot(s) {slots} finished their episode and were not reset; reset them (\"_reset\") or leave them out "
+        "of the step (\"_step\")."
+    )
+    SLOT_FAILED_ERR = "{env}: the engine of slot {slot} failed during {phase} ({error}); close() this env and build a new one."
+    SPACE_ERR = "{env}: unsupported observation space {key!r}: {space}."
 
     def __init__(
         self,
@@ -180,9 +181,9 @@ class BatchedEngineEnv(EnvBase):
     ) -> None:
         name = type(self).__name__
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(NUM_ENVS_ERROR.format(env=name, value=num_envs))
+            raise ValueError(self.NUM_ENVS_ERR.format(env=name, value=num_envs))
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-            raise ValueError(THREADS_ERROR.format(env=name, value=threads))
+            raise ValueError(self.THREADS_ERR.format(env=name, value=threads))
         device = check_device(device, owner=name)
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
         self.num_envs = int(num_envs)
@@ -215,7 +216,7 @@ class BatchedEngineEnv(EnvBase):
         specs = {}
         for key, space in engine.observation_space.spaces.items():
             if not isinstance(space, gym.spaces.Box) or (key == "pixels" and len(space.shape) != 3):
-                raise TypeError(SPACE_ERROR.format(env=self, key=key, space=space))
+                raise TypeError(self.SPACE_ERR.format(env=self, key=key, space=space))
             specs[key] = _observation_spec(key, space, batch, dev)
         self.observation_spec = Composite(specs, shape=batch, device=dev)
         space = engine.action_space
@@ -239,7 +240,7 @@ class BatchedEngineEnv(EnvBase):
             try:
                 return call(slot)
             except self._engine_errors as error:
-                message = SLOT_FAILED_ERROR.format(env=self, slot=slot, phase=phase, error=error)
+                message = self.SLOT_FAILED_ERR.format(env=self, slot=slot, phase=phase, error=error)
                 raise EngineSlotError(message, slot=slot) from error
 
         if self._pool is None or len(slots) < 2:
@@ -267,7 +268,7 @@ class BatchedEngineEnv(EnvBase):
 
     def _require_open(self) -> None:
         if self.is_closed:
-            raise RuntimeError(CLOSED_ERROR.format(env=self))
+            raise RuntimeError(CLOSED_ERR.format(env=self))
 
     # ------------------------------------------------------------------ EnvBase API
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -275,13 +276,13 @@ class BatchedEngineEnv(EnvBase):
         action = tensordict.get("action")
         expected = self.action_spec.shape
         if action.shape != expected:
-            raise ValueError(ACTION_SHAPE_ERROR.format(env=self, expected=tuple(expected), shape=tuple(action.shape)))
+            raise ValueError(self.ACTION_SHAPE_ERR.format(env=self, expected=tuple(expected), shape=tuple(action.shape)))
         partial = tensordict.get("_step", None)
         active = np.ones(self.num_envs, bool) if partial is None else partial.reshape(-1).cpu().numpy()
         slots = np.flatnonzero(active)
         stale = slots[self._needs_reset[slots]]
         if stale.size:
-            raise RuntimeError(STEP_DONE_ERROR.format(env=self, slots=stale.tolist()))
+            raise RuntimeError(self.STEP_DONE_ERR.format(env=self, slots=stale.tolist()))
         actions = action.cpu().tolist() if self._categorical else action.cpu().numpy()
         reward = np.zeros((self.num_envs, 1), np.float32)
         terminated = np.zeros((self.num_envs, 1), bool)
@@ -313,7 +314,7 @@ class BatchedEngineEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
-            raise ValueError(SEED_ERROR.format(env=self, seed=seed))
+            raise ValueError(self.SEED_ERR.format(env=self, seed=seed))
         root = np.random.SeedSequence(None if seed is None else int(seed))
         for slot, engine in enumerate(self.engines):
             # The slot-th child of SeedSequence(seed).spawn(N), built directly: the same for any N > slot.

@@ -9,6 +9,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite
 from torchrl.envs import EnvBase
 
+from torchrl_lp.envs._common import RENDER_MODE_ERR
 from torchrl_lp.mdp.cliff_layout import (
     DEFAULT_LAYOUT,
     N_ACTIONS,
@@ -71,9 +72,8 @@ class SlipCliffEnv(EnvBase):
         torch.Size([80, 96, 3])
     """
 
-    ACTION_DTYPE_ERROR = "SlipCliffEnv expects an integer categorical 'action' of shape {}, got dtype {} and shape {}."
-    ACTION_RANGE_ERROR = "SlipCliffEnv 'action' must be in {{0, 1, 2, 3}} (up, right, down, left); got {}."
-    RENDER_MODE_ERROR = "SlipCliffEnv render_mode must be None or 'rgb_array', got {!r}."
+    ACTION_DTYPE_ERR = "SlipCliffEnv expects an integer categorical 'action' of shape {shape}, got dtype {dtype} and shape {got}."
+    ACTION_RANGE_ERR = "SlipCliffEnv 'action' must be in {{0, 1, 2, 3}} (up, right, down, left); got {actions}."
     CELL_PIXELS = 16
     # RGB per cell type: free, slip (~), cliff (C), goal (G), wall (#); the start is drawn as free ground.
     COLORS = {"free": (235, 235, 225), "slip": (150, 200, 240), "cliff": (90, 40, 40), "goal": (80, 190, 90), "wall": (90, 90, 90)}
@@ -95,7 +95,7 @@ class SlipCliffEnv(EnvBase):
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size(batch_size))
         if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(self.RENDER_MODE_ERROR.format(render_mode))
+            raise ValueError(RENDER_MODE_ERR.format(env="SlipCliffEnv", modes="'rgb_array'", value=render_mode))
         self.render_mode = render_mode
         self.layout = parse_layout(layout)
         self.p_slip = validate_p_slip(p_slip)
@@ -179,11 +179,11 @@ class SlipCliffEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
         if action.dtype.is_floating_point or action.dtype == torch.bool or action.shape != self.batch_size:
-            raise ValueError(self.ACTION_DTYPE_ERROR.format(tuple(self.batch_size), action.dtype, tuple(action.shape)))
+            raise ValueError(self.ACTION_DTYPE_ERR.format(shape=tuple(self.batch_size), dtype=action.dtype, got=tuple(action.shape)))
         # Valid actions 0..3 have no bit above the lowest two (negatives have them all): one op instead of two compares.
         if (action & ~(N_ACTIONS - 1)).any():
             invalid = (action < 0) | (action >= N_ACTIONS)
-            raise ValueError(self.ACTION_RANGE_ERROR.format(action[invalid].unique().tolist()))
+            raise ValueError(self.ACTION_RANGE_ERR.format(actions=action[invalid].unique().tolist()))
         cell = self._cell
         moved = self._next_flat.take(cell * N_ACTIONS + action)
         if self.p_slip > 0.0:

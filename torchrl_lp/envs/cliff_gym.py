@@ -8,6 +8,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from torchrl_lp.envs._common import RENDER_MODE_ERR, STEP_BEFORE_RESET_ERR
 from torchrl_lp.mdp.cliff_layout import (
     DEFAULT_LAYOUT,
     N_ACTIONS,
@@ -56,9 +57,7 @@ class SlipCliffGymEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["ansi"]}
-    ACTION_ERROR = "SlipCliffGymEnv action must be an integer in {{0, 1, 2, 3}} (up, right, down, left); got {!r}."
-    RENDER_MODE_ERROR = "render_mode must be None or 'ansi', got {!r}."
-    STEP_BEFORE_RESET_ERROR = "call reset() before step()."
+    ACTION_ERR = "SlipCliffGymEnv action must be an integer in {{0, 1, 2, 3}} (up, right, down, left); got {action!r}."
 
     def __init__(
         self,
@@ -69,7 +68,7 @@ class SlipCliffGymEnv(gym.Env):
         render_mode: str | None = None,
     ) -> None:
         if render_mode not in (None, "ansi"):
-            raise ValueError(self.RENDER_MODE_ERROR.format(render_mode))
+            raise ValueError(RENDER_MODE_ERR.format(env="SlipCliffGymEnv", modes="'ansi'", value=render_mode))
         self.layout = parse_layout(layout)
         self.p_slip = validate_p_slip(p_slip)
         self.max_steps = validate_max_steps(max_steps)
@@ -116,9 +115,9 @@ class SlipCliffGymEnv(gym.Env):
 
     def step(self, action):
         if self._cell is None:
-            raise RuntimeError(self.STEP_BEFORE_RESET_ERROR)
+            raise RuntimeError(STEP_BEFORE_RESET_ERR.format(env="SlipCliffGymEnv"))
         if not self.action_space.contains(action):
-            raise ValueError(self.ACTION_ERROR.format(action))
+            raise ValueError(self.ACTION_ERR.format(action=action))
         cell = self._cell
         # The slip draw happens only on slip cells, so the random stream is consumed as the dynamics require.
         if self._slip_mask[cell] and self.np_random.random() < self.p_slip:

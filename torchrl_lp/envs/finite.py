@@ -61,8 +61,11 @@ class FiniteMDPEnv(EnvBase):
         torch.Size([4, 100])
     """
 
-    ACTION_ERROR = "FiniteMDPEnv expects an integer categorical 'action' of shape {} in [0, {}), got dtype {} and values {}."
-    MASK_ERROR = "FiniteMDPEnv: actions {} are not allowed in states {} (the model's action_mask)."
+    ACTION_ERR = (
+        "FiniteMDPEnv expects an integer categorical 'action' of shape {shape} in [0, {n_actions}), got dtype {dtype} "
+        "and values {values}."
+    )
+    MASK_ERR = "FiniteMDPEnv: actions {actions} are not allowed in states {states} (the model's action_mask)."
 
     batch_locked = True
 
@@ -116,11 +119,12 @@ class FiniteMDPEnv(EnvBase):
         if action.dtype.is_floating_point or action.dtype == torch.bool or action.shape != self.batch_size or (
             (action < 0) | (action >= n_actions)
         ).any():
-            raise ValueError(self.ACTION_ERROR.format(tuple(self.batch_size), n_actions, action.dtype, action.unique().tolist()))
+            values = action.unique().tolist()
+            raise ValueError(self.ACTION_ERR.format(shape=tuple(self.batch_size), n_actions=n_actions, dtype=action.dtype, values=values))
         pair = self._state * n_actions + action
         if not self._all_allowed and not self._allowed_flat.take(pair).all():
             refused = ~self._allowed_flat.take(pair)
-            raise ValueError(self.MASK_ERROR.format(action[refused].tolist(), self._state[refused].tolist()))
+            raise ValueError(self.MASK_ERR.format(actions=action[refused].tolist(), states=self._state[refused].tolist()))
         outcome = self._draw(self._cdf_flat[pair])
         state = self._next_flat[pair].gather(-1, outcome.unsqueeze(-1)).squeeze(-1)
         self._state = state

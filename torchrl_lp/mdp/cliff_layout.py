@@ -52,14 +52,14 @@ ACTION_NAMES = ("up", "right", "down", "left")
 _ACTION_DELTAS = ((-1, 0), (0, 1), (1, 0), (0, -1))
 _CELL_CHARS = frozenset("SGC~.#")
 
-_ERR_TYPE = "layout must be a multi-line string, a sequence of row strings or a CliffLayout, got {}."
-_ERR_EMPTY = "layout has no rows."
-_ERR_RAGGED = "layout rows must all have the same length: row 0 has {} characters, row {} has {} ({!r})."
-_ERR_CHAR = "layout has unknown character {!r} at (row {}, col {}); allowed: 'S' 'G' 'C' '~' '.' '#'."
-_ERR_START = "layout must have exactly one start 'S', found {}."
-_ERR_GOAL = "layout must have at least one goal 'G', found none."
-_ERR_P_SLIP = "p_slip must be a number in [0, 1], got {!r}."
-_ERR_MAX_STEPS = "max_steps must be an integer >= 1, got {!r}."
+TYPE_ERR = "layout must be a multi-line string, a sequence of row strings or a CliffLayout, got {}."
+EMPTY_ERR = "layout has no rows."
+RAGGED_ERR = "layout rows must all have the same length: row 0 has {} characters, row {} has {} ({!r})."
+CHAR_ERR = "layout has unknown character {!r} at (row {}, col {}); allowed: 'S' 'G' 'C' '~' '.' '#'."
+START_ERR = "layout must have exactly one start 'S', found {}."
+GOAL_ERR = "layout must have at least one goal 'G', found none."
+P_SLIP_ERR = "p_slip must be a number in [0, 1], got {!r}."
+MAX_STEPS_ERR = "max_steps must be an integer >= 1, got {!r}."
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,7 +116,7 @@ def _split_rows(layout: str | Sequence[str]) -> tuple[str, ...]:
         return tuple(line.strip() for line in layout.strip().split("\n"))
     if isinstance(layout, Sequence) and all(isinstance(row, str) for row in layout):
         return tuple(layout)
-    raise TypeError(_ERR_TYPE.format(type(layout).__name__))
+    raise TypeError(TYPE_ERR.format(type(layout).__name__))
 
 
 def parse_layout(layout: str | Sequence[str] | CliffLayout) -> CliffLayout:
@@ -141,20 +141,20 @@ def parse_layout(layout: str | Sequence[str] | CliffLayout) -> CliffLayout:
         return layout
     rows = _split_rows(layout)
     if not rows or not rows[0]:
-        raise ValueError(_ERR_EMPTY)
+        raise ValueError(EMPTY_ERR)
     n_cols = len(rows[0])
     for r, row in enumerate(rows):
         if len(row) != n_cols:
-            raise ValueError(_ERR_RAGGED.format(n_cols, r, len(row), row))
+            raise ValueError(RAGGED_ERR.format(n_cols, r, len(row), row))
         for c, char in enumerate(row):
             if char not in _CELL_CHARS:
-                raise ValueError(_ERR_CHAR.format(char, r, c))
+                raise ValueError(CHAR_ERR.format(char, r, c))
     chars = [char for row in rows for char in row]
     n_starts = chars.count("S")
     if n_starts != 1:
-        raise ValueError(_ERR_START.format(n_starts))
+        raise ValueError(START_ERR.format(n_starts))
     if "G" not in chars:
-        raise ValueError(_ERR_GOAL)
+        raise ValueError(GOAL_ERR)
 
     n_rows = len(rows)
 
@@ -191,14 +191,14 @@ def parse_layout(layout: str | Sequence[str] | CliffLayout) -> CliffLayout:
 def validate_p_slip(p_slip: float) -> float:
     """Returns ``p_slip`` as a float, raising ``ValueError`` unless it is a number in [0, 1]."""
     if isinstance(p_slip, bool) or not isinstance(p_slip, (int, float)) or not 0.0 <= p_slip <= 1.0:
-        raise ValueError(_ERR_P_SLIP.format(p_slip))
+        raise ValueError(P_SLIP_ERR.format(p_slip))
     return float(p_slip)
 
 
 def validate_max_steps(max_steps: int) -> int:
     """Returns ``max_steps``, raising ``ValueError`` unless it is an integer >= 1."""
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-        raise ValueError(_ERR_MAX_STEPS.format(max_steps))
+        raise ValueError(MAX_STEPS_ERR.format(max_steps))
     return max_steps
 
 

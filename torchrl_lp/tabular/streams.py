@@ -12,6 +12,8 @@ import torch
 
 __all__ = ["mix64", "uniforms"]
 
+NO_COUNTER_ERR = "uniforms needs at least one counter."
+
 _MASK64 = (1 << 64) - 1
 
 
@@ -61,7 +63,7 @@ def uniforms(*counters: torch.Tensor | int) -> torch.Tensor:
         True
     """
     if not counters:
-        raise ValueError("uniforms needs at least one counter.")
+        raise ValueError(NO_COUNTER_ERR)
     state = torch.zeros((), dtype=torch.int64)
     for counter in counters:
         state = mix64(state ^ torch.as_tensor(counter, dtype=torch.int64))

@@ -8,6 +8,8 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_lp.transforms.time_aware import STEP_COUNT_MISSING_ERR
+
 __all__ = ["EpisodeEpsilonGreedy"]
 
 
@@ -46,7 +48,6 @@ class EpisodeEpsilonGreedy(TensorDictModuleBase):
     """
 
     RANGE_ERR = "EpisodeEpsilonGreedy: need 0 <= low <= high <= 1, got low={low}, high={high}."
-    MISSING_ERR = "EpisodeEpsilonGreedy: the tensordict has no {key!r}; add a StepCounter transform to the env."
 
     def __init__(
         self,
@@ -76,7 +77,7 @@ class EpisodeEpsilonGreedy(TensorDictModuleBase):
             return tensordict
         step_count = tensordict.get(self.step_count_key, None)
         if step_count is None:
-            raise KeyError(self.MISSING_ERR.format(key=self.step_count_key))
+            raise KeyError(STEP_COUNT_MISSING_ERR.format(name=type(self).__name__, key=self.step_count_key))
         action = tensordict.get(self.action_key)
         action_values = tensordict.get(self.action_value_key, None)
         device = action.device  # the policy's (the ``device`` config key); on the CPU the same draws as before

@@ -16,6 +16,7 @@ import functools
 
 from torchrl.envs import EnvBase, EnvCreator, GymEnv, ParallelEnv, ToTensorImage, TransformedEnv
 
+from torchrl_lp.envs._common import NUM_WORKERS_ERR
 from torchrl_lp.envs.doom.batched import BatchedDoomEnv
 from torchrl_lp.envs.doom.env import ACTIONS, DoomEngineError, DoomTwoRoutesEnv
 from torchrl_lp.envs.doom.mapgen import DoomMapConfig, MapGeometry, Rect, Scenario, write_scenario
@@ -70,7 +71,7 @@ def make_doom_env(
         >>> env.close()
     """
     if not isinstance(num_workers, int) or num_workers < 1:
-        raise ValueError(f"make_doom_env: num_workers must be an int >= 1, got {num_workers!r}.")
+        raise ValueError(NUM_WORKERS_ERR.format(factory="make_doom_env", value=num_workers))
     make_one = functools.partial(_make_gym_env, categorical_action_encoding, env_kwargs)
     base = make_one() if num_workers == 1 else ParallelEnv(num_workers, EnvCreator(make_one), mp_start_method=mp_start_method)
     env = TransformedEnv(base, ToTensorImage(in_keys=["pixels"]))

@@ -44,6 +44,8 @@ from torchrl_lp.envs.doom.mapgen import DoomMapConfig
 
 __all__ = ["EpisodeStats", "RandomController", "WaypointController", "calibrate", "run_episodes"]
 
+UNKNOWN_FIELD_ERR = "unknown DoomMapConfig field {name!r}; valid: {valid}"
+
 _ACTION = {name: index for index, (name, _) in enumerate(ACTIONS)}
 
 
@@ -60,11 +62,13 @@ class WaypointController:
         turn_in_place_deg: heading error above which the controller stops to turn.
     """
 
+    WAYPOINTS_ERR = "WaypointController needs at least one waypoint."
+
     def __init__(self, waypoints, *, reach_radius: float = 40.0, tolerance_deg: float = 5.0,
                  turn_in_place_deg: float = 30.0):
         self.waypoints = [tuple(map(float, point)) for point in waypoints]
         if not self.waypoints:
-            raise ValueError("WaypointController needs at least one waypoint.")
+            raise ValueError(self.WAYPOINTS_ERR)
         self.reach_radius = reach_radius
         self.tolerance_deg = tolerance_deg
         self.turn_in_place_deg = turn_in_place_deg
@@ -181,7 +185,7 @@ def main(argv=None) -> None:
     for item in args.set:
         name, _, value = item.partition("=")
         if name not in types:
-            raise SystemExit(f"unknown DoomMapConfig field {name!r}; valid: {sorted(types)}")
+            raise SystemExit(UNKNOWN_FIELD_ERR.format(name=name, valid=sorted(types)))
         # Field types are strings here (postponed annotations in mapgen): only monster_offset/spread are floats.
         overrides[name] = float(value) if types[name] == "float" else int(value)
     config = DoomMapConfig(**overrides)

@@ -46,6 +46,7 @@ import gymnasium as gym
 import numpy as np
 import vizdoom as vzd
 
+from torchrl_lp.envs._common import CLOSED_ERR, RENDER_MODE_ERR
 from torchrl_lp.envs.doom.mapgen import MAP_NAME, DoomMapConfig, write_scenario
 
 __all__ = ["ACTIONS", "DoomEngineError", "DoomTwoRoutesEnv", "remove_stale_scratch_dirs"]
@@ -171,12 +172,13 @@ class DoomTwoRoutesEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 35 // 4}
-    ENGINE_CRASH_MESSAGE = (
-        "{env!r}: the ViZDoom engine process is gone ({error}); it crashed or was killed. Create a new env."
-    )
-    CLOSED_MESSAGE = "{env!r}: the env is closed."
-    BAD_CONFIG_MESSAGE = "DoomTwoRoutesEnv: config must be a DoomMapConfig, a mapping of its fields or None, got {config!r}."
-    BAD_ACTION_MESSAGE = "{env!r}: action must be an int in [0, {n}), got {action!r}."
+    ENGINE_CRASH_ERR = "{env!r}: the ViZDoom engine process is gone ({error}); it crashed or was killed. Create a new env."
+    CONFIG_ERR = "DoomTwoRoutesEnv: config must be a DoomMapConfig, a mapping of its fields or None, got {config!r}."
+    ACTION_ERR = "{env!r}: action must be an int in [0, {n}), got {action!r}."
+    FRAME_SIZE_ERR = "DoomTwoRoutesEnv: frame_size must be two positive ints, got {frame_size!r}."
+    FRAME_SKIP_ERR = "DoomTwoRoutesEnv: frame_skip must be >= 1, got {frame_skip!r}."
+    ENGINE_RESOLUTION_ERR = "DoomTwoRoutesEnv: unknown engine_resolution {engine_resolution!r}."
+    MAX_STEPS_ERR = "DoomTwoRoutesEnv: max_steps must be an int >= 1, got {max_steps!r}."
 
     def __init__(
         self,
@@ -194,20 +196,20 @@ class DoomTwoRoutesEnv(gym.Env):
         elif isinstance(config, Mapping):
             config = DoomMapConfig(**config)
         elif not isinstance(config, DoomMapConfig):
-            raise TypeError(self.BAD_CONFIG_MESSAGE.format(config=config))
+            raise TypeError(self.CONFIG_ERR.format(config=config))
         height, width = (int(v) for v in frame_size)
         if height <= 0 or width <= 0:
-            raise ValueError(f"DoomTwoRoutesEnv: frame_size must be two positive ints, got {frame_size!r}.")
+            raise ValueError(self.FRAME_SIZE_ERR.format(frame_size=frame_size))
         if frame_skip < 1:
-            raise ValueError(f"DoomTwoRoutesEnv: frame_skip must be >= 1, got {frame_skip!r}.")
+            raise ValueError(self.FRAME_SKIP_ERR.format(frame_skip=frame_skip))
         if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"DoomTwoRoutesEnv: render_mode must be None or 'rgb_array', got {render_mode!r}.")
+            raise ValueError(RENDER_MODE_ERR.format(env="DoomTwoRoutesEnv", modes="'rgb_array'", value=render_mode))
         if not hasattr(vzd.ScreenResolution, engine_resolution):
-            raise ValueError(f"DoomTwoRoutesEnv: unknown engine_resolution {engine_resolution!r}.")
+            raise ValueError(self.ENGINE_RESOLUTION_ERR.format(engine_resolution=engine_resolution))
         if max_steps is None:
             max_steps = config.episode_timeout_tics // frame_skip
         if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-            raise ValueError(f"DoomTwoRoutesEnv: max_steps must be an int >= 1, got {max_steps!r}.")
+            raise ValueError(self.MAX_STEPS_ERR.format(max_steps=max_steps))
         self.max_steps = max_steps
         self.config = config
         self.frame_skip = int(frame_skip)
@@ -286,11 +288,11 @@ class DoomTwoRoutesEnv(gym.Env):
     def _engine(self, call, *args):
         """Run one engine call; an engine that died raises ``DoomEngineError`` naming this env."""
         if self._closed:
-            raise RuntimeError(self.CLOSED_MESSAGE.format(env=self))
+            raise RuntimeError(CLOSED_ERR.format(env=repr(self)))
         try:
             return call(*args)
         except _ENGINE_FAILURES as error:
-            raise DoomEngineError(self.ENGINE_CRASH_MESSAGE.format(env=self, error=error)) from error
+            raise DoomEngineError(self.ENGINE_CRASH_ERR.format(env=self, error=error)) from error
 
     def _observe(self, finished: bool, dead: bool):
         game = self._game
@@ -337,7 +339,7 @@ class DoomTwoRoutesEnv(gym.Env):
         except TypeError:
             index = -1
         if not 0 <= index < len(self._buttons):
-            raise ValueError(self.BAD_ACTION_MESSAGE.format(env=self, n=len(self._buttons), action=action))
+            raise ValueError(self.ACTION_ERR.format(env=self, n=len(self._buttons), action=action))
         game = self._game
         self._engine(game.make_action, self._buttons[index], self.frame_skip)
         finished = self._engine(game.is_episode_finished)

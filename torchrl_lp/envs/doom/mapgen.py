@@ -46,6 +46,11 @@ __all__ = [
     "write_scenario",
 ]
 
+OVERLAP_ERR = "build_geometry: sectors {a} and {b} overlap for {config}."
+SEGMENT_ERR = "textmap_text: segment {segment} bounds more than two sectors."
+LUMP_NAME_ERR = "pack_wad: lump name {name!r} is longer than 8 characters."
+DIRECTORY_ERR = "write_scenario: directory {directory!r} does not exist."
+
 #: DoomEdNum of the DECORATE-defined stationary shooter (any number unused by freedoom2 works).
 MONSTER_TYPE = 20001
 PLAYER_START_TYPE = 1
@@ -70,9 +75,11 @@ class Rect:
     x1: float
     y1: float
 
+    BOUNDS_ERR = "Rect needs x0 < x1 and y0 < y1, got {rect}."
+
     def __post_init__(self):
         if not (self.x0 < self.x1 and self.y0 < self.y1):
-            raise ValueError(f"Rect needs x0 < x1 and y0 < y1, got {self}.")
+            raise ValueError(self.BOUNDS_ERR.format(rect=self))
 
     def contains(self, x: float, y: float) -> bool:
         """Whether the point ``(x, y)`` lies inside or on the border."""
@@ -126,29 +133,42 @@ class DoomMapConfig:
     episode_timeout_tics: int = 2100
     extra_health_max: int = 30
 
+    POSITIVE_ERR = "DoomMapConfig.{name} must be > 0, got {value!r}."
+    NON_NEGATIVE_ERR = "DoomMapConfig.{name} must be >= 0, got {value}."
+    CORRIDOR_WIDTH_ERR = "DoomMapConfig.corridor_width must lie in [40, room_size], got {corridor_width}."
+    MONSTER_OFFSET_ERR = "DoomMapConfig.monster_offset must lie in (0, 1), got {monster_offset}."
+    ALCOVE_ERR = (
+        "DoomMapConfig: the alcove (width {alcove_width}) at monster_offset {monster_offset} does not fit inside the "
+        "short corridor (length {short_corridor_length})."
+    )
+    SKILL_ERR = "DoomMapConfig.skill must be one of 1..5, got {skill!r}."
+
     def __post_init__(self):
         positive = ("room_size", "short_corridor_length", "corridor_width", "detour_clearance", "alcove_depth",
                     "alcove_width", "monster_damage", "episode_timeout_tics")
         for name in positive:
             if getattr(self, name) <= 0:
-                raise ValueError(f"DoomMapConfig.{name} must be > 0, got {getattr(self, name)!r}.")
+                raise ValueError(self.POSITIVE_ERR.format(name=name, value=getattr(self, name)))
         if self.corridor_width < 40 or self.corridor_width > self.room_size:
-            raise ValueError(f"DoomMapConfig.corridor_width must lie in [40, room_size], got {self.corridor_width}.")
+            raise ValueError(self.CORRIDOR_WIDTH_ERR.format(corridor_width=self.corridor_width))
         if not 0.0 < self.monster_offset < 1.0:
-            raise ValueError(f"DoomMapConfig.monster_offset must lie in (0, 1), got {self.monster_offset}.")
+            raise ValueError(self.MONSTER_OFFSET_ERR.format(monster_offset=self.monster_offset))
         half_alcove = self.alcove_width / 2
         centre = self.monster_offset * self.short_corridor_length
         if centre - half_alcove <= 0 or centre + half_alcove >= self.short_corridor_length:
             raise ValueError(
-                f"DoomMapConfig: the alcove (width {self.alcove_width}) at monster_offset {self.monster_offset} "
-                f"does not fit inside the short corridor (length {self.short_corridor_length})."
+                self.ALCOVE_ERR.format(
+                    alcove_width=self.alcove_width,
+                    monster_offset=self.monster_offset,
+                    short_corridor_length=self.short_corridor_length,
+                )
             )
         if self.skill not in (1, 2, 3, 4, 5):
-            raise ValueError(f"DoomMapConfig.skill must be one of 1..5, got {self.skill!r}.")
+            raise ValueError(self.SKILL_ERR.format(skill=self.skill))
         if self.extra_health_max < 0:
-            raise ValueError(f"DoomMapConfig.extra_health_max must be >= 0, got {self.extra_health_max}.")
+            raise ValueError(self.NON_NEGATIVE_ERR.format(name="extra_health_max", value=self.extra_health_max))
         if self.monster_spread < 0:
-            raise ValueError(f"DoomMapConfig.monster_spread must be >= 0, got {self.monster_spread}.")
+            raise ValueError(self.NON_NEGATIVE_ERR.format(name="monster_spread", value=self.monster_spread))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,7 +233,7 @@ def build_geometry(config: DoomMapConfig) -> MapGeometry:
     for i, (a, _) in enumerate(sectors):
         for b, _ in sectors[i + 1:]:
             if a.overlaps(b):
-                raise ValueError(f"build_geometry: sectors {a} and {b} overlap for {config}.")
+                raise ValueError(OVERLAP_ERR.format(a=a, b=b, config=config))
     # The start sits below the detour's first leg: the long route begins with a turn in place, not a corner to round.
     start = (mid, mid)
     goal_centre = goal_room.center
@@ -289,7 +309,7 @@ def textmap_text(config: DoomMapConfig, geometry: MapGeometry | None = None) -> 
     for key in sorted(owners, key=lambda k: sorted(k)):
         sides = owners[key]
         if len(sides) > 2:
-            raise ValueError(f"textmap_text: segment {sorted(key)} bounds more than two sectors.")
+            raise ValueError(SEGMENT_ERR.format(segment=sorted(key)))
         front_index, a, b = sides[0]
         v1, v2 = vertex(a), vertex(b)
         if len(sides) == 1:
@@ -354,7 +374,7 @@ def pack_wad(lumps: list[tuple[str, bytes]]) -> bytes:
     for name, data in lumps:
         encoded = name.encode("ascii")
         if len(encoded) > 8:
-            raise ValueError(f"pack_wad: lump name {name!r} is longer than 8 characters.")
+            raise ValueError(LUMP_NAME_ERR.format(name=name))
         directory.append(struct.pack("<ii8s", offset, len(data), encoded))
         offset += len(data)
     return struct.pack("<4sii", b"PWAD", len(lumps), header_size + len(body)) + body + b"".join(directory)
@@ -364,7 +384,7 @@ def write_scenario(config: DoomMapConfig, directory: str | Path) -> Scenario:
     """Write ``two_routes.wad`` for ``config`` into ``directory`` (which must exist) and return it with its geometry."""
     directory = Path(directory)
     if not directory.is_dir():
-        raise ValueError(f"write_scenario: directory {str(directory)!r} does not exist.")
+        raise ValueError(DIRECTORY_ERR.format(directory=str(directory)))
     geometry = build_geometry(config)
     wad = pack_wad([
         (MAP_NAME, b""),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from torchrl.envs import EnvBase, EnvCreator, GymEnv, ParallelEnv, ToTensorImage, TransformedEnv
 
+from torchrl_lp.envs._common import NUM_WORKERS_ERR
 from torchrl_lp.envs.grasp.batched import BatchedGraspEnv
 from torchrl_lp.envs.grasp.env import (
     ACTION_NAMES,
@@ -39,7 +40,6 @@ __all__ = [
 ]
 
 ENV_ID = "torchrl_lp/JacoGrasp-v0"
-NUM_WORKERS_ERROR = "num_workers must be an integer >= 1, got {!r}."
 
 
 class _GymEnvFactory:
@@ -89,7 +89,7 @@ def make_grasp_env(
         >>> env.close()
     """
     if isinstance(num_workers, bool) or not isinstance(num_workers, int) or num_workers < 1:
-        raise ValueError(NUM_WORKERS_ERROR.format(num_workers))
+        raise ValueError(NUM_WORKERS_ERR.format(factory="make_grasp_env", value=num_workers))
     factory = _GymEnvFactory(categorical_action_encoding, dict(env_kwargs))
     if num_workers == 1:
         env: EnvBase = factory()

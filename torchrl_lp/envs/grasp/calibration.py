@@ -30,6 +30,7 @@ import numpy as np
 from torchrl_lp.envs.grasp.env import ACTION_NAMES, GRASP_ACTION, GRASP_MODES, JacoGraspEnv
 from torchrl_lp.envs.grasp.scene import GraspLayout
 from torchrl_lp.evaluation import wilson_interval
+from torchrl_lp.evaluation.success import POSITIVE_ERR
 
 __all__ = [
     "RandomController",
@@ -62,12 +63,12 @@ class WaypointController:
         '+y'
     """
 
-    WAYPOINTS_ERROR = "waypoints must be a non-empty sequence of (x, y, z), got shape {}."
+    WAYPOINTS_ERR = "waypoints must be a non-empty sequence of (x, y, z), got shape {shape}."
 
     def __init__(self, waypoints: Sequence[Sequence[float]], *, tolerance: float = 0.03) -> None:
         waypoints = np.asarray(waypoints, dtype=np.float64)
         if waypoints.ndim != 2 or waypoints.shape[0] == 0 or waypoints.shape[1] != 3:
-            raise ValueError(self.WAYPOINTS_ERROR.format(waypoints.shape))
+            raise ValueError(self.WAYPOINTS_ERR.format(shape=waypoints.shape))
         self.waypoints = waypoints
         self.tolerance = float(tolerance)
         self._next = 0
@@ -117,7 +118,7 @@ def _approach(layout: GraspLayout, grasp_mode: str) -> list[tuple[float, float, 
     x, y, _ = layout.object_center
     above = [(x, y, layout.start[2])]
     if grasp_mode not in GRASP_MODES:
-        raise ValueError(f"grasp_mode must be one of {GRASP_MODES}, got {grasp_mode!r}")
+        raise ValueError(JacoGraspEnv.CHOICE_ERR.format(name="grasp_mode", choices=GRASP_MODES, value=grasp_mode))
     return above if grasp_mode == "primitive" else above + [(x, y, layout.workspace_min[2])]
 
 
@@ -197,7 +198,7 @@ def run_controller(
         (2, 0, 11.0)
     """
     if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+        raise ValueError(POSITIVE_ERR.format(name="episodes", value=episodes))
     own_env = env is None
     if own_env:
         env = JacoGraspEnv(**{"obs_mode": "state", **env_kwargs})

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from torchrl_lp.envs._common import CLOSED_ERR, RENDER_MODE_ERR, STEP_BEFORE_RESET_ERR
 from torchrl_lp.envs.grasp.scene import RENDERERS, CameraSpec, GraspLayout, JacoScene
 
 __all__ = [
@@ -122,18 +123,11 @@ class JacoGraspEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
-    OBS_MODE_ERROR = "obs_mode must be one of {}, got {!r}."
-    SUCCESS_MODE_ERROR = "success_mode must be one of {}, got {!r}."
-    GRASP_MODE_ERROR = "grasp_mode must be one of {}, got {!r}."
-    START_ERROR = "start must be one of {}, got {!r}."
-    RENDERER_ERROR = "renderer must be one of {}, got {!r}."
-    RENDER_MODE_ERROR = "render_mode must be None or 'rgb_array', got {!r}."
-    PROBABILITY_ERROR = "p_noise must lie in [0, 1], got {!r}."
-    POSITIVE_ERROR = "{} must be > 0, got {!r}."
-    DISTURBANCE_ERROR = "disturbance_steps must be an integer >= 1, got {!r}."
-    ACTION_ERROR = "action {!r} is not in the action space {}."
-    STEP_BEFORE_RESET_ERROR = "call reset() before step()."
-    CLOSED_ERROR = "this JacoGraspEnv is closed."
+    CHOICE_ERR = "{name} must be one of {choices}, got {value!r}."
+    PROBABILITY_ERR = "p_noise must lie in [0, 1], got {p_noise!r}."
+    POSITIVE_ERR = "{name} must be > 0, got {value!r}."
+    DISTURBANCE_ERR = "disturbance_steps must be an integer >= 1, got {disturbance_steps!r}."
+    ACTION_ERR = "action {action!r} is not in the action space {space}."
 
     def __init__(
         self,
@@ -154,29 +148,29 @@ class JacoGraspEnv(gym.Env):
         render_mode: str | None = None,
     ) -> None:
         if obs_mode not in OBS_MODES:
-            raise ValueError(self.OBS_MODE_ERROR.format(OBS_MODES, obs_mode))
+            raise ValueError(self.CHOICE_ERR.format(name="obs_mode", choices=OBS_MODES, value=obs_mode))
         if success_mode not in SUCCESS_MODES:
-            raise ValueError(self.SUCCESS_MODE_ERROR.format(SUCCESS_MODES, success_mode))
+            raise ValueError(self.CHOICE_ERR.format(name="success_mode", choices=SUCCESS_MODES, value=success_mode))
         if start not in START_MODES:
-            raise ValueError(self.START_ERROR.format(START_MODES, start))
+            raise ValueError(self.CHOICE_ERR.format(name="start", choices=START_MODES, value=start))
         if grasp_mode not in GRASP_MODES:
-            raise ValueError(self.GRASP_MODE_ERROR.format(GRASP_MODES, grasp_mode))
+            raise ValueError(self.CHOICE_ERR.format(name="grasp_mode", choices=GRASP_MODES, value=grasp_mode))
         if renderer not in RENDERERS:
-            raise ValueError(self.RENDERER_ERROR.format(RENDERERS, renderer))
+            raise ValueError(JacoScene.RENDERER_ERR.format(renderers=RENDERERS, renderer=renderer))
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(self.RENDER_MODE_ERROR.format(render_mode))
+            raise ValueError(RENDER_MODE_ERR.format(env="JacoGraspEnv", modes="'rgb_array'", value=render_mode))
         if not 0.0 <= p_noise <= 1.0:
-            raise ValueError(self.PROBABILITY_ERROR.format(p_noise))
+            raise ValueError(self.PROBABILITY_ERR.format(p_noise=p_noise))
         for name, value in (("width", width), ("height", height), ("max_steps", max_steps)):
             if not value > 0:
-                raise ValueError(self.POSITIVE_ERROR.format(name, value))
+                raise ValueError(self.POSITIVE_ERR.format(name=name, value=value))
         self.obs_mode = obs_mode
         self.layout = layout if layout is not None else GraspLayout()
         self.width, self.height = int(width), int(height)
         self.continuous = continuous
         self.p_noise = float(p_noise)
         if not (isinstance(disturbance_steps, (int, np.integer)) and disturbance_steps >= 1):
-            raise ValueError(self.DISTURBANCE_ERROR.format(disturbance_steps))
+            raise ValueError(self.DISTURBANCE_ERR.format(disturbance_steps=disturbance_steps))
         self.disturbance_steps = int(disturbance_steps)
         span = np.arange(-self.disturbance_steps, self.disturbance_steps + 1)
         lattice = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
@@ -214,7 +208,7 @@ class JacoGraspEnv(gym.Env):
     # ------------------------------------------------------------------ helpers
     def _require_scene(self) -> JacoScene:
         if self._scene is None:
-            raise RuntimeError(self.CLOSED_ERROR)
+            raise RuntimeError(CLOSED_ERR.format(env="JacoGraspEnv"))
         return self._scene
 
     def _observation(self, *, success: bool) -> dict[str, np.ndarray]:
@@ -235,7 +229,7 @@ class JacoGraspEnv(gym.Env):
     def _decode(self, action) -> tuple[np.ndarray, bool]:
         """(target displacement in metres, grasp?) of an action."""
         if not self.action_space.contains(action if self.continuous else np.int64(action)):
-            raise ValueError(self.ACTION_ERROR.format(action, self.action_space))
+            raise ValueError(self.ACTION_ERR.format(action=action, space=self.action_space))
         if self.continuous:
             action = np.asarray(action, dtype=np.float64)
             return action[:3] * self.layout.step, bool(action[3] > 0)
@@ -280,7 +274,7 @@ class JacoGraspEnv(gym.Env):
     def step(self, action):
         scene = self._require_scene()
         if self._target is None:
-            raise RuntimeError(self.STEP_BEFORE_RESET_ERROR)
+            raise RuntimeError(STEP_BEFORE_RESET_ERR.format(env="JacoGraspEnv"))
         displacement, grasp = self._decode(action)
         ee = scene.end_effector_position()
         disturbed = self.layout.in_noisy_area(ee) and bool(self.np_random.random() < self.p_noise)

@@ -23,6 +23,10 @@ import pybullet
 
 __all__ = ["RENDERERS", "CameraSpec", "GraspLayout", "JacoScene", "jaco_urdf_path", "write_resolved_urdf"]
 
+NOT_INSTALLED_ERR = "the Jaco2 model needs the '{distribution}' package (pip install it)"
+NO_URDF_ERR = "'{distribution}' is installed but holds no file ending in {suffix!r}"
+MESH_PATHS_ERR = "the Jaco2 URDF has mesh paths outside '{prefix}': {paths}"
+
 RENDERERS = ("proxy", "mesh")
 _DISTRIBUTION = "example-robot-data"
 _URDF_SUFFIX = "kinova_description/robots/kinova.urdf"
@@ -49,11 +53,11 @@ def jaco_urdf_path() -> Path:
     try:
         distribution = importlib.metadata.distribution(_DISTRIBUTION)
     except importlib.metadata.PackageNotFoundError as err:
-        raise FileNotFoundError(f"the Jaco2 model needs the '{_DISTRIBUTION}' package (pip install it)") from err
+        raise FileNotFoundError(NOT_INSTALLED_ERR.format(distribution=_DISTRIBUTION)) from err
     for file in distribution.files or ():
         if str(file).endswith(_URDF_SUFFIX):
             return Path(distribution.locate_file(file))
-    raise FileNotFoundError(f"'{_DISTRIBUTION}' is installed but holds no file ending in {_URDF_SUFFIX!r}")
+    raise FileNotFoundError(NO_URDF_ERR.format(distribution=_DISTRIBUTION, suffix=_URDF_SUFFIX))
 
 
 def write_resolved_urdf(directory: str | Path) -> Path:
@@ -74,7 +78,7 @@ def write_resolved_urdf(directory: str | Path) -> Path:
     text = source.read_text().replace(_PACKAGE_PREFIX, share_dir)
     unresolved = re.findall(r"package://[^\"']+", text)
     if unresolved:
-        raise ValueError(f"the Jaco2 URDF has mesh paths outside '{_PACKAGE_PREFIX}': {unresolved[:3]}")
+        raise ValueError(MESH_PATHS_ERR.format(prefix=_PACKAGE_PREFIX, paths=unresolved[:3]))
     target = Path(directory) / "kinova.urdf"
     target.write_text(text)
     return target
@@ -204,8 +208,8 @@ class JacoScene:
         >>> scene.close()
     """
 
-    RENDERER_ERROR = "renderer must be one of {}, got {!r}."
-    CLOSED_ERROR = "this JacoScene is closed."
+    RENDERER_ERR = "renderer must be one of {renderers}, got {renderer!r}."
+    CLOSED_ERR = "this JacoScene is closed."
     SUBMOVE_LENGTH = 0.01
     IK_ROUNDS = 20
     _CACHE_DECIMALS = 4
@@ -219,7 +223,7 @@ class JacoScene:
         scratch_dir: str | Path | None = None,
     ) -> None:
         if renderer not in RENDERERS:
-            raise ValueError(self.RENDERER_ERROR.format(RENDERERS, renderer))
+            raise ValueError(self.RENDERER_ERR.format(renderers=RENDERERS, renderer=renderer))
         self.layout = layout
         self.renderer = renderer
         self.camera = camera if camera is not None else CameraSpec()
@@ -238,7 +242,7 @@ class JacoScene:
     # ------------------------------------------------------------------ construction
     def _call(self, function, *args, **kwargs):
         if self._client is None:
-            raise RuntimeError(self.CLOSED_ERROR)
+            raise RuntimeError(self.CLOSED_ERR)
         return function(*args, **kwargs, physicsClientId=self._client)
 
     def _static_box(self, box_min, box_max, rgba, *, collide: bool) -> int:
