@@ -30,6 +30,7 @@ WITHOUT_EXAMPLES = {
     "torchrl_lp.training": "package index",
     "torchrl_lp.tabular": "package index",
     "torchrl_lp.objectives._common": "private helpers, exercised by the losses' examples",
+    "torchrl_lp.envs._common": "message templates the envs share, exercised by the envs' tests",
     "torchrl_lp.plotting.doom": "writes figure files (README's)",
     "torchrl_lp.training.algorithms": "learners need a task and an env: tests/test_training.py",
     "torchrl_lp.training.loggers": "loggers write to a run directory",

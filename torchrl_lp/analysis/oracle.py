@@ -36,27 +36,34 @@ __all__ = [
 LayoutLike = str | Sequence[str] | CliffLayout
 PolicyLike = torch.Tensor | Callable[[torch.Tensor, int], torch.Tensor]
 
-Q_SHAPE_ERR = "q_values must have shape [n_states, n_actions], got {}."
-MASK_SHAPE_ERR = "action_mask must be a bool tensor of shape {}, got {}."
-EPSILON_ERR = "epsilon must be in [0, 1], got {!r}."
+Q_SHAPE_ERR = "q_values must have shape [n_states, n_actions], got {shape}."
+MASK_SHAPE_ERR = "action_mask must be a bool tensor of shape {expected}, got {shape}."
+EPSILON_ERR = "epsilon must be in [0, 1], got {epsilon!r}."
 POLICY_SHAPE_ERR = (
-    "policy must be int [n_cells] or [max_steps, n_cells] (actions), or float [n_cells, {2}] or [max_steps, n_cells, {2}] "
-    "(action probabilities), with n_cells={0} and max_steps={1}; got dtype {3} and shape {4}."
+    "policy must be int [n_cells] or [max_steps, n_cells] (actions), or float [n_cells, {n_actions}] or "
+    "[max_steps, n_cells, {n_actions}] (action probabilities), with n_cells={n_cells} and max_steps={max_steps}; got "
+    "dtype {dtype} and shape {shape}."
 )
-POLICY_ACTIONS_ERR = "policy actions must be in {}, got {}."
-POLICY_PROBS_ERR = "policy probabilities must be >= 0 and sum to 1 over the last dim (atol 1e-6); worst row sums to {}."
-POLICY_MASKED_ERR = "policy takes disallowed actions (action_mask False) in states {}."
+POLICY_ACTIONS_ERR = "policy actions must be in {allowed}, got {actions}."
+POLICY_PROBS_ERR = (
+    "policy probabilities must be >= 0 and sum to 1 over the last dim (atol 1e-6); worst row sums to {row_sum}."
+)
+POLICY_MASKED_ERR = "policy takes disallowed actions (action_mask False) in states {states}."
 POLICIES_SHAPE_ERR = (
     "policies must be int [n_policies, 1, n_states] (stationary) or [n_policies, max_steps, n_states], with "
-    "n_states={0} and max_steps={1}; got dtype {2} and shape {3}."
+    "n_states={n_states} and max_steps={max_steps}; got dtype {dtype} and shape {shape}."
 )
-CALLABLE_ERR = "a callable policy maps (states int64 [n_states], t) to int [n_states] or float [n_states, n_actions]: {}"
-Q_TABLE_ERR = "q_values must have shape [n_cells, {1}] = [{0}, {1}], got {2}."
+CALLABLE_ERR = (
+    "a callable policy maps (states int64 [n_states], t) to int [n_states] or float [n_states, n_actions]: {error}"
+)
+Q_TABLE_ERR = "q_values must have shape [n_cells, {n_actions}] = [{n_cells}, {n_actions}], got {shape}."
 Q_TABLE_TIMED_ERR = (
-    "q_values must have shape [n_cells, {1}] = [{0}, {1}] or, time-indexed, [n_cells * (max_steps + 1), {1}] = [{2}, {1}]; "
-    "got {3}."
+    "q_values must have shape [n_cells, {n_actions}] = [{n_cells}, {n_actions}] or, time-indexed, "
+    "[n_cells * (max_steps + 1), {n_actions}] = [{timed_rows}, {n_actions}]; got {shape}."
 )
-NOT_CONVERGED_ERR = "value iteration did not converge within {} iterations (last change {:.3e} > tol {:.1e})."
+NOT_CONVERGED_ERR = (
+    "value iteration did not converge within {max_iter} iterations (last change {change:.3e} > tol {tol:.1e})."
+)
 
 
 @dataclass(frozen=True)
@@ -131,10 +138,10 @@ def greedy_policy(q_values: torch.Tensor, *, atol: float = 0.0, action_mask: tor
         [2]
     """
     if not isinstance(q_values, torch.Tensor) or q_values.ndim < 2:
-        raise ValueError(Q_SHAPE_ERR.format(tuple(getattr(q_values, "shape", ()))))
+        raise ValueError(Q_SHAPE_ERR.format(shape=tuple(getattr(q_values, "shape", ()))))
     if action_mask is not None:
         if action_mask.dtype != torch.bool or tuple(action_mask.shape) != tuple(q_values.shape[-2:]):
-            raise ValueError(MASK_SHAPE_ERR.format(tuple(q_values.shape[-2:]), tuple(action_mask.shape)))
+            raise ValueError(MASK_SHAPE_ERR.format(expected=tuple(q_values.shape[-2:]), shape=tuple(action_mask.shape)))
         q_values = q_values.masked_fill(~action_mask, -torch.inf)
     near_max = q_values >= q_values.max(dim=-1, keepdim=True).values - atol
     # argmax of a bool row returns its first True.
@@ -159,7 +166,7 @@ def epsilon_greedy_policy(q_values: torch.Tensor, *, epsilon: float) -> torch.Te
         [[0.1, 0.7, 0.1, 0.1]]
     """
     if isinstance(epsilon, bool) or not isinstance(epsilon, (int, float)) or not 0.0 <= epsilon <= 1.0:
-        raise ValueError(EPSILON_ERR.format(epsilon))
+        raise ValueError(EPSILON_ERR.format(epsilon=epsilon))
     n_actions = q_values.shape[-1]
     greedy = torch.nn.functional.one_hot(greedy_policy(q_values), n_actions).to(torch.float64)
     return (1.0 - epsilon) * greedy + epsilon / n_actions
@@ -199,7 +206,9 @@ def policy_distribution(
     time_dependent = policy.ndim == stationary_ndim + 1 and max_steps is not None
     expected = ((max_steps,) if time_dependent else ()) + (n_cells,) + (() if stationary_ndim == 1 else (n_actions,))
     if policy.dtype == torch.bool or policy.is_complex() or tuple(policy.shape) != expected:
-        raise ValueError(POLICY_SHAPE_ERR.format(n_cells, max_steps, n_actions, policy.dtype, tuple(policy.shape)))
+        raise ValueError(POLICY_SHAPE_ERR.format(
+                n_cells=n_cells, max_steps=max_steps, n_actions=n_actions, dtype=policy.dtype, shape=tuple(policy.shape)
+            ))
     if not policy.is_floating_point():
         _check_actions(policy, n_actions)
         return torch.nn.functional.one_hot(policy.long(), n_actions).to(torch.float64)
@@ -207,7 +216,7 @@ def policy_distribution(
     row_sums = probs.sum(dim=-1)
     worst = (row_sums - 1.0).abs().max()
     if (probs < 0).any() or worst > 1e-6:
-        raise ValueError(POLICY_PROBS_ERR.format(row_sums.flatten()[(row_sums - 1.0).abs().argmax()].item()))
+        raise ValueError(POLICY_PROBS_ERR.format(row_sum=row_sums.flatten()[(row_sums - 1.0).abs().argmax()].item()))
     return probs
 
 
@@ -216,20 +225,20 @@ def _check_actions(policy: torch.Tensor, n_actions: int) -> None:
     invalid = (policy < 0) | (policy >= n_actions)
     if invalid.any():
         actions = "{" + ", ".join(str(a) for a in range(n_actions)) + "}"
-        raise ValueError(POLICY_ACTIONS_ERR.format(actions, policy[invalid].unique().tolist()))
+        raise ValueError(POLICY_ACTIONS_ERR.format(allowed=actions, actions=policy[invalid].unique().tolist()))
 
 
 def _check_allowed(takes_disallowed: torch.Tensor) -> None:
     """Raises naming the states where the bool ``[..., n_states]`` ``takes_disallowed`` holds."""
     if takes_disallowed.any():
-        raise ValueError(POLICY_MASKED_ERR.format(takes_disallowed.nonzero()[:, -1].unique().tolist()))
+        raise ValueError(POLICY_MASKED_ERR.format(states=takes_disallowed.nonzero()[:, -1].unique().tolist()))
 
 
 def _check_q_table(q_values: torch.Tensor, n_cells: int, n_actions: int = N_ACTIONS) -> None:
     """Raises unless ``q_values`` is a ``[n_cells, n_actions]`` tensor (what every analysis of a learned model takes)."""
     if not isinstance(q_values, torch.Tensor) or tuple(q_values.shape) != (n_cells, n_actions):
         shape = tuple(q_values.shape) if isinstance(q_values, torch.Tensor) else type(q_values).__name__
-        raise ValueError(Q_TABLE_ERR.format(n_cells, n_actions, shape))
+        raise ValueError(Q_TABLE_ERR.format(n_cells=n_cells, n_actions=n_actions, shape=shape))
 
 
 def _terminal_values(mdp: FiniteMDP, batch: tuple[int, ...] = ()) -> torch.Tensor:
@@ -392,7 +401,9 @@ def evaluate_policies(
     policies = torch.as_tensor(policies)
     if (policies.is_floating_point() or policies.is_complex() or policies.dtype == torch.bool or policies.ndim != 3
             or policies.shape[1] not in (1, mdp.max_steps) or policies.shape[2] != mdp.n_states):
-        raise ValueError(POLICIES_SHAPE_ERR.format(mdp.n_states, mdp.max_steps, policies.dtype, tuple(policies.shape)))
+        raise ValueError(POLICIES_SHAPE_ERR.format(
+                n_states=mdp.n_states, max_steps=mdp.max_steps, dtype=policies.dtype, shape=tuple(policies.shape)
+            ))
     _check_actions(policies, mdp.n_actions)
     policies = policies.long()
     _check_allowed(~mdp.action_mask[torch.arange(mdp.n_states), policies] & ~mdp.terminal)
@@ -411,7 +422,7 @@ def _called_policy(mdp: FiniteMDP, policy: Callable, states: torch.Tensor, t: in
     try:
         return _validated_policy(mdp, torch.as_tensor(policy(states, t)), max_steps=None)
     except ValueError as error:
-        raise ValueError(CALLABLE_ERR.format(error)) from error
+        raise ValueError(CALLABLE_ERR.format(error=error)) from error
 
 
 def greedy_table_policy(
@@ -441,7 +452,9 @@ def greedy_table_policy(
     timed_rows = mdp.n_states * (mdp.max_steps + 1)
     shape = tuple(q_values.shape) if isinstance(q_values, torch.Tensor) else type(q_values).__name__
     if shape not in ((mdp.n_states, mdp.n_actions), (timed_rows, mdp.n_actions)):
-        raise ValueError(Q_TABLE_TIMED_ERR.format(mdp.n_states, mdp.n_actions, timed_rows, shape))
+        raise ValueError(Q_TABLE_TIMED_ERR.format(
+                n_cells=mdp.n_states, n_actions=mdp.n_actions, timed_rows=timed_rows, shape=shape
+            ))
     if shape[0] == timed_rows:
         by_steps_left = q_values.reshape(mdp.n_states, mdp.max_steps + 1, -1)
         steps_left = torch.arange(mdp.max_steps, 0, -1)  # after t actions, max_steps - t are left
@@ -516,7 +529,7 @@ def discounted_optimal_policy(
         if change < tol:
             break
     else:
-        raise RuntimeError(NOT_CONVERGED_ERR.format(max_iter, change, tol))
+        raise RuntimeError(NOT_CONVERGED_ERR.format(max_iter=max_iter, change=change, tol=tol))
     policy = greedy_policy(q_values, atol=1e-9, action_mask=mdp.action_mask)
     return DiscountedSolution(gamma=float(gamma), values=values, q_values=q_values, policy=policy)
 

@@ -33,8 +33,8 @@ __all__ = [
     "value_plateaus",
 ]
 
-MATRIX_ERR = "transition_matrix must be a square [n, n] tensor, got shape {}."
-CELLS_ERR = "cells must be a non-empty 1-D tensor of distinct indices in [0, {}), got {}."
+MATRIX_ERR = "transition_matrix must be a square [n, n] tensor, got shape {shape}."
+CELLS_ERR = "cells must be a non-empty 1-D tensor of distinct indices in [0, {n}), got {cells}."
 
 
 def policy_transition_matrix(model: ModelLike, policy: torch.Tensor, *, p_slip: float | None = None) -> torch.Tensor:
@@ -67,7 +67,7 @@ def policy_transition_matrix(model: ModelLike, policy: torch.Tensor, *, p_slip: 
 
 def _check_square(transition_matrix: torch.Tensor) -> None:
     if transition_matrix.ndim != 2 or transition_matrix.shape[0] != transition_matrix.shape[1]:
-        raise ValueError(MATRIX_ERR.format(tuple(transition_matrix.shape)))
+        raise ValueError(MATRIX_ERR.format(shape=tuple(transition_matrix.shape)))
 
 
 def _reachability(transition_matrix: torch.Tensor) -> torch.Tensor:
@@ -199,7 +199,7 @@ def bellman_nullspace(
         or (cells >= n).any()
         or cells.unique().numel() != cells.numel()
     ):
-        raise ValueError(CELLS_ERR.format(n, cells.tolist()))
+        raise ValueError(CELLS_ERR.format(n=n, cells=cells.tolist()))
     block = transition_matrix.to(torch.float64)[cells][:, cells]
     system = torch.eye(cells.numel(), dtype=torch.float64) - gamma * block
     _, singular_values, vh = torch.linalg.svd(system)

@@ -39,7 +39,9 @@ __all__ = ["BatchedEngineEnv", "EngineSlotError", "check_device"]
 
 DEVICES = "'cpu', 'cuda' or 'cuda:<index>'"  # what check_device accepts (and 'auto' where allowed)
 DEVICE_ERR = "{owner}: device must be {choices}, got {device!r}."
-MISSING_DEVICE_ERR = "{owner}: device={device!r}, but torch sees {count} CUDA device(s) on this machine; use {fallback}."
+MISSING_DEVICE_ERR = (
+    "{owner}: device={device!r}, but torch sees {count} CUDA device(s) on this machine; use {fallback}."
+)
 
 
 def _close_all(engines: list[gym.Env]) -> None:
@@ -166,7 +168,9 @@ class BatchedEngineEnv(EnvBase):
         "{env}: slot(s) {slots} finished their episode and were not reset; reset them (\"_reset\") or leave them out "
         "of the step (\"_step\")."
     )
-    SLOT_FAILED_ERR = "{env}: the engine of slot {slot} failed during {phase} ({error}); close() this env and build a new one."
+    SLOT_FAILED_ERR = (
+        "{env}: the engine of slot {slot} failed during {phase} ({error}); close() this env and build a new one."
+    )
     SPACE_ERR = "{env}: unsupported observation space {key!r}: {space}."
 
     def __init__(

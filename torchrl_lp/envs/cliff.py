@@ -72,7 +72,9 @@ class SlipCliffEnv(EnvBase):
         torch.Size([80, 96, 3])
     """
 
-    ACTION_DTYPE_ERR = "SlipCliffEnv expects an integer categorical 'action' of shape {shape}, got dtype {dtype} and shape {got}."
+    ACTION_DTYPE_ERR = (
+        "SlipCliffEnv expects an integer categorical 'action' of shape {shape}, got dtype {dtype} and shape {got}."
+    )
     ACTION_RANGE_ERR = "SlipCliffEnv 'action' must be in {{0, 1, 2, 3}} (up, right, down, left); got {actions}."
     CELL_PIXELS = 16
     # RGB per cell type: free, slip (~), cliff (C), goal (G), wall (#); the start is drawn as free ground.

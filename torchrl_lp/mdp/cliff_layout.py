@@ -52,14 +52,14 @@ ACTION_NAMES = ("up", "right", "down", "left")
 _ACTION_DELTAS = ((-1, 0), (0, 1), (1, 0), (0, -1))
 _CELL_CHARS = frozenset("SGC~.#")
 
-TYPE_ERR = "layout must be a multi-line string, a sequence of row strings or a CliffLayout, got {}."
+TYPE_ERR = "layout must be a multi-line string, a sequence of row strings or a CliffLayout, got {type_name}."
 EMPTY_ERR = "layout has no rows."
-RAGGED_ERR = "layout rows must all have the same length: row 0 has {} characters, row {} has {} ({!r})."
-CHAR_ERR = "layout has unknown character {!r} at (row {}, col {}); allowed: 'S' 'G' 'C' '~' '.' '#'."
-START_ERR = "layout must have exactly one start 'S', found {}."
+RAGGED_ERR = "layout rows must all have the same length: row 0 has {n_cols} characters, row {row} has {length} ({text!r})."
+CHAR_ERR = "layout has unknown character {char!r} at (row {row}, col {col}); allowed: 'S' 'G' 'C' '~' '.' '#'."
+START_ERR = "layout must have exactly one start 'S', found {count}."
 GOAL_ERR = "layout must have at least one goal 'G', found none."
-P_SLIP_ERR = "p_slip must be a number in [0, 1], got {!r}."
-MAX_STEPS_ERR = "max_steps must be an integer >= 1, got {!r}."
+P_SLIP_ERR = "p_slip must be a number in [0, 1], got {p_slip!r}."
+MAX_STEPS_ERR = "max_steps must be an integer >= 1, got {max_steps!r}."
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,7 +116,7 @@ def _split_rows(layout: str | Sequence[str]) -> tuple[str, ...]:
         return tuple(line.strip() for line in layout.strip().split("\n"))
     if isinstance(layout, Sequence) and all(isinstance(row, str) for row in layout):
         return tuple(layout)
-    raise TypeError(TYPE_ERR.format(type(layout).__name__))
+    raise TypeError(TYPE_ERR.format(type_name=type(layout).__name__))
 
 
 def parse_layout(layout: str | Sequence[str] | CliffLayout) -> CliffLayout:
@@ -145,14 +145,14 @@ def parse_layout(layout: str | Sequence[str] | CliffLayout) -> CliffLayout:
     n_cols = len(rows[0])
     for r, row in enumerate(rows):
         if len(row) != n_cols:
-            raise ValueError(RAGGED_ERR.format(n_cols, r, len(row), row))
+            raise ValueError(RAGGED_ERR.format(n_cols=n_cols, row=r, length=len(row), text=row))
         for c, char in enumerate(row):
             if char not in _CELL_CHARS:
-                raise ValueError(CHAR_ERR.format(char, r, c))
+                raise ValueError(CHAR_ERR.format(char=char, row=r, col=c))
     chars = [char for row in rows for char in row]
     n_starts = chars.count("S")
     if n_starts != 1:
-        raise ValueError(START_ERR.format(n_starts))
+        raise ValueError(START_ERR.format(count=n_starts))
     if "G" not in chars:
         raise ValueError(GOAL_ERR)
 
@@ -191,14 +191,14 @@ def parse_layout(layout: str | Sequence[str] | CliffLayout) -> CliffLayout:
 def validate_p_slip(p_slip: float) -> float:
     """Returns ``p_slip`` as a float, raising ``ValueError`` unless it is a number in [0, 1]."""
     if isinstance(p_slip, bool) or not isinstance(p_slip, (int, float)) or not 0.0 <= p_slip <= 1.0:
-        raise ValueError(P_SLIP_ERR.format(p_slip))
+        raise ValueError(P_SLIP_ERR.format(p_slip=p_slip))
     return float(p_slip)
 
 
 def validate_max_steps(max_steps: int) -> int:
     """Returns ``max_steps``, raising ``ValueError`` unless it is an integer >= 1."""
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-        raise ValueError(MAX_STEPS_ERR.format(max_steps))
+        raise ValueError(MAX_STEPS_ERR.format(max_steps=max_steps))
     return max_steps
 
 

@@ -25,37 +25,43 @@ TERMINATION_IS_SUCCESS = frozenset({"CliffWalkingEnv"})
 
 # The discount's rule, for every module that takes a gamma (the oracles, the losses, the configs).
 GAMMA_ERR = "gamma must lie in (0, 1], got {gamma}."
-FIELD_TYPE_ERR = "FiniteMDP.{} must be a {} tensor, got {}."
-FIELD_SHAPE_ERR = "FiniteMDP.{} must have shape {}, got {}."
+FIELD_TYPE_ERR = "FiniteMDP.{field} must be a {dtype} tensor, got {got}."
+FIELD_SHAPE_ERR = "FiniteMDP.{field} must have shape {shape}, got {got}."
 TRANSITIONS_ERR = (
     "transitions must be a float [n_states, n_actions, n_states] tensor, a pair (next_states int64, probs float) of "
     "[n_states, n_actions, n_outcomes] tensors, or a mapping state -> action -> [(prob, next_state, ...), ...] "
-    "(gymnasium's P), got {}."
+    "(gymnasium's P), got {got}."
 )
-TABLE_ROW_ERR = "transitions[{}][{}] must be a non-empty list of (prob, next_state, ...) tuples, got {!r}."
-TABLE_KEYS_ERR = "transitions must list the states 0..{} and, for each, the same actions 0..{}; state {} has actions {}."
-STATES_ERR = "{} must be a bool [{}] mask or a sequence of state indices in [0, {}), got {!r}."
-START_ARG_ERR = "start must be a state index in [0, {}) or a float [{}] distribution, got {!r}."
+TABLE_ROW_ERR = (
+    "transitions[{state}][{action}] must be a non-empty list of (prob, next_state, ...) tuples, got {entries!r}."
+)
+TABLE_KEYS_ERR = (
+    "transitions must list the states 0..{last_state} and, for each, the same actions 0..{last_action}; state {state} "
+    "has actions {actions}."
+)
+STATES_ERR = "{name} must be a bool [{n_states}] mask or a sequence of state indices in [0, {n_states}), got {states!r}."
+START_ARG_ERR = "start must be a state index in [0, {n_states}) or a float [{n_states}] distribution, got {start!r}."
 MIXED_ENTRY_ERR = (
-    "state {} is entered both by transitions that end the episode and by ones that do not (e.g. from state {}, "
-    "action {}): success must be a property of the state entered; pass goal_states= to choose the goal states."
+    "state {state} is entered both by transitions that end the episode and by ones that do not (e.g. from state "
+    "{source}, action {action}): success must be a property of the state entered; pass goal_states= to choose the "
+    "goal states."
 )
 MODEL_ARGS_ERR = (
     "p_slip and max_steps describe a cliff layout; a FiniteMDP carries its own dynamics and step limit, so pass neither "
-    "(got p_slip={!r}, max_steps={!r})."
+    "(got p_slip={p_slip!r}, max_steps={max_steps!r})."
 )
 MIXED_OUTCOME_ERR = (
-    "state {} is entered by successful and unsuccessful terminating transitions (rewards {}); pass goal_states= to "
-    "choose the goal states."
+    "state {state} is entered by successful and unsuccessful terminating transitions (rewards {rewards}); pass "
+    "goal_states= to choose the goal states."
 )
 
 
 def _check_tensor(name: str, value: Any, dtype: torch.dtype, shape: tuple[int, ...] | None) -> None:
     if not isinstance(value, torch.Tensor) or value.dtype != dtype:
         got = value.dtype if isinstance(value, torch.Tensor) else type(value).__name__
-        raise TypeError(FIELD_TYPE_ERR.format(name, dtype, got))
+        raise TypeError(FIELD_TYPE_ERR.format(field=name, dtype=dtype, got=got))
     if shape is not None and tuple(value.shape) != shape:
-        raise ValueError(FIELD_SHAPE_ERR.format(name, list(shape), list(value.shape)))
+        raise ValueError(FIELD_SHAPE_ERR.format(field=name, shape=list(shape), got=list(value.shape)))
 
 
 def _first(mask: torch.Tensor) -> tuple[int, ...]:
@@ -95,33 +101,44 @@ class FiniteMDP:
         ([0.75, 0.25], [2, 1])
     """
 
-    TABLE_SHAPE_ERR = "FiniteMDP.next_states must have shape [n_states, n_actions, n_outcomes] with all sizes >= 1, got {}."
-    NEXT_RANGE_ERR = "FiniteMDP.next_states must be state indices in [0, {}), got {} at (state, action, outcome) {}."
-    NEGATIVE_ERR = "FiniteMDP.probs must be >= 0, got {} at (state, action, outcome) {}."
-    ROW_SUM_ERR = "FiniteMDP.probs must sum to 1 over the outcomes (atol {:g}): (state {}, action {}) sums to {!r}."
-    PADDING_ERR = (
-        "FiniteMDP: an outcome with probability 0 must point to its own state (padding), but (state, action, outcome) {} "
-        "points to state {}."
+    TABLE_SHAPE_ERR = (
+        "FiniteMDP.next_states must have shape [n_states, n_actions, n_outcomes] with all sizes >= 1, got {shape}."
     )
-    GOAL_FAILURE_ERR = "FiniteMDP: states {} are both goal and failure."
-    START_ERR = "FiniteMDP.start must be >= 0 and sum to 1 (atol {:g}), got sum {!r} and minimum {!r}."
-    START_TERMINAL_ERR = "FiniteMDP.start puts probability on terminal (goal or failure) states {}."
-    NO_ACTION_ERR = "FiniteMDP.action_mask allows no action in non-terminal states {}."
-    UNREACHABLE_ERR = "no goal state can be reached from the start distribution (goal states: {})."
+    NEXT_RANGE_ERR = (
+        "FiniteMDP.next_states must be state indices in [0, {n_states}), got {next_state} at (state, action, outcome) "
+        "{where}."
+    )
+    NEGATIVE_ERR = "FiniteMDP.probs must be >= 0, got {prob} at (state, action, outcome) {where}."
+    ROW_SUM_ERR = (
+        "FiniteMDP.probs must sum to 1 over the outcomes (atol {atol:g}): (state {state}, action {action}) sums to "
+        "{total!r}."
+    )
+    PADDING_ERR = (
+        "FiniteMDP: an outcome with probability 0 must point to its own state (padding), but (state, action, outcome) "
+        "{where} points to state {next_state}."
+    )
+    GOAL_FAILURE_ERR = "FiniteMDP: states {states} are both goal and failure."
+    START_ERR = "FiniteMDP.start must be >= 0 and sum to 1 (atol {atol:g}), got sum {total!r} and minimum {minimum!r}."
+    START_TERMINAL_ERR = "FiniteMDP.start puts probability on terminal (goal or failure) states {states}."
+    NO_ACTION_ERR = "FiniteMDP.action_mask allows no action in non-terminal states {states}."
+    UNREACHABLE_ERR = "no goal state can be reached from the start distribution (goal states: {goal_states})."
     NO_GOAL_ERR = "the model has no goal state."
     NO_P_ERR = (
-        "{} has no transition table: FiniteMDP.from_gymnasium needs env.unwrapped.P (gymnasium's toy-text envs: "
+        "{env} has no transition table: FiniteMDP.from_gymnasium needs env.unwrapped.P (gymnasium's toy-text envs: "
         "FrozenLake, CliffWalking, Taxi)."
     )
-    DISCRETE_ERR = "FiniteMDP.from_gymnasium needs Discrete observation and action spaces, got {} and {}."
+    DISCRETE_ERR = (
+        "FiniteMDP.from_gymnasium needs Discrete observation and action spaces, got {observation_space} and "
+        "{action_space}."
+    )
     NO_LIMIT_ERR = (
-        "{} has no step limit (env.spec.max_episode_steps is None): pass max_steps= (an episode is a failure after "
+        "{env} has no step limit (env.spec.max_episode_steps is None): pass max_steps= (an episode is a failure after "
         "max_steps actions)."
     )
-    NO_START_ERR = "{} has no initial_state_distrib: pass start= (a state index or a distribution)."
+    NO_START_ERR = "{env} has no initial_state_distrib: pass start= (a state index or a distribution)."
     GYM_NO_SUCCESS_ERR = (
-        "{}: no goal can be reached: no transition reachable from the start ends the episode in success (terminated with a "
-        "positive reward{}); pass goal_states= to choose the goal states."
+        "{env}: no goal can be reached: no transition reachable from the start ends the episode in success (terminated "
+        "with a positive reward{or_termination}); pass goal_states= to choose the goal states."
     )
 
     next_states: torch.Tensor
@@ -135,7 +152,7 @@ class FiniteMDP:
     def __post_init__(self) -> None:
         _check_tensor("next_states", self.next_states, torch.int64, None)
         if self.next_states.ndim != 3 or 0 in self.next_states.shape:
-            raise ValueError(self.TABLE_SHAPE_ERR.format(list(self.next_states.shape)))
+            raise ValueError(self.TABLE_SHAPE_ERR.format(shape=list(self.next_states.shape)))
         n_states, n_actions, _ = self.next_states.shape
         _check_tensor("probs", self.probs, torch.float64, tuple(self.next_states.shape))
         for name in ("goal", "failure"):
@@ -147,29 +164,29 @@ class FiniteMDP:
         out_of_range = (self.next_states < 0) | (self.next_states >= n_states)
         if out_of_range.any():
             where = _first(out_of_range)
-            raise ValueError(self.NEXT_RANGE_ERR.format(n_states, self.next_states[where].item(), where))
+            raise ValueError(self.NEXT_RANGE_ERR.format(n_states=n_states, next_state=self.next_states[where].item(), where=where))
         if (self.probs < 0).any():
             where = _first(self.probs < 0)
-            raise ValueError(self.NEGATIVE_ERR.format(self.probs[where].item(), where))
+            raise ValueError(self.NEGATIVE_ERR.format(prob=self.probs[where].item(), where=where))
         row_error = (self.probs.sum(-1) - 1.0).abs()
         if (row_error > _PROB_ATOL).any():
             state, action = _first(row_error > _PROB_ATOL)
-            raise ValueError(self.ROW_SUM_ERR.format(_PROB_ATOL, state, action, self.probs[state, action].sum().item()))
+            raise ValueError(self.ROW_SUM_ERR.format(atol=_PROB_ATOL, state=state, action=action, total=self.probs[state, action].sum().item()))
         own_state = torch.arange(n_states).view(-1, 1, 1)
         bad_padding = (self.probs == 0) & (self.next_states != own_state)
         if bad_padding.any():
             where = _first(bad_padding)
-            raise ValueError(self.PADDING_ERR.format(where, self.next_states[where].item()))
+            raise ValueError(self.PADDING_ERR.format(where=where, next_state=self.next_states[where].item()))
         both = self.goal & self.failure
         if both.any():
-            raise ValueError(self.GOAL_FAILURE_ERR.format(both.nonzero().flatten().tolist()))
+            raise ValueError(self.GOAL_FAILURE_ERR.format(states=both.nonzero().flatten().tolist()))
         if (self.start < 0).any() or abs(self.start.sum().item() - 1.0) > _PROB_ATOL:
-            raise ValueError(self.START_ERR.format(_PROB_ATOL, self.start.sum().item(), self.start.min().item()))
+            raise ValueError(self.START_ERR.format(atol=_PROB_ATOL, total=self.start.sum().item(), minimum=self.start.min().item()))
         if (self.start[self.terminal] > 0).any():
-            raise ValueError(self.START_TERMINAL_ERR.format((self.terminal & (self.start > 0)).nonzero().flatten().tolist()))
+            raise ValueError(self.START_TERMINAL_ERR.format(states=(self.terminal & (self.start > 0)).nonzero().flatten().tolist()))
         stuck = ~self.terminal & ~self.action_mask.any(-1)
         if stuck.any():
-            raise ValueError(self.NO_ACTION_ERR.format(stuck.nonzero().flatten().tolist()))
+            raise ValueError(self.NO_ACTION_ERR.format(states=stuck.nonzero().flatten().tolist()))
 
     @property
     def n_states(self) -> int:
@@ -214,7 +231,7 @@ class FiniteMDP:
         if not self.goal.any():
             raise ValueError(self.NO_GOAL_ERR)
         if not (self.reachable() & self.goal).any():
-            raise ValueError(self.UNREACHABLE_ERR.format(self.goal.nonzero().flatten().tolist()))
+            raise ValueError(self.UNREACHABLE_ERR.format(goal_states=self.goal.nonzero().flatten().tolist()))
         return self
 
     # --- constructors ---------------------------------------------------------------------------------------------
@@ -353,18 +370,18 @@ class FiniteMDP:
         name = type(unwrapped).__name__
         table = getattr(unwrapped, "P", None)
         if table is None:
-            raise ValueError(cls.NO_P_ERR.format(name))
+            raise ValueError(cls.NO_P_ERR.format(env=name))
         observation_space, action_space = unwrapped.observation_space, unwrapped.action_space
         if not (hasattr(observation_space, "n") and hasattr(action_space, "n")):
-            raise ValueError(cls.DISCRETE_ERR.format(observation_space, action_space))
+            raise ValueError(cls.DISCRETE_ERR.format(observation_space=observation_space, action_space=action_space))
         n_states, n_actions = int(observation_space.n), int(action_space.n)
         if max_steps is None:
             max_steps = getattr(getattr(env, "spec", None), "max_episode_steps", None)
             if max_steps is None:
-                raise ValueError(cls.NO_LIMIT_ERR.format(name))
+                raise ValueError(cls.NO_LIMIT_ERR.format(env=name))
         if start is None:
             if not hasattr(unwrapped, "initial_state_distrib"):
-                raise ValueError(cls.NO_START_ERR.format(name))
+                raise ValueError(cls.NO_START_ERR.format(env=name))
             start = torch.as_tensor(unwrapped.initial_state_distrib, dtype=torch.float64)
         start = _start_distribution(start, n_states)
         goal_override = None if goal_states is None else _state_mask("goal_states", goal_states, n_states)
@@ -372,7 +389,7 @@ class FiniteMDP:
             table, start, n_actions, goal_override, termination_is_success=name in TERMINATION_IS_SUCCESS
         )
         if not goal.any():
-            raise ValueError(cls.GYM_NO_SUCCESS_ERR.format(name, ", or any termination" if name in TERMINATION_IS_SUCCESS else ""))
+            raise ValueError(cls.GYM_NO_SUCCESS_ERR.format(env=name, or_termination=", or any termination" if name in TERMINATION_IS_SUCCESS else ""))
         rows = {s: (table[s] if live[s] else {a: [(1.0, s)] for a in range(n_actions)}) for s in range(n_states)}
         return cls.from_table(rows, goal=goal, failure=failure, start=start, max_steps=max_steps)
 
@@ -407,7 +424,7 @@ def _classify_gymnasium(
     for state in ends:
         if state in continues or live[state]:
             source = continues.get(state, ends[state][:2])
-            raise ValueError(MIXED_ENTRY_ERR.format(state, *source))
+            raise ValueError(MIXED_ENTRY_ERR.format(state=state, source=source[0], action=source[1]))
     terminal = torch.zeros(n_states, dtype=torch.bool)
     terminal[list(ends)] = True
     if goal_override is not None:
@@ -416,7 +433,7 @@ def _classify_gymnasium(
     for state, entered_with in rewards.items():
         successes = {termination_is_success or reward > 0 for reward in entered_with}
         if len(successes) > 1:
-            raise ValueError(MIXED_OUTCOME_ERR.format(state, sorted(entered_with)))
+            raise ValueError(MIXED_OUTCOME_ERR.format(state=state, rewards=sorted(entered_with)))
         goal[state] = successes.pop()
     return goal, terminal & ~goal, live
 
@@ -427,11 +444,11 @@ def _sparse_table(transitions: Any) -> tuple[torch.Tensor, torch.Tensor]:
     if isinstance(transitions, tuple) and len(transitions) == 2 and all(isinstance(t, torch.Tensor) for t in transitions):
         next_states, probs = transitions
         if next_states.dtype != torch.int64 or not probs.is_floating_point() or next_states.shape != probs.shape or next_states.ndim != 3:
-            raise ValueError(TRANSITIONS_ERR.format(f"a pair of {next_states.dtype} {list(next_states.shape)} and {probs.dtype} {list(probs.shape)} tensors"))
+            raise ValueError(TRANSITIONS_ERR.format(got=f"a pair of {next_states.dtype} {list(next_states.shape)} and {probs.dtype} {list(probs.shape)} tensors"))
         probs = probs.to(torch.float64)
     elif isinstance(transitions, torch.Tensor):
         if not transitions.is_floating_point() or transitions.ndim != 3 or transitions.shape[0] != transitions.shape[2]:
-            raise ValueError(TRANSITIONS_ERR.format(f"a {transitions.dtype} tensor of shape {list(transitions.shape)}"))
+            raise ValueError(TRANSITIONS_ERR.format(got=f"a {transitions.dtype} tensor of shape {list(transitions.shape)}"))
         dense = transitions.to(torch.float64)
         n_outcomes = max(int((dense > 0).sum(-1).max()), 1)
         probs, next_states = dense.topk(n_outcomes, dim=-1)
@@ -439,16 +456,16 @@ def _sparse_table(transitions: Any) -> tuple[torch.Tensor, torch.Tensor]:
         n_states = len(transitions)
         rows = [transitions[s] for s in range(n_states)] if n_states else []
         if not rows:
-            raise ValueError(TRANSITIONS_ERR.format("an empty table"))
+            raise ValueError(TRANSITIONS_ERR.format(got="an empty table"))
         n_actions = len(rows[0])
         for state, row in enumerate(rows):
             if not isinstance(row, (Mapping, Sequence)) or sorted(row.keys() if isinstance(row, Mapping) else range(len(row))) != list(range(n_actions)):
-                raise ValueError(TABLE_KEYS_ERR.format(n_states - 1, n_actions - 1, state, list(row)))
+                raise ValueError(TABLE_KEYS_ERR.format(last_state=n_states - 1, last_action=n_actions - 1, state=state, actions=list(row)))
         outcomes = [[list(rows[s][a]) for a in range(n_actions)] for s in range(n_states)]
         for state, row in enumerate(outcomes):
             for action, entries in enumerate(row):
                 if not entries or not all(isinstance(e, Sequence) and len(e) >= 2 for e in entries):
-                    raise ValueError(TABLE_ROW_ERR.format(state, action, entries))
+                    raise ValueError(TABLE_ROW_ERR.format(state=state, action=action, entries=entries))
         n_outcomes = max(len(entries) for row in outcomes for entries in row)
         probs = torch.zeros(n_states, n_actions, n_outcomes, dtype=torch.float64)
         next_states = torch.arange(n_states).view(-1, 1, 1).repeat(1, n_actions, n_outcomes)
@@ -458,7 +475,7 @@ def _sparse_table(transitions: Any) -> tuple[torch.Tensor, torch.Tensor]:
                     probs[state, action, k] = float(entry[0])
                     next_states[state, action, k] = int(entry[1])
     else:
-        raise ValueError(TRANSITIONS_ERR.format(type(transitions).__name__))
+        raise ValueError(TRANSITIONS_ERR.format(got=type(transitions).__name__))
     own_state = torch.arange(next_states.shape[0]).view(-1, 1, 1).expand_as(next_states)
     return torch.where(probs == 0, own_state, next_states), probs
 
@@ -466,11 +483,11 @@ def _sparse_table(transitions: Any) -> tuple[torch.Tensor, torch.Tensor]:
 def _state_mask(name: str, states: Any, n_states: int) -> torch.Tensor:
     if isinstance(states, torch.Tensor) and states.dtype == torch.bool:
         if tuple(states.shape) != (n_states,):
-            raise ValueError(STATES_ERR.format(name, n_states, n_states, states))
+            raise ValueError(STATES_ERR.format(name=name, n_states=n_states, states=states))
         return states.clone()
     indices = torch.as_tensor(list(states), dtype=torch.long) if not isinstance(states, torch.Tensor) else states
     if indices.is_floating_point() or indices.ndim != 1 or (indices < 0).any() or (indices >= n_states).any():
-        raise ValueError(STATES_ERR.format(name, n_states, n_states, states))
+        raise ValueError(STATES_ERR.format(name=name, n_states=n_states, states=states))
     mask = torch.zeros(n_states, dtype=torch.bool)
     mask[indices.long()] = True
     return mask
@@ -479,13 +496,13 @@ def _state_mask(name: str, states: Any, n_states: int) -> torch.Tensor:
 def _start_distribution(start: Any, n_states: int) -> torch.Tensor:
     if isinstance(start, int) and not isinstance(start, bool):
         if not 0 <= start < n_states:
-            raise ValueError(START_ARG_ERR.format(n_states, n_states, start))
+            raise ValueError(START_ARG_ERR.format(n_states=n_states, start=start))
         distribution = torch.zeros(n_states, dtype=torch.float64)
         distribution[start] = 1.0
         return distribution
     if isinstance(start, torch.Tensor) and start.is_floating_point() and tuple(start.shape) == (n_states,):
         return start.to(torch.float64)
-    raise ValueError(START_ARG_ERR.format(n_states, n_states, start))
+    raise ValueError(START_ARG_ERR.format(n_states=n_states, start=start))
 
 
 ModelLike = FiniteMDP | str | Sequence[str] | CliffLayout
@@ -518,6 +535,6 @@ def as_finite_mdp(
     """
     if isinstance(model, FiniteMDP):
         if p_slip is not None or max_steps is not None:
-            raise ValueError(MODEL_ARGS_ERR.format(p_slip, max_steps))
+            raise ValueError(MODEL_ARGS_ERR.format(p_slip=p_slip, max_steps=max_steps))
         return model
     return FiniteMDP.from_cliff(model, p_slip=p_slip, max_steps=_ANY_STEP_LIMIT if horizon_free else max_steps)

@@ -22,7 +22,7 @@ _ARROWS = ((0.0, -1.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 0.0))
 # Where each action's value is written inside a cell for show_q_values (up, right, down, left).
 _Q_OFFSETS = ((0.0, -0.3), (0.28, 0.0), (0.0, 0.3), (-0.28, 0.0))
 _CELL_STYLE = {"C": ("#303030", "C"), "G": ("#2e8b57", "G"), "#": ("#9e9e9e", "")}
-TRAJECTORY_ERR = "trajectory {} must be a 1-D int tensor of cell indices in [0, {}), got dtype {} and shape {}."
+TRAJECTORY_ERR = "trajectory {index} must be a 1-D int tensor of cell indices in [0, {n_cells}), got dtype {dtype} and shape {shape}."
 
 
 def _new_axes(grid: CliffLayout, title: str | None):
@@ -165,7 +165,7 @@ def plot_trajectories(
             or ((cells < 0) | (cells >= grid.n_cells)).any()
         ):
             shape = tuple(cells.shape) if isinstance(cells, torch.Tensor) else type(cells).__name__
-            raise ValueError(TRAJECTORY_ERR.format(index, grid.n_cells, getattr(cells, "dtype", None), shape))
+            raise ValueError(TRAJECTORY_ERR.format(index=index, n_cells=grid.n_cells, dtype=getattr(cells, "dtype", None), shape=shape))
     figure, axes = _new_axes(grid, title)
     _draw_cells(axes, grid)
     axes.grid(True, color="#dddddd", zorder=0)

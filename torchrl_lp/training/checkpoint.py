@@ -44,10 +44,6 @@ WRITE_ERR = (
     "permissions of {folder}, then rerun with resume=true."
 )
 UNWRITABLE_ERR = "Run directory {path} is not writable ({reason}): fix its permissions or choose another hydra.run.dir."
-LOCKED_ERR = (
-    "Run directory {path} is in use by another run (pid {pid} on host {host}, lock file {lock}). Wait for it to finish, "
-    "or choose another hydra.run.dir."
-)
 STALE_LOCK_WARNING = "Taking over the stale lock {lock} of a run that is gone (pid {pid} on host {host})."
 
 
@@ -192,6 +188,11 @@ class RunDirLock:
         RuntimeError: Run directory ... is in use by another run ...
     """
 
+    LOCKED_ERR = (
+        "Run directory {path} is in use by another run (pid {pid} on host {host}, lock file {lock}). Wait for it to "
+        "finish, or choose another hydra.run.dir."
+    )
+
     FILE = LOCK_FILE
 
     def __init__(self, run_dir: str | Path):
@@ -205,7 +206,7 @@ class RunDirLock:
         except BlockingIOError:
             pid, host = self._holder(file)
             file.close()
-            raise RuntimeError(LOCKED_ERR.format(path=self.path.parent, pid=pid, host=host, lock=self.path)) from None
+            raise RuntimeError(self.LOCKED_ERR.format(path=self.path.parent, pid=pid, host=host, lock=self.path)) from None
         pid, host = self._holder(file)
         if pid != "?":
             log.warning(STALE_LOCK_WARNING.format(lock=self.path, pid=pid, host=host))

@@ -41,10 +41,6 @@ UNEVEN_SPLIT_ERR = "collector {name!r}: train.num_envs={num_envs} must be a mult
 RAY_MISSING_ERR = "collector 'ray' needs Ray: pip install 'torchrl-lp[ray]' (or pip install 'ray>=2.60')."
 RAY_CPUS_ERR = "collector 'ray': worker_cpus must be > 0, got {value!r}."
 TRAJ_IDS = ("collector", "traj_ids")
-UNFINISHED_ERR = (
-    "EpisodeCollector: env slots {slots} were still running after max_steps={max_steps} steps; the env must end every "
-    "episode within its step limit (a truncation)."
-)
 DONE = ("next", "done")
 
 
@@ -101,6 +97,11 @@ class EpisodeCollector:
         >>> collector.shutdown()
     """
 
+    UNFINISHED_ERR = (
+        "EpisodeCollector: env slots {slots} were still running after max_steps={max_steps} steps; the env must end "
+        "every episode within its step limit (a truncation)."
+    )
+
     def __init__(self, env: EnvBase, policy, *, max_steps: int, batches: int | None = None, device=None):
         self.env, self.max_steps, self.batches = env, max_steps, batches
         self.policy = DevicePolicy(policy, env.device, env.device if device is None else device)
@@ -147,7 +148,7 @@ class EpisodeCollector:
                     break
                 td = step_mdp(td, exclude_action=False)
         if bool(live.any()):
-            raise RuntimeError(UNFINISHED_ERR.format(slots=live.reshape(-1).nonzero().squeeze(-1).tolist()[:10], max_steps=self.max_steps))
+            raise RuntimeError(self.UNFINISHED_ERR.format(slots=live.reshape(-1).nonzero().squeeze(-1).tolist()[:10], max_steps=self.max_steps))
         stepped = torch.stack(stepped, -1)
         episodes = torch.stack(steps, len(shape))[stepped]
         slots = torch.arange(self.num_envs, device=env.device).reshape(*shape, 1).expand(stepped.shape)[stepped]

@@ -172,7 +172,9 @@ class DoomTwoRoutesEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 35 // 4}
-    ENGINE_CRASH_ERR = "{env!r}: the ViZDoom engine process is gone ({error}); it crashed or was killed. Create a new env."
+    ENGINE_CRASH_ERR = (
+        "{env!r}: the ViZDoom engine process is gone ({error}); it crashed or was killed. Create a new env."
+    )
     CONFIG_ERR = "DoomTwoRoutesEnv: config must be a DoomMapConfig, a mapping of its fields or None, got {config!r}."
     ACTION_ERR = "{env!r}: action must be an int in [0, {n}), got {action!r}."
     FRAME_SIZE_ERR = "DoomTwoRoutesEnv: frame_size must be two positive ints, got {frame_size!r}."
