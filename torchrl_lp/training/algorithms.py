@@ -35,9 +35,9 @@ class Learner(nn.Module):
         raise NotImplementedError
 
     def minibatches(self, episodes: TensorDictBase, size: int, *, update: str = "minibatch"):
-        """The batches of one pass of ``update`` (:data:`~torchrl_lp.training.configs.UPDATE_RULES`): every transition alone in time order
-        (``sequential``), every episode in turn (``episode_mean``), or the transitions in a random order, ``size`` at a
-        time (``minibatch``; all at once for ``size == 0``)."""
+        """The batches of one pass of ``update`` (:data:`~torchrl_lp.training.configs.UPDATE_RULES`): every
+        transition alone in time order (``sequential``), every episode in turn (``episode_mean``), or the transitions
+        in a random order, ``size`` at a time (``minibatch``; all at once for ``size == 0``)."""
         if update == "sequential":
             yield from episodes.split(1, 0)
             return
@@ -57,9 +57,9 @@ class Learner(nn.Module):
 class ValueLearner(Learner):
     """QL (Eq. 10) or MC (Eq. 9): regress ``Q(s_t, a_t)`` on the (loop-penalised) target, on whole episodes.
 
-    ``config.update`` (:data:`~torchrl_lp.training.configs.UPDATE_RULES`) sets how a batch of episodes becomes SGD steps. A Q-table learns by SGD
-    on ``0.5 * (y - Q)^2`` summed over each step's transitions, each (state, action) pair's terms averaged over its
-    occurrences in the step: ``Q(s, a) += lr * mean(y - Q(s, a))``.
+    ``config.update`` (:data:`~torchrl_lp.training.configs.UPDATE_RULES`) sets how a batch of episodes becomes SGD
+    steps. A Q-table learns by SGD on ``0.5 * (y - Q)^2`` summed over each step's transitions, each (state, action)
+    pair's terms averaged over its occurrences in the step: ``Q(s, a) += lr * mean(y - Q(s, a))``.
 
     - ``sequential``: Algorithm 1 literally: after each episode, one step per transition in time order, so a pair
       repeated in a loop moves once per visit and a QL target ``max_a Q(s_{t+1}, a)`` reads the table as the

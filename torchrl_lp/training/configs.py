@@ -29,7 +29,9 @@ LOOP_MASK_ACTIONS = ("all", "greedy")
 #: ``algo=<family>_lp``: the family's config with ``loop_penalty: true``, named ``<family>_lp``.
 LP_ALIAS_SUFFIX = "_lp"
 BAD_VALUE_ERR = "Config error: {name} must be {rule}, got {value!r}."
-UNKNOWN_KEY_ERR = "Config error: algo.{key} is not a setting of the {family} family ({config}); its settings: {settings}."
+UNKNOWN_KEY_ERR = (
+    "Config error: algo.{key} is not a setting of the {family} family ({config}); its settings: {settings}."
+)
 
 
 def check_values(checks) -> None:
@@ -50,7 +52,7 @@ class AlgoConfig:
     """What every family has; build one of :class:`QLConfig`, :class:`MCConfig`, :class:`PPOConfig`."""
 
     family: ClassVar[str]
-    #: Loop Penalty (Eqs. 9-11): the loop mask phi multiplies the family's target / advantage. False: the plain algorithm.
+    #: Loop Penalty (Eqs. 9-11): the loop mask phi multiplies the family's target / advantage (False: the plain one).
     loop_penalty: bool = False
     #: The discount; 1.0 optimises the success rate itself (the recipe's top-level ``gamma``).
     gamma: float = 1.0
