@@ -92,10 +92,10 @@ def test_help_lists_the_real_choices_of_each_group(tmp_path):
 def test_an_lp_alias_is_its_family_with_loop_penalty(env, family):
     alias = OmegaConf.to_container(config(f"env={env}", f"algo={family}_lp"), resolve=True)
     spelled_out = OmegaConf.to_container(config(f"env={env}", f"algo={family}", "algo.loop_penalty=true"), resolve=True)
-    assert alias["algo"].pop("name") == f"{family}_lp" and spelled_out["algo"].pop("name") == family
     assert alias == spelled_out and alias["algo"]["loop_penalty"] is True
+    assert alias["algo"]["name"] == f"{family}_lp", "results.json's algo and the run directory, however LP was asked for"
     plain = OmegaConf.to_container(config(f"env={env}", f"algo={family}"), resolve=True)
-    assert plain["algo"]["loop_penalty"] is False
+    assert plain["algo"]["loop_penalty"] is False and plain["algo"]["name"] == family
     if (env, family) == ("grasp", "ppo"):  # env_algo/grasp_ppo.yaml: LP on the critic too, only for PPO-LP
         assert alias["algo"]["mask_value_target"] is True and plain["algo"]["mask_value_target"] is False
     if env == "doom":  # env_algo/doom_<family>.yaml, through the alias as through the family's file

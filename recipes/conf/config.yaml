@@ -47,9 +47,10 @@ hydra:
       override_dirname:
         kv_sep: ":"     # e.g. algo.lr:0.01+train.episodes:2000: no "=" or ",", so the path itself is a valid override value
         item_sep: "+"
-        # Already in the path (env, algo, gamma, seed), or not changing the run's results (resume and overwrite reuse its
+        # Already in the path (env, algo, gamma, seed; algo.loop_penalty in algo.name: algo=ql_lp and algo=ql
+        # algo.loop_penalty=true are one run), or not changing the run's results (resume and overwrite reuse its
         # folder; a rerun that differs only in these is refused, never mixed in).
-        exclude_keys: [env, algo, gamma, seed, resume, overwrite, progress, plots, logger, torch_threads]
+        exclude_keys: [env, algo, algo.loop_penalty, gamma, seed, resume, overwrite, progress, plots, logger, torch_threads]
   help:
     app_name: recipes/train.py
     template: |

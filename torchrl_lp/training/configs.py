@@ -14,9 +14,10 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from hydra.core.config_store import ConfigStore
+from omegaconf import OmegaConf
 
 __all__ = ["AlgoConfig", "ValueConfig", "QLConfig", "MCConfig", "PPOConfig", "FAMILIES", "UPDATE_RULES",
-           "LOOP_MASK_ACTIONS", "make_algo_config", "check_values"]
+           "LOOP_MASK_ACTIONS", "algo_name", "make_algo_config", "check_values"]
 
 #: How a value learner turns a batch of whole episodes into SGD steps (``algo.update``):
 #: ``sequential``: Algorithm 1 taken literally, one step per transition in time order (a QL target reads the table as
@@ -180,13 +181,24 @@ def make_algo_config(family: str, **values: Any) -> AlgoConfig:
     return config(**values)
 
 
+def algo_name(family: str, loop_penalty: bool) -> str:
+    """A run's ``algo.name`` (its run directory's and results.json's ``algo``): ``ql``, or ``ql_lp`` with LP however
+    it was asked for (``algo=ql_lp`` or ``algo=ql algo.loop_penalty=true``).
+
+    Examples:
+        >>> algo_name("ql", True), algo_name("ppo", False)
+        ('ql_lp', 'ppo')
+    """
+    return family + LP_ALIAS_SUFFIX if loop_penalty else family
+
+
 def _register_lp_aliases() -> None:
-    """``algo=<family>_lp`` for hydra: ``recipes/conf/algo/<family>.yaml`` with ``loop_penalty: true``, named
-    ``<family>_lp`` (the run directory's and results.json's ``algo``). Registered on import, before any compose."""
+    """For hydra, on import (before any compose): ``algo=<family>_lp``, ``recipes/conf/algo/<family>.yaml`` with
+    ``loop_penalty: true``, and the ``algo_name`` resolver of its ``name: ${algo_name:${.family},${.loop_penalty}}``."""
+    OmegaConf.register_new_resolver("algo_name", algo_name, replace=True)
     store = ConfigStore.instance()
     for family in FAMILIES:
-        name = family + LP_ALIAS_SUFFIX
-        store.store(group="algo", name=name, node={"defaults": [family, "_self_"], "name": name, "loop_penalty": True})
+        store.store(group="algo", name=family + LP_ALIAS_SUFFIX, node={"defaults": [family, "_self_"], "loop_penalty": True})
 
 
 _register_lp_aliases()

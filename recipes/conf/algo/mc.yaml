@@ -4,7 +4,7 @@ defaults:
   - _self_
   # The env's settings for this family, where it has some (env.algo_settings: ??? in its env file): after this file.
   - optional /env_algo: ${env}_mc
-name: mc
+name: ${algo_name:${.family},${.loop_penalty}}  # mc, or mc_lp with LP: the run directory's and results' algo
 family: mc
 loop_penalty: false  # true: the LP variant; algo=mc_lp is this file with loop_penalty: true
 lr: 0.01

@@ -4,7 +4,7 @@ defaults:
   - _self_
   # The env's settings for this family, where it has some (env.algo_settings: ??? in its env file): after this file.
   - optional /env_algo: ${env}_ppo
-name: ppo
+name: ${algo_name:${.family},${.loop_penalty}}  # ppo, or ppo_lp with LP: the run directory's and results' algo
 family: ppo
 loop_penalty: false  # true: the LP variant; algo=ppo_lp is this file with loop_penalty: true
 lr: 1.0e-4

@@ -4,7 +4,7 @@ defaults:
   - _self_
   # The env's settings for this family, where it has some (env.algo_settings: ??? in its env file): after this file.
   - optional /env_algo: ${env}_ql
-name: ql
+name: ${algo_name:${.family},${.loop_penalty}}  # ql, or ql_lp with LP: the run directory's and results' algo
 family: ql
 loop_penalty: false  # true: the LP variant; algo=ql_lp is this file with loop_penalty: true
 lr: 0.1
