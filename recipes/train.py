@@ -16,8 +16,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_lp.training import train
 from torchrl_lp.training.loggers import LOGGERS
+from torchrl_lp.training.run_dir import RESULTS_FILE
 
 CONF = Path(__file__).resolve().parent / "conf"
+REFUSED_ERR = "error: {refused}"
 
 
 def recipe_choices(group: str) -> str:
@@ -42,9 +44,9 @@ def main(cfg: DictConfig) -> float:
     except FileExistsError as refused:
         if hydra_cfg.mode == RunMode.MULTIRUN:
             raise  # hydra runs the sweep's other jobs, then reports this one
-        raise SystemExit(f"error: {refused}") from None  # its message says what to do: no traceback
+        raise SystemExit(REFUSED_ERR.format(refused=refused)) from None  # its message says what to do: no traceback
     print(f"{cfg.env.name}/{cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}: success {results['success_rate']:.3f} "
-          f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes -> {run_dir / 'results.json'}")
+          f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes -> {run_dir / RESULTS_FILE}")
     return results["success_rate"]
 
 

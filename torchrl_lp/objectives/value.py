@@ -15,10 +15,10 @@ from tensordict.utils import NestedKey
 from torchrl.objectives.value import TD0Estimator, ValueEstimatorBase
 from torchrl.objectives.value.functional import reward2go
 
+from torchrl_lp.mdp.finite_mdp import GAMMA_ERR
 from torchrl_lp.objectives.functional import loop_penalised_return, loop_penalised_td0_target
 from torchrl_lp.objectives.loop_penalty import LOOP_MASK_KEY, LoopPenaltyEstimatorMixin
 
-GAMMA_ERR = "gamma must lie in (0, 1], got {gamma}."
 MISSING_TERMINAL_ERR = (
     "LoopPenaltyTD0Estimator needs {terminated!r} (or, without it, {done!r}) in the input tensordict; both are absent."
 )

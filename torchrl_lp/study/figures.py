@@ -37,6 +37,7 @@ __all__ = ["ROUTES", "loop_free_success", "plot_loop_rates", "plot_route_values"
 
 #: The cliff's two routes, each as the greedy policy that is optimal for the discounted binary return at this gamma.
 ROUTES = {"short, risky": 0.6, "long, safe": 0.99}
+BITMASK_ERR = "loop_free_success tracks visited states in an int64 bitmask: at most 62 states, got {n_states}."
 TOO_MANY_STATES_ERR = "loop_free_success: more than {limit} (state, visited set) pairs at step {step}; the model is too large for it."
 
 
@@ -57,7 +58,7 @@ def loop_free_success(mdp, action_probs: torch.Tensor, *, limit: int = 5_000_000
     """
     n_states = mdp.next_states.shape[0]
     if n_states > 62:
-        raise ValueError("loop_free_success tracks visited states in an int64 bitmask: at most 62 states.")
+        raise ValueError(BITMASK_ERR.format(n_states=n_states))
     state = mdp.start.nonzero().squeeze(-1)
     visited = torch.ones_like(state) << state
     prob = mdp.start[state].clone()

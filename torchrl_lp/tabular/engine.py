@@ -70,11 +70,7 @@ TRAIN, EVALUATION = 0, 1
 START, TIE, EXPLORE, RANDOM_ACTION, TRANSITION = range(5)
 N_STREAMS = 5
 
-CHOICE_ERR = "TabularConfig.{name} must be one of {choices}, got {value!r}."
-RANGE_ERR = "TabularConfig.{name} must be {rule}, got {value!r}."
 SEEDS_ERR = "seeds must be a non-empty 1-d tensor of distinct non-negative integers, got {seeds!r}."
-SLOTS_ERR = "train_slots needs one config per seed: {configs} configs for {seeds} seeds."
-MIXED_ERR = "configs trained in one batch must share {fields}; {name} differs: {values}."
 #: What one batch of slots must share (the shape of the program); the rest may differ slot by slot.
 STRUCTURAL_FIELDS = ("family", "update", "time_aware", "episodes", "envs_per_update")
 TABLE_SHAPE_ERR = "q must have shape [seeds, T_q, S, A] = [{n}, {t} or 1, {s}, {a}], got {shape}."
@@ -120,10 +116,13 @@ class TabularConfig:
     episodes: int = 1000
     envs_per_update: int = 1
 
+    CHOICE_ERR = "TabularConfig.{name} must be one of {choices}, got {value!r}."
+    RANGE_ERR = "TabularConfig.{name} must be {rule}, got {value!r}."
+
     def __post_init__(self) -> None:
         for name, choices in (("family", FAMILIES), ("update", UPDATE_RULES), ("loop_mask_actions", LOOP_MASK_ACTIONS)):
             if getattr(self, name) not in choices:
-                raise ValueError(CHOICE_ERR.format(name=name, choices=list(choices), value=getattr(self, name)))
+                raise ValueError(self.CHOICE_ERR.format(name=name, choices=list(choices), value=getattr(self, name)))
         checks = [
             ("gamma", self.gamma, lambda v: 0.0 < v <= 1.0, "in (0, 1]"),
             ("lr", self.lr, lambda v: v > 0.0, "> 0"),
@@ -136,7 +135,7 @@ class TabularConfig:
         ]
         for name, value, ok, rule in checks:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not ok(value):
-                raise ValueError(RANGE_ERR.format(name=name, rule=rule, value=value))
+                raise ValueError(self.RANGE_ERR.format(name=name, rule=rule, value=value))
 
     def epsilon_at(self, episode: int) -> float:
         """Epsilon of training episode ``episode`` (0-based): constant, or falling linearly to 0 (the recipe path's
@@ -228,16 +227,19 @@ class _Slots:
     living_penalty: torch.Tensor
     revisit_penalty: torch.Tensor
 
+    SLOTS_ERR = "train_slots needs one config per seed: {configs} configs for {seeds} seeds."
+    MIXED_ERR = "configs trained in one batch must share {fields}; {name} differs: {values}."
+
     @classmethod
     def of(cls, configs: TabularConfig | Sequence[TabularConfig], n: int) -> _Slots:
         configs = [configs] * n if isinstance(configs, TabularConfig) else list(configs)
         if len(configs) != n:
-            raise ValueError(SLOTS_ERR.format(configs=len(configs), seeds=n))
+            raise ValueError(cls.SLOTS_ERR.format(configs=len(configs), seeds=n))
         fields = STRUCTURAL_FIELDS + (("gamma",) if configs[0].family == "mc" else ())  # MC returns take one gamma
         for name in fields:
             values = sorted({getattr(c, name) for c in configs}, key=str)
             if len(values) > 1:
-                raise ValueError(MIXED_ERR.format(fields=list(fields), name=name, values=values))
+                raise ValueError(cls.MIXED_ERR.format(fields=list(fields), name=name, values=values))
 
         def column(name: str, dtype=torch.float64) -> torch.Tensor:
             return torch.tensor([getattr(c, name) for c in configs], dtype=dtype)
@@ -352,7 +354,7 @@ def loop_masks(batch: EpisodeBatch, *, actions: str = "all") -> torch.Tensor:
     action was greedy zeroes the targets inside it.
     """
     if actions not in LOOP_MASK_ACTIONS:
-        raise ValueError(CHOICE_ERR.format(name="loop_mask_actions", choices=list(LOOP_MASK_ACTIONS), value=actions))
+        raise ValueError(TabularConfig.CHOICE_ERR.format(name="loop_mask_actions", choices=list(LOOP_MASK_ACTIONS), value=actions))
     ends = batch.ends if actions == "all" else batch.ends | ~batch.greedy
     return loop_mask(batch.states, ends)
 

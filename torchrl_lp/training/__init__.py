@@ -4,8 +4,8 @@
 (:func:`~torchrl_lp.training.collectors.make_collector`: in-process, worker processes or Ray), attach loop masks with
 :class:`~torchrl_lp.transforms.LoopMaskTransform`, update, evaluate, log, checkpoint. :mod:`~torchrl_lp.training.variants`
 holds the study's baselines and LP variants (``algo`` keys); :mod:`~torchrl_lp.training.configs` the per-family
-hyper-parameters (:class:`QLConfig`, :class:`MCConfig`, :class:`PPOConfig`); :mod:`~torchrl_lp.study.sweep` names the study's
-rows and runs them over seeds, resumably; :mod:`~torchrl_lp.study.report` writes their report.
+hyper-parameters (:class:`QLConfig`, :class:`MCConfig`, :class:`PPOConfig`). The paper's study, which uses this
+package and is never imported by it, is :mod:`torchrl_lp.study`.
 """
 
 from torchrl_lp.training.algorithms import PPOLearner, ValueLearner, make_learner
