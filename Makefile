@@ -12,7 +12,7 @@ export RL_LOGGING_LEVEL ?= WARNING
 export PYTHONPYCACHEPREFIX ?= $(CURDIR)/$(VENV)/pycache
 unexport PYTHONDONTWRITEBYTECODE
 
-.PHONY: install demo test mutate bench clean
+.PHONY: install demo lint format test mutate bench clean
 
 $(STAMP): pyproject.toml
 	# pip comes from the interpreter's own pip where it has one new enough (22.3, `--python`): 2 s, against 5-7 s for
@@ -36,8 +36,17 @@ demo: $(STAMP)
 
 # Everything, on 2 workers that take one test at a time (tests/conftest.py orders the longest first); a subset:
 # $(PY) -m pytest -m "not engine and not ray and not slow".
-test: $(STAMP)
+test: lint
 	$(PY) -m pytest -q -n 2 --maxschedchunk 1
+
+# ruff (configured in pyproject.toml): the formatter's check and the linter; `make format` applies both.
+lint: $(STAMP)
+	$(VENV)/bin/ruff format --check --quiet .
+	$(VENV)/bin/ruff check --quiet .
+
+format: $(STAMP)
+	$(VENV)/bin/ruff format --quiet .
+	$(VENV)/bin/ruff check --fix --quiet .
 
 # Mutation testing of transforms/ and torchrl_lp/objectives/ (config: [tool.mutmut] in pyproject.toml), niced.
 mutate: $(STAMP)
