@@ -21,10 +21,8 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
 import gymnasium as gym  # noqa: E402
 import torch  # noqa: E402
-from torchrl.envs import GymEnv  # noqa: E402
-from torchrl.envs.utils import step_mdp  # noqa: E402
-
 from _timing import best_times  # noqa: E402
+from torchrl.envs import GymEnv  # noqa: E402
 
 from torchrl_lp.envs import SlipCliffEnv  # noqa: E402
 
@@ -78,8 +76,9 @@ def main() -> None:
 
     gym_env = GymEnv("CliffWalking-v1")
     gym_env.set_seed(0)
-    gymenv_rate = args.gym_steps / _best(lambda: gym_env.rollout(args.gym_steps, break_when_any_done=False),
-                                             args.repeats)
+    gymenv_rate = args.gym_steps / _best(
+        lambda: gym_env.rollout(args.gym_steps, break_when_any_done=False), args.repeats
+    )
     raw_gym = gym.make("CliffWalking-v1")
     raw_gym.reset(seed=0)
     raw_gym.action_space.seed(0)
@@ -96,8 +95,12 @@ def main() -> None:
     print(f"{'path':40s} {'steps/s':>14s} {'x GymEnv.rollout':>17s} {'x raw gym loop':>15s}")
     for name, rate in results.items():
         print(f"{name:40s} {rate:14,.0f} {rate / gymenv_rate:17,.0f} {rate / raw_gym_rate:15,.1f}")
-    print(f"{'GymEnv(CliffWalking-v1).rollout':40s} {gymenv_rate:14,.0f} {1.0:17,.0f} {gymenv_rate / raw_gym_rate:15,.3f}")
-    print(f"{'raw gymnasium CliffWalking-v1 loop':40s} {raw_gym_rate:14,.0f} {raw_gym_rate / gymenv_rate:17,.0f} {1.0:15,.1f}")
+    print(
+        f"{'GymEnv(CliffWalking-v1).rollout':40s} {gymenv_rate:14,.0f} {1.0:17,.0f} {gymenv_rate / raw_gym_rate:15,.3f}"
+    )
+    print(
+        f"{'raw gymnasium CliffWalking-v1 loop':40s} {raw_gym_rate:14,.0f} {raw_gym_rate / gymenv_rate:17,.0f} {1.0:15,.1f}"
+    )
     print()
     for name, rate in results.items():
         meets_rate = "meets" if rate >= 10e6 else "misses"

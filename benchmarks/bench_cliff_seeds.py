@@ -28,8 +28,8 @@ warnings.filterwarnings("ignore", category=FutureWarning)
 import torch  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 
-from torchrl_lp.mdp.finite_mdp import FiniteMDP  # noqa: E402
 from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT  # noqa: E402
+from torchrl_lp.mdp.finite_mdp import FiniteMDP  # noqa: E402
 from torchrl_lp.tabular import TabularConfig, evaluate_sampled, exact_greedy_success, train_seeds  # noqa: E402
 from torchrl_lp.training import train  # noqa: E402
 
@@ -49,8 +49,19 @@ def engine_time(seeds: int, episodes: int, eval_episodes: int, **rule) -> tuple[
 
 def recipe_time(episodes: int, eval_episodes: int) -> tuple[float, float]:
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["env=cliff", "algo=ql_lp", "progress=false", "plots=false", "logger=csv",
-                                                       f"train.episodes={episodes}", f"eval.final_episodes={eval_episodes}", "seed=0"])
+        cfg = compose(
+            config_name="config",
+            overrides=[
+                "env=cliff",
+                "algo=ql_lp",
+                "progress=false",
+                "plots=false",
+                "logger=csv",
+                f"train.episodes={episodes}",
+                f"eval.final_episodes={eval_episodes}",
+                "seed=0",
+            ],
+        )
     with tempfile.TemporaryDirectory() as run_dir:
         start = time.perf_counter()
         results = train(cfg, run_dir)
@@ -68,18 +79,27 @@ def main() -> None:
         args.seeds, args.episodes, args.eval_episodes = 10, 100, 100
     torch.set_num_threads(1)
     load_before = os.getloadavg()
-    rules = {"episode_mean, 8 per update": dict(update="episode_mean", envs_per_update=8),
-             "sequential, 1 per update": dict(update="sequential", envs_per_update=1)}
+    rules = {
+        "episode_mean, 8 per update": dict(update="episode_mean", envs_per_update=8),
+        "sequential, 1 per update": dict(update="sequential", envs_per_update=1),
+    }
     engine = {name: engine_time(args.seeds, args.episodes, args.eval_episodes, **rule) for name, rule in rules.items()}
     recipe_s, recipe_success = recipe_time(args.episodes, args.eval_episodes)
-    print(f"load average before: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}; after: "
-          + " ".join(f"{v:.2f}" for v in os.getloadavg()) + f" ({os.cpu_count()} CPUs)")
-    print(f"recipe path (train env=cliff algo=ql_lp, defaults): 1 seed: {recipe_s:.1f} s, exact success {recipe_success:.3f}; "
-          f"x {args.seeds} seeds ~ {recipe_s * args.seeds:.0f} s")
+    print(
+        f"load average before: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}; after: "
+        + " ".join(f"{v:.2f}" for v in os.getloadavg())
+        + f" ({os.cpu_count()} CPUs)"
+    )
+    print(
+        f"recipe path (train env=cliff algo=ql_lp, defaults): 1 seed: {recipe_s:.1f} s, exact success {recipe_success:.3f}; "
+        f"x {args.seeds} seeds ~ {recipe_s * args.seeds:.0f} s"
+    )
     for name, (engine_s, engine_success) in engine.items():
-        print(f"tabular engine ({name}): {args.seeds} seeds x {args.episodes} episodes (+ {args.eval_episodes}-episode evaluation + "
-              f"exact success): {engine_s:.1f} s ({engine_s / args.seeds:.3f} s per seed), mean exact success {engine_success:.3f}; "
-              f"speed-up per seed vs the recipe path: {recipe_s * args.seeds / engine_s:.1f}x")
+        print(
+            f"tabular engine ({name}): {args.seeds} seeds x {args.episodes} episodes (+ {args.eval_episodes}-episode evaluation + "
+            f"exact success): {engine_s:.1f} s ({engine_s / args.seeds:.3f} s per seed), mean exact success {engine_success:.3f}; "
+            f"speed-up per seed vs the recipe path: {recipe_s * args.seeds / engine_s:.1f}x"
+        )
     slowest = max(engine_s for engine_s, _ in engine.values())
     verdict = "quick mode: not a measurement" if args.quick else ("met" if slowest <= TARGET_S else "missed")
     print(f"target {args.seeds} seeds <= {TARGET_S:.0f} s (slower rule: {slowest:.1f} s): {verdict}")

@@ -47,8 +47,17 @@ def main() -> None:
         started = time.perf_counter()
         # All five collectors stay alive side by side: 0.4 CPU per Ray actor lets the 3 actors fit on 2 cores (Ray
         # would otherwise wait for free CPUs forever).
-        collector = make_collector(name, task.make_env, policy, num_envs=workers, max_steps=task.max_steps, seed=0,
-                                   total_frames=10**12, num_workers=workers, worker_cpus=0.4)
+        collector = make_collector(
+            name,
+            task.make_env,
+            policy,
+            num_envs=workers,
+            max_steps=task.max_steps,
+            seed=0,
+            total_frames=10**12,
+            num_workers=workers,
+            worker_cpus=0.4,
+        )
         iterator = iter(collector)
         next(iterator)  # the first batch: envs and workers up, policy weights delivered
         startup[name, workers] = time.perf_counter() - started
@@ -65,15 +74,24 @@ def main() -> None:
         collector.shutdown()
 
     base = max(rates["sync", 1])
-    print(f"doom, {args.max_steps}-frame rows, MC pixel policy; best of {args.rounds} rounds x {args.batches} batches; "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    print(f"{'collector':<10} {'workers':>7} {'frames/s':>9} {'x sync':>7} {'x same kind, 1 worker':>22} {'start-up s':>10}")
+    print(
+        f"doom, {args.max_steps}-frame rows, MC pixel policy; best of {args.rounds} rounds x {args.batches} batches; "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+    )
+    print(
+        f"{'collector':<10} {'workers':>7} {'frames/s':>9} {'x sync':>7} {'x same kind, 1 worker':>22} {'start-up s':>10}"
+    )
     for name, workers in KINDS:
         rate = max(rates[name, workers])
         scaling = rate / max(rates[name, 1])
-        print(f"{name:<10} {workers:>7} {rate:>9.0f} {rate / base:>7.2f} {scaling:>22.2f} {startup[name, workers]:>10.1f}")
+        print(
+            f"{name:<10} {workers:>7} {rate:>9.0f} {rate / base:>7.2f} {scaling:>22.2f} {startup[name, workers]:>10.1f}"
+        )
     overhead = {w: 1 - max(rates["ray", w]) / max(rates["multisync", w]) for w in (1, 2)}
-    print("Ray overhead vs multisync (share of frames/s lost): " + ", ".join(f"{w} worker(s) {o:+.1%}" for w, o in overhead.items()))
+    print(
+        "Ray overhead vs multisync (share of frames/s lost): "
+        + ", ".join(f"{w} worker(s) {o:+.1%}" for w, o in overhead.items())
+    )
 
 
 if __name__ == "__main__":

@@ -90,8 +90,11 @@ def collector_rate(num_workers: int, frames_per_worker: int, seed: int) -> float
     both with TorchRL's random policy, timed after the first batch (worker start-up)."""
     batch = 100 * num_workers
     kwargs = dict(policy=None, frames_per_batch=batch, total_frames=batch * (1 + frames_per_worker // 100))
-    collector = (Collector(make_doom_env, **kwargs) if num_workers == 1
-                 else MultiSyncCollector([make_doom_env] * num_workers, **kwargs))
+    collector = (
+        Collector(make_doom_env, **kwargs)
+        if num_workers == 1
+        else MultiSyncCollector([make_doom_env] * num_workers, **kwargs)
+    )
     collector.set_seed(seed)
     try:
         batches = iter(collector)
@@ -139,18 +142,28 @@ def main() -> None:
     for name in names:
         print(f"{name:24} {median[name]:15.0f} {best[name]:13.0f} {cpu[name]:25.0f}")
     raw, single = names[0], names[2]
-    print(f"gymnasium / raw        : median {median[names[1]] / median[raw]:5.1%}, best {best[names[1]] / best[raw]:5.1%}")
-    print(f"TorchRL / raw          : median {median[single] / median[raw]:5.1%}, best {best[single] / best[raw]:5.1%}"
-          "  (target >= 50%)")
-    print(f"2 workers / 1 worker   : median {median[names[3]] / median[single]:5.2f}x, "
-          f"best {best[names[3]] / best[single]:5.2f}x  (target >= 1.5x)")
+    print(
+        f"gymnasium / raw        : median {median[names[1]] / median[raw]:5.1%}, best {best[names[1]] / best[raw]:5.1%}"
+    )
+    print(
+        f"TorchRL / raw          : median {median[single] / median[raw]:5.1%}, best {best[single] / best[raw]:5.1%}"
+        "  (target >= 50%)"
+    )
+    print(
+        f"2 workers / 1 worker   : median {median[names[3]] / median[single]:5.2f}x, "
+        f"best {best[names[3]] / best[single]:5.2f}x  (target >= 1.5x)"
+    )
     single_collector = collector_rate(1, args.steps, args.seed)
     multi_collector = collector_rate(2, args.steps, args.seed)
     print(f"Collector, 1 env       : {single_collector:8.0f} agent steps/s (random policy)")
-    print(f"MultiSyncCollector, 2  : {multi_collector:8.0f} agent steps/s  ({multi_collector / single_collector:5.2f}x; "
-          "target >= 1.5x)")
-    print(f"load average after: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
-          "(other jobs on these cores lower every figure and the parallel speed-up most)")
+    print(
+        f"MultiSyncCollector, 2  : {multi_collector:8.0f} agent steps/s  ({multi_collector / single_collector:5.2f}x; "
+        "target >= 1.5x)"
+    )
+    print(
+        f"load average after: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
+        "(other jobs on these cores lower every figure and the parallel speed-up most)"
+    )
 
 
 if __name__ == "__main__":

@@ -102,9 +102,18 @@ def envpool_rate(num_envs: int, steps: int, rng: np.random.Generator) -> float |
         import envpool
     except ImportError:
         return None
-    env = envpool.make("MyWayHome-v1", env_type="gymnasium", num_envs=num_envs, img_height=64, img_width=64,
-                       frame_skip=4, stack_num=1, use_combined_action=True, num_threads=min(num_envs, os.cpu_count() or 1),
-                       seed=0)
+    env = envpool.make(
+        "MyWayHome-v1",
+        env_type="gymnasium",
+        num_envs=num_envs,
+        img_height=64,
+        img_width=64,
+        frame_skip=4,
+        stack_num=1,
+        use_combined_action=True,
+        num_threads=min(num_envs, os.cpu_count() or 1),
+        seed=0,
+    )
     try:
         env.reset()
         actions = env.action_space.n
@@ -140,8 +149,9 @@ def doom_collection(num_envs: int, steps: int, rounds: int, seed: int) -> None:
     batched = task.make_env(num_envs, seed)
     rng = np.random.default_rng(seed)
     # The same engine processes, stepped one slot after the other (threads=1) instead of in the default threads.
-    sequential = TransformedEnv(BatchedDoomEnv(num_envs=num_envs, seed=seed, max_steps=DOOM_MAX_STEPS, threads=1),
-                                StepCounter())
+    sequential = TransformedEnv(
+        BatchedDoomEnv(num_envs=num_envs, seed=seed, max_steps=DOOM_MAX_STEPS, threads=1), StepCounter()
+    )
     try:
         raw = rounds_best(lambda: raw_doom_rate(batched.base_env.engines, steps, rng), rounds)
         ours = rounds_best(lambda: collector_rate(batched, num_envs * steps, 1), rounds)
@@ -150,48 +160,72 @@ def doom_collection(num_envs: int, steps: int, rounds: int, seed: int) -> None:
         batched.close()
         sequential.close()
     with kept_torch_threads():
-        today = TransformedEnv(make_doom_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True,
-                                             max_steps=DOOM_MAX_STEPS), StepCounter())
+        today = TransformedEnv(
+            make_doom_env(num_workers=num_envs, seed=seed, categorical_action_encoding=True, max_steps=DOOM_MAX_STEPS),
+            StepCounter(),
+        )
         try:
             theirs = rounds_best(lambda: collector_rate(today, num_envs * steps, 1), rounds)
         finally:
             today.close(raise_if_closed=False)
     path = "GymEnv" if num_envs == 1 else f"ParallelEnv({num_envs})"
     pool = envpool_rate(num_envs, steps, rng)
-    report(f"Doom collection, {num_envs} engines, random policy, {steps} steps per engine, best of {rounds}", {
-        f"raw ViZDoom loop over the same {num_envs} engines": raw,
-        f"BatchedDoomEnv({num_envs}) + Collector": ours,
-        f"BatchedDoomEnv({num_envs}, threads=1) + Collector": one_thread,
-        f"today: {path} + Collector": theirs,
-        f"EnvPool MyWayHome-v1 x{num_envs} (stock map, reference)": pool,
-    }, f"raw ViZDoom loop over the same {num_envs} engines", {f"BatchedDoomEnv({num_envs}) + Collector": 0.70})
+    report(
+        f"Doom collection, {num_envs} engines, random policy, {steps} steps per engine, best of {rounds}",
+        {
+            f"raw ViZDoom loop over the same {num_envs} engines": raw,
+            f"BatchedDoomEnv({num_envs}) + Collector": ours,
+            f"BatchedDoomEnv({num_envs}, threads=1) + Collector": one_thread,
+            f"today: {path} + Collector": theirs,
+            f"EnvPool MyWayHome-v1 x{num_envs} (stock map, reference)": pool,
+        },
+        f"raw ViZDoom loop over the same {num_envs} engines",
+        {f"BatchedDoomEnv({num_envs}) + Collector": 0.70},
+    )
     print(f"  batched / today's path: {ours / theirs:.2f}x")
 
 
 def grasp_collection(num_envs: int, steps: int, rounds: int, seed: int) -> None:
     task = grasp_task(metric=GridCell(key="ee_pose", cell_size=0.1), max_steps=30, env_kwargs=GRASP_KWARGS)
     batched = task.make_env(num_envs, seed)
-    threaded = TransformedEnv(BatchedGraspEnv(num_envs=num_envs, seed=seed, max_steps=30, threads=2, **GRASP_KWARGS),
-                              StepCounter())
+    threaded = TransformedEnv(
+        BatchedGraspEnv(num_envs=num_envs, seed=seed, max_steps=30, threads=2, **GRASP_KWARGS), StepCounter()
+    )
     try:
         ours = rounds_best(lambda: collector_rate(batched, num_envs * steps, 1), rounds)
         two_threads = rounds_best(lambda: collector_rate(threaded, num_envs * steps, 1), rounds)
     finally:
         batched.close()
         threaded.close()
-    rates = {f"BatchedGraspEnv({num_envs}) + Collector": ours,
-             f"BatchedGraspEnv({num_envs}, threads=2) + Collector": two_threads}
+    rates = {
+        f"BatchedGraspEnv({num_envs}) + Collector": ours,
+        f"BatchedGraspEnv({num_envs}, threads=2) + Collector": two_threads,
+    }
     for workers in sorted({1, num_envs}):
         with kept_torch_threads():
-            today = TransformedEnv(make_grasp_env(num_workers=workers, seed=seed, categorical_action_encoding=True,
-                                                  mp_start_method="fork", max_steps=30, **GRASP_KWARGS), StepCounter())
+            today = TransformedEnv(
+                make_grasp_env(
+                    num_workers=workers,
+                    seed=seed,
+                    categorical_action_encoding=True,
+                    mp_start_method="fork",
+                    max_steps=30,
+                    **GRASP_KWARGS,
+                ),
+                StepCounter(),
+            )
             try:
                 name = "GymEnv" if workers == 1 else f"ParallelEnv({workers})"
-                rates[f"today: {name} + Collector"] = rounds_best(lambda: collector_rate(today, workers * steps, 1), rounds)
+                rates[f"today: {name} + Collector"] = rounds_best(
+                    lambda: collector_rate(today, workers * steps, 1), rounds
+                )
             finally:
                 today.close(raise_if_closed=False)
-    report(f"Grasp collection (64x64 pixels), random policy, {steps} steps per env, best of {rounds}", rates,
-           f"BatchedGraspEnv({num_envs}) + Collector")
+    report(
+        f"Grasp collection (64x64 pixels), random policy, {steps} steps per env, best of {rounds}",
+        rates,
+        f"BatchedGraspEnv({num_envs}) + Collector",
+    )
 
 
 def batched_evaluation(num_envs: int, episodes_per_slot: int, max_steps: int, seed: int) -> None:
@@ -210,26 +244,40 @@ def batched_evaluation(num_envs: int, episodes_per_slot: int, max_steps: int, se
             rates[f"evaluate_success over {slots} slot(s)"] = result.frames / (time.perf_counter() - start)
         finally:
             env.close()
-    report(f"Doom greedy evaluation, untrained MC network, {episodes_per_slot * num_envs} episodes of <= {max_steps} steps",
-           rates, "evaluate_success over 1 slot(s)")
+    report(
+        f"Doom greedy evaluation, untrained MC network, {episodes_per_slot * num_envs} episodes of <= {max_steps} steps",
+        rates,
+        "evaluate_success over 1 slot(s)",
+    )
 
 
 def end_to_end(quick: bool) -> None:
     runs = {"doom mc_lp": ["env=doom", "algo=mc_lp"], "grasp ppo_lp": ["env=grasp", "algo=ppo_lp"]}
     tiny = ["train.episodes=4", "eval.final_episodes=8", "eval.every=2", "eval.episodes=2"] if quick else []
-    print(f"\nEnd to end through recipes/train.py (training + the final evaluation){' (--quick: tiny runs)' if quick else ''}")
+    print(
+        f"\nEnd to end through recipes/train.py (training + the final evaluation){' (--quick: tiny runs)' if quick else ''}"
+    )
     for name, overrides in runs.items():
         with tempfile.TemporaryDirectory(prefix="bench_e2e_") as run_dir:
-            command = [sys.executable, str(ROOT / "recipes" / "train.py"), *overrides, *tiny, "progress=false",
-                       f"hydra.run.dir={run_dir}"]
+            command = [
+                sys.executable,
+                str(ROOT / "recipes" / "train.py"),
+                *overrides,
+                *tiny,
+                "progress=false",
+                f"hydra.run.dir={run_dir}",
+            ]
             print(f"  {' '.join(command[1:])}  [{load()}]")
             start = time.perf_counter()
-            subprocess.run(command, check=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)},
-                           stdout=subprocess.DEVNULL)
+            subprocess.run(
+                command, check=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.DEVNULL
+            )
             seconds = time.perf_counter() - start
         target = E2E_TARGETS[name]
-        print(f"  {name:14} {seconds:7.1f} s  (target <= {target:.0f} s alone on the machine: "
-              f"{'met' if seconds <= target else 'missed'})  [{load()}]")
+        print(
+            f"  {name:14} {seconds:7.1f} s  (target <= {target:.0f} s alone on the machine: "
+            f"{'met' if seconds <= target else 'missed'})  [{load()}]"
+        )
 
 
 def main() -> None:

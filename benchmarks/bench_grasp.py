@@ -71,8 +71,10 @@ def main() -> None:
 
     proxy_ms = render_ms(steps // 2, "proxy")
     mesh_ms = render_ms(max(20, steps // 20), "mesh")
-    print(f"camera frame 64x64     proxy {proxy_ms:7.2f} ms   stock meshes {mesh_ms:7.2f} ms   "
-          f"speed-up x{mesh_ms / proxy_ms:.1f}")
+    print(
+        f"camera frame 64x64     proxy {proxy_ms:7.2f} ms   stock meshes {mesh_ms:7.2f} ms   "
+        f"speed-up x{mesh_ms / proxy_ms:.1f}"
+    )
 
     state = gym_steps_per_second(steps, obs_mode="state")
     proxy = gym_steps_per_second(steps, obs_mode="pixels", renderer="proxy")

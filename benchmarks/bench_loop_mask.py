@@ -6,8 +6,8 @@ share of a collector -> replay buffer loop on a real env. Prints figures and rat
 
 from __future__ import annotations
 
-import time
 import os
+import time
 import warnings
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
@@ -16,10 +16,9 @@ import torch
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 
+from _timing import best_times  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
 from torchrl.data import LazyTensorStorage, ReplayBuffer  # noqa: E402
-
-from _timing import best_times  # noqa: E402
 
 from torchrl_lp.envs import SlipCliffEnv  # noqa: E402
 from torchrl_lp.transforms import EpsilonBall, ExactMatch, LoopMaskTransform  # noqa: E402
@@ -49,8 +48,10 @@ def bench_exact_keys(rows=1024, length=1000):
     n = keys.numel()
     flat = keys.reshape(-1)
     t_mask, t_sort = best_times(lambda: loop_mask(keys, done), lambda: torch.sort(flat))
-    print(f"exact keys B={rows} T={length}: {n / t_mask / 1e6:.1f} M transitions/s; torch.sort of {n} int64 keys: "
-          f"{n / t_sort / 1e6:.1f} M keys/s; ratio {t_sort / t_mask:.2f} (target >= 0.5)")
+    print(
+        f"exact keys B={rows} T={length}: {n / t_mask / 1e6:.1f} M transitions/s; torch.sort of {n} int64 keys: "
+        f"{n / t_sort / 1e6:.1f} M keys/s; ratio {t_sort / t_mask:.2f} (target >= 0.5)"
+    )
 
 
 def bench_vs_literal(length=1000):
@@ -63,8 +64,10 @@ def bench_vs_literal(length=1000):
     t_literal = time.perf_counter() - start
     (t_fast,) = best_times(lambda: loop_mask(keys, done), repeats=20)
     assert loop_mask(keys, done).tolist() == expected
-    print(f"literal Algorithm 1, loop-free T={length}: {t_literal:.2f} s; loop_mask {t_fast * 1e6:.0f} us; "
-          f"speed-up {t_literal / t_fast:,.0f}x (target >= 10,000x)")
+    print(
+        f"literal Algorithm 1, loop-free T={length}: {t_literal:.2f} s; loop_mask {t_fast * 1e6:.0f} us; "
+        f"speed-up {t_literal / t_fast:,.0f}x (target >= 10,000x)"
+    )
 
 
 def bench_pairwise(rows=64, length=500):
@@ -83,7 +86,9 @@ def bench_transform_in_collector_loop(num_envs=64, frames_per_batch=64 * 30, bat
     overhead is the masked extend's extra time against the plain loop (collection + extend)."""
     env = SlipCliffEnv(batch_size=[num_envs], seed=0)
     plain_rb = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch * batches))
-    masked_rb = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch * batches), transform=LoopMaskTransform(ExactMatch("observation")))
+    masked_rb = ReplayBuffer(
+        storage=LazyTensorStorage(frames_per_batch * batches), transform=LoopMaskTransform(ExactMatch("observation"))
+    )
     collector = Collector(env, None, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * batches)
     collect = plain = masked = 0.0
     start = time.perf_counter()
@@ -99,9 +104,11 @@ def bench_transform_in_collector_loop(num_envs=64, frames_per_batch=64 * 30, bat
         start = time.perf_counter()
     collector.shutdown()
     loop = collect + plain
-    print(f"collector -> replay buffer, SlipCliffEnv B={num_envs}, {frames_per_batch * batches} frames: loop {loop:.3f} s "
-          f"(collection {collect:.3f} s, plain extend {plain:.3f} s), extend with LoopMaskTransform {masked:.3f} s; "
-          f"overhead {100 * (masked - plain) / loop:.1f} % of the loop (target <= 5 %)")
+    print(
+        f"collector -> replay buffer, SlipCliffEnv B={num_envs}, {frames_per_batch * batches} frames: loop {loop:.3f} s "
+        f"(collection {collect:.3f} s, plain extend {plain:.3f} s), extend with LoopMaskTransform {masked:.3f} s; "
+        f"overhead {100 * (masked - plain) / loop:.1f} % of the loop (target <= 5 %)"
+    )
 
 
 if __name__ == "__main__":

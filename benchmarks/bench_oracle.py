@@ -19,7 +19,6 @@ import time
 
 import gymnasium as gym
 import torch
-
 from _timing import best_times  # noqa: E402
 
 from torchrl_lp.analysis import FiniteMDP, optimal_success_rate
@@ -38,8 +37,9 @@ def random_model(n_states: int, *, n_actions: int, n_outcomes: int, max_steps: i
     kind = torch.rand(n_states, generator=generator)
     goal, failure = kind < 0.01, (kind >= 0.01) & (kind < 0.06)
     goal[0] = failure[0] = False
-    return FiniteMDP.from_table((next_states, probs / probs.sum(-1, keepdim=True)), goal=goal, failure=failure, start=0,
-                                max_steps=max_steps)
+    return FiniteMDP.from_table(
+        (next_states, probs / probs.sum(-1, keepdim=True)), goal=goal, failure=failure, start=0, max_steps=max_steps
+    )
 
 
 def python_value_iteration(table, goal: list[bool], terminal: list[bool], steps: int) -> list[float]:
@@ -63,12 +63,17 @@ def python_value_iteration(table, goal: list[bool], terminal: list[bool], steps:
     return values
 
 
-def python_policy_evaluation(table, goal: list[bool], terminal: list[bool], policy: list[int], steps: int) -> list[float]:
+def python_policy_evaluation(
+    table, goal: list[bool], terminal: list[bool], policy: list[int], steps: int
+) -> list[float]:
     """The success probability from every state of a deterministic policy within ``steps`` actions, plain Python (the
     hook's baseline)."""
     values = [1.0 if g else 0.0 for g in goal]
     for _ in range(steps):
-        values = [values[s] if terminal[s] else sum(p * values[n] for n, p in zip(*table[s][policy[s]])) for s in range(len(table))]
+        values = [
+            values[s] if terminal[s] else sum(p * values[n] for n, p in zip(*table[s][policy[s]]))
+            for s in range(len(table))
+        ]
     return values
 
 
@@ -81,9 +86,11 @@ def compare_hook(repeats: int) -> None:
     reference = python_policy_evaluation(table, goal, terminal, policy, mdp.max_steps)[DEFAULT_START]
     assert abs(task.exact_success(q_table) - reference) < 1e-12, "the cliff hook and the plain-Python evaluation differ"
     rounds = 200
-    hook, python = best_times(lambda: [task.exact_success(q_table) for _ in range(rounds)],
-                              lambda: [python_policy_evaluation(table, goal, terminal, policy, mdp.max_steps) for _ in range(rounds)],
-                              repeats=repeats)
+    hook, python = best_times(
+        lambda: [task.exact_success(q_table) for _ in range(rounds)],
+        lambda: [python_policy_evaluation(table, goal, terminal, policy, mdp.max_steps) for _ in range(rounds)],
+        repeats=repeats,
+    )
     print(f"cliff Task.exact_success (greedy Q-table, S={mdp.n_states}, T={mdp.max_steps}), per call:")
     print(f"  hook (vectorised)            {hook / rounds * 1e3:9.4f} ms")
     print(f"  plain-Python evaluation      {python / rounds * 1e3:9.4f} ms")
@@ -96,15 +103,21 @@ def compare(name: str, mdp: FiniteMDP, python_steps: int, repeats: int) -> None:
     python_steps = min(python_steps, mdp.max_steps)
     solution = optimal_success_rate(mdp)
     reference = python_value_iteration(table, goal, terminal, python_steps)
-    difference = (solution.values[mdp.max_steps - python_steps] - torch.tensor(reference, dtype=torch.float64)).abs().max()
+    difference = (
+        (solution.values[mdp.max_steps - python_steps] - torch.tensor(reference, dtype=torch.float64)).abs().max()
+    )
     assert difference < 1e-12, f"{name}: the oracle and the plain-Python value iteration differ by {difference:.3e}"
     vectorised, python = best_times(
-        lambda: optimal_success_rate(mdp), lambda: python_value_iteration(table, goal, terminal, python_steps), repeats=repeats
+        lambda: optimal_success_rate(mdp),
+        lambda: python_value_iteration(table, goal, terminal, python_steps),
+        repeats=repeats,
     )
     python_full = python * mdp.max_steps / python_steps
     scaled = "" if python_steps == mdp.max_steps else f" (scaled from {python_steps} of {mdp.max_steps} steps)"
-    print(f"{name}: S={mdp.n_states} A={mdp.n_actions} K={mdp.next_states.shape[-1]} T={mdp.max_steps}; "
-          f"optimum {solution.success_rate:.6f}")
+    print(
+        f"{name}: S={mdp.n_states} A={mdp.n_actions} K={mdp.next_states.shape[-1]} T={mdp.max_steps}; "
+        f"optimum {solution.success_rate:.6f}"
+    )
     print(f"  oracle (vectorised)          {vectorised:9.4f} s")
     print(f"  plain-Python value iteration {python_full:9.4f} s{scaled}")
     print(f"  speed-up                     {python_full / vectorised:9.1f}x")
@@ -116,7 +129,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200, help="step limit of the random model")
     parser.add_argument("--actions", type=int, default=4)
     parser.add_argument("--outcomes", type=int, default=4, help="next states per (state, action) of the random model")
-    parser.add_argument("--python-steps", type=int, default=10, help="backward steps the baseline runs on the random model")
+    parser.add_argument(
+        "--python-steps", type=int, default=10, help="backward steps the baseline runs on the random model"
+    )
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -126,7 +141,9 @@ def main() -> None:
     model = random_model(args.states, n_actions=args.actions, n_outcomes=args.outcomes, max_steps=args.steps)
     compare("random model", model, python_steps=args.python_steps, repeats=args.repeats)
     compare_hook(args.repeats)
-    print(f"torch threads: 1; load average (1, 5, 15 min): {os.getloadavg()}; total {time.perf_counter() - started:.1f} s")
+    print(
+        f"torch threads: 1; load average (1, 5, 15 min): {os.getloadavg()}; total {time.perf_counter() - started:.1f} s"
+    )
 
 
 if __name__ == "__main__":

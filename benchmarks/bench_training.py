@@ -129,25 +129,37 @@ def bench_lp_overhead(family: str, plain_algo: str, lp_algo: str, iterations: in
     # Each LP iteration ran back to back with a plain one: the median of their ratios is the least load-dependent figure.
     pairs = zip(lp_rows[WARMUP_ITERATIONS:], plain_rows[WARMUP_ITERATIONS:])
     whole = statistics.median(lp["iteration"] / plain["iteration"] for lp, plain in pairs) - 1
-    print(f"{family}: whole iteration (collect + mask + update), median of {iterations - WARMUP_ITERATIONS} "
-          f"(after {WARMUP_ITERATIONS} warm-up), {plain_cfg.train.num_envs} episodes/iteration")
-    print(f"  {plain_algo:<7} {plain_iter * 1e3:7.2f} ms/iter (collect {median_of(plain_rows, 'collect') * 1e3:6.2f}, "
-          f"update {median_of(plain_rows, 'update') * 1e3:6.2f}), {median_of(plain_rows, 'transitions'):5.0f} transitions/iter")
-    print(f"  {lp_algo:<7} {lp_iter * 1e3:7.2f} ms/iter (collect {median_of(lp_rows, 'collect') * 1e3:6.2f}, "
-          f"mask {median_of(lp_rows, 'mask') * 1e3:5.2f}, update {median_of(lp_rows, 'update') * 1e3:6.2f}), "
-          f"{median_of(lp_rows, 'transitions'):5.0f} transitions/iter")
-    print(f"  LP overhead, whole iteration (median of back-to-back ratios): {100 * whole:+.1f} % "
-          f"({'meets' if whole <= OVERHEAD_TARGET else 'MISSES'} the <= {100 * OVERHEAD_TARGET:.0f} % target; "
-          f"the two runs' policies, hence episodes, differ)")
+    print(
+        f"{family}: whole iteration (collect + mask + update), median of {iterations - WARMUP_ITERATIONS} "
+        f"(after {WARMUP_ITERATIONS} warm-up), {plain_cfg.train.num_envs} episodes/iteration"
+    )
+    print(
+        f"  {plain_algo:<7} {plain_iter * 1e3:7.2f} ms/iter (collect {median_of(plain_rows, 'collect') * 1e3:6.2f}, "
+        f"update {median_of(plain_rows, 'update') * 1e3:6.2f}), {median_of(plain_rows, 'transitions'):5.0f} transitions/iter"
+    )
+    print(
+        f"  {lp_algo:<7} {lp_iter * 1e3:7.2f} ms/iter (collect {median_of(lp_rows, 'collect') * 1e3:6.2f}, "
+        f"mask {median_of(lp_rows, 'mask') * 1e3:5.2f}, update {median_of(lp_rows, 'update') * 1e3:6.2f}), "
+        f"{median_of(lp_rows, 'transitions'):5.0f} transitions/iter"
+    )
+    print(
+        f"  LP overhead, whole iteration (median of back-to-back ratios): {100 * whole:+.1f} % "
+        f"({'meets' if whole <= OVERHEAD_TARGET else 'MISSES'} the <= {100 * OVERHEAD_TARGET:.0f} % target; "
+        f"the two runs' policies, hence episodes, differ)"
+    )
     for row in lp_rows:
-        row["lp_cost"] = row["mask"] + row["update"] - row["twin_update"]  # paired: both ran on one batch, moments apart
+        row["lp_cost"] = (
+            row["mask"] + row["update"] - row["twin_update"]
+        )  # paired: both ran on one batch, moments apart
     lp_cost, twin_update = median_of(lp_rows, "lp_cost"), median_of(lp_rows, "twin_update")
     # Against the same iteration with the plain update in place of mask + LP update: what LP alone adds, free of the two
     # policies' different episodes (a shorter episode also means more auto-resets in the collector's fixed-length rows).
     same_data = lp_cost / (median_of(lp_rows, "collect") + twin_update)
-    print(f"  same batch: mask {median_of(lp_rows, 'mask') * 1e3:.2f} ms + {lp_algo} update {median_of(lp_rows, 'update') * 1e3:.2f} ms "
-          f"vs {plain_algo} update {twin_update * 1e3:.2f} ms; median paired extra {lp_cost * 1e3:+.2f} ms = {100 * same_data:+.1f} % "
-          f"per iteration ({'meets' if same_data <= OVERHEAD_TARGET else 'MISSES'} the target)")
+    print(
+        f"  same batch: mask {median_of(lp_rows, 'mask') * 1e3:.2f} ms + {lp_algo} update {median_of(lp_rows, 'update') * 1e3:.2f} ms "
+        f"vs {plain_algo} update {twin_update * 1e3:.2f} ms; median paired extra {lp_cost * 1e3:+.2f} ms = {100 * same_data:+.1f} % "
+        f"per iteration ({'meets' if same_data <= OVERHEAD_TARGET else 'MISSES'} the target)"
+    )
 
 
 def first_reaching(history: list[dict[str, float]], key: str) -> dict[str, float] | None:
@@ -157,7 +169,9 @@ def first_reaching(history: list[dict[str, float]], key: str) -> dict[str, float
 def describe(row: dict[str, float] | None, budget: int) -> str:
     if row is None:
         return f"NEVER within {budget} episodes"
-    return f"{row['wall_time_s']:6.1f} s at episode {row['episodes']:5d} (exact success then {row['exact_success']:.3f})"
+    return (
+        f"{row['wall_time_s']:6.1f} s at episode {row['episodes']:5d} (exact success then {row['exact_success']:.3f})"
+    )
 
 
 def median_hit(rows: list[dict[str, float] | None], key: str) -> float:
@@ -185,31 +199,43 @@ def bench_time_to_solve(seeds: int, episodes: int | None) -> None:
             budget = results["train_episodes"]
             eval_hits.append(first_reaching(results["history"], "eval_success"))
             exact_hits.append(first_reaching(results["history"], "exact_success"))
-            print(f"  seed {seed}: 10-episode eval >= {SOLVED}: {describe(eval_hits[-1], budget)}; exact >= {SOLVED}: "
-                  f"{describe(exact_hits[-1], budget)}; final: {results['success_rate']:.3f} over {results['eval_episodes']} "
-                  f"episodes (exact {results['exact_greedy_success']:.3f}; best exact during training "
-                  f"{max(row['exact_success'] for row in results['history']):.3f}), run {results['wall_time_s']:.1f} s")
+            print(
+                f"  seed {seed}: 10-episode eval >= {SOLVED}: {describe(eval_hits[-1], budget)}; exact >= {SOLVED}: "
+                f"{describe(exact_hits[-1], budget)}; final: {results['success_rate']:.3f} over {results['eval_episodes']} "
+                f"episodes (exact {results['exact_greedy_success']:.3f}; best exact during training "
+                f"{max(row['exact_success'] for row in results['history']):.3f}), run {results['wall_time_s']:.1f} s"
+            )
     print(f"  median over {seeds} seeds, 10-episode eval >= {SOLVED}: {format_median(eval_hits, budget)}")
     print(f"  median over {seeds} seeds, exact greedy success >= {SOLVED}: {format_median(exact_hits, budget)}")
-    print("  (wall seconds include the 10-episode evaluation and the exact analysis after every update; a 10/10 "
-          "evaluation also happens by chance for a policy of true success p with probability p^10 per evaluation)")
+    print(
+        "  (wall seconds include the 10-episode evaluation and the exact analysis after every update; a 10/10 "
+        "evaluation also happens by chance for a policy of true success p with probability p^10 per evaluation)"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--iterations", type=int, default=80, help="training iterations per run in the overhead benchmark")
+    parser.add_argument(
+        "--iterations", type=int, default=80, help="training iterations per run in the overhead benchmark"
+    )
     parser.add_argument("--seeds", type=int, default=5, help="seeds of the time-to-solve benchmark")
-    parser.add_argument("--episodes", type=int, default=None, help="training episodes per time-to-solve run (default: the config's)")
+    parser.add_argument(
+        "--episodes", type=int, default=None, help="training episodes per time-to-solve run (default: the config's)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     started = time.perf_counter()
-    print(f"load average at start (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
+    print(
+        f"load average at start (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores"
+    )
     print("== LP overhead per training iteration, default cliff ==")
     for family, plain_algo, lp_algo in FAMILIES:
         bench_lp_overhead(family, plain_algo, lp_algo, args.iterations)
     print(f"== Time to solve: QL-LP, gamma 1, default cliff, {args.seeds} seeds ==")
     bench_time_to_solve(args.seeds, args.episodes)
-    print(f"load average at end: {', '.join(f'{x:.2f}' for x in os.getloadavg())}; total {time.perf_counter() - started:.0f} s")
+    print(
+        f"load average at end: {', '.join(f'{x:.2f}' for x in os.getloadavg())}; total {time.perf_counter() - started:.0f} s"
+    )
 
 
 if __name__ == "__main__":

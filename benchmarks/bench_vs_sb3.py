@@ -81,20 +81,27 @@ except ImportError:  # pragma: no cover - depends on the optional extra
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from tensordict.nn import TensorDictSequential  # noqa: E402
 from torch import nn  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
 from torchrl.data import LazyTensorStorage, ReplayBuffer  # noqa: E402
 from torchrl.envs import GymEnv  # noqa: E402
 from torchrl.modules import EGreedyModule  # noqa: E402
 from torchrl.objectives.value import GAE  # noqa: E402
-from tensordict.nn import TensorDictSequential  # noqa: E402
 
 import torchrl_lp.envs  # noqa: E402,F401  (registers the gymnasium ids)
 from torchrl_lp.analysis import evaluate_policy, greedy_policy  # noqa: E402
-from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, N_ACTIONS  # noqa: E402
 from torchrl_lp.envs.grasp import ACTION_NAMES, make_grasp_env  # noqa: E402
 from torchrl_lp.evaluation import evaluate_success, wilson_interval  # noqa: E402
-from torchrl_lp.models import MLPQNet, PPOConvNet, PPOMLPNet, make_ppo_actor_critic, make_q_value_actor, split_ppo_actor_critic  # noqa: E402
+from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, N_ACTIONS  # noqa: E402
+from torchrl_lp.models import (
+    MLPQNet,
+    PPOConvNet,
+    PPOMLPNet,
+    make_ppo_actor_critic,
+    make_q_value_actor,
+    split_ppo_actor_critic,
+)  # noqa: E402
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss  # noqa: E402
 from torchrl_lp.training.algorithms import write_gae  # noqa: E402
 from torchrl_lp.transforms import ExactMatch, GridCell, LoopMaskTransform  # noqa: E402
@@ -181,7 +188,9 @@ def time_sb3_updates(model) -> list[float]:
     return spent
 
 
-def gradient_step(optimizer: torch.optim.Optimizer, loss_module: nn.Module, value: torch.Tensor, max_grad_norm: float) -> None:
+def gradient_step(
+    optimizer: torch.optim.Optimizer, loss_module: nn.Module, value: torch.Tensor, max_grad_norm: float
+) -> None:
     """One clipped Adam step, as SB3 takes it."""
     optimizer.zero_grad()
     value.backward()
@@ -239,20 +248,32 @@ def copy_linears(source: nn.Module, target: nn.Module) -> None:
 
 def exact_cliff_success(q_values: torch.Tensor) -> float:
     """Exact success rate of the greedy policy of ``q_values`` ``[n_cells, 4]`` on the default cliff."""
-    return evaluate_policy(DEFAULT_LAYOUT, greedy_policy(q_values.detach().double()), p_slip=P_SLIP,
-                           max_steps=MAX_STEPS).success_rate
+    return evaluate_policy(
+        DEFAULT_LAYOUT, greedy_policy(q_values.detach().double()), p_slip=P_SLIP, max_steps=MAX_STEPS
+    ).success_rate
 
 
 def sb3_dqn(cfg: DQNConfig, frames: int, seed: int, init: nn.Module) -> RunResult:
     seed_all(seed)
     env = PolicyObservation(gym.make(CLIFF_ID, p_slip=P_SLIP, max_steps=MAX_STEPS), "observation")
     model = DQN(
-        "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
-        learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=1.0, gamma=cfg.gamma,
-        train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps, target_update_interval=cfg.target_update_interval,
-        exploration_initial_eps=cfg.epsilon, exploration_final_eps=cfg.epsilon, max_grad_norm=cfg.max_grad_norm,
+        "MlpPolicy",
+        env,
+        learning_rate=cfg.learning_rate,
+        buffer_size=cfg.buffer_size,
+        learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size,
+        tau=1.0,
+        gamma=cfg.gamma,
+        train_freq=cfg.train_freq,
+        gradient_steps=cfg.gradient_steps,
+        target_update_interval=cfg.target_update_interval,
+        exploration_initial_eps=cfg.epsilon,
+        exploration_final_eps=cfg.epsilon,
+        max_grad_norm=cfg.max_grad_norm,
         policy_kwargs=dict(net_arch=list(cfg.hidden), activation_fn=nn.Tanh, optimizer_kwargs=dict(eps=cfg.adam_eps)),
-        seed=seed, device="cpu",
+        seed=seed,
+        device="cpu",
     )
     copy_linears(init, model.q_net)
     copy_linears(init, model.q_net_target)
@@ -280,8 +301,13 @@ def torchrl_dqn(cfg: DQNConfig, frames: int, seed: int, init: nn.Module, *, loop
     optimizer = torch.optim.Adam(loss.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
     mask = LoopMaskTransform(ExactMatch("observation")) if loop_penalty else None
     buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size, transform=mask)
-    collector = Collector(env, TensorDictSequential(greedy, explore), frames_per_batch=cfg.train_freq,
-                          total_frames=frames, init_random_frames=cfg.learning_starts)
+    collector = Collector(
+        env,
+        TensorDictSequential(greedy, explore),
+        frames_per_batch=cfg.train_freq,
+        total_frames=frames,
+        init_random_frames=cfg.learning_starts,
+    )
 
     start = time.perf_counter()
     seen, update_seconds = 0, 0.0
@@ -351,14 +377,30 @@ def sb3_ppo(cfg: PPOConfig, frames: int, seed: int, init: nn.Module, obs_mode: s
     seed_all(seed)
     env = grasp_gym_env(obs_mode, "random")
     model = PPO(
-        "MlpPolicy", env, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
-        n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
-        clip_range_vf=None, normalize_advantage=cfg.normalize_advantage, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
-        max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu",
+        "MlpPolicy",
+        env,
+        learning_rate=cfg.learning_rate,
+        n_steps=cfg.n_steps,
+        batch_size=cfg.batch_size,
+        n_epochs=cfg.n_epochs,
+        gamma=cfg.gamma,
+        gae_lambda=cfg.gae_lambda,
+        clip_range=cfg.clip_range,
+        clip_range_vf=None,
+        normalize_advantage=cfg.normalize_advantage,
+        ent_coef=cfg.ent_coef,
+        vf_coef=cfg.vf_coef,
+        max_grad_norm=cfg.max_grad_norm,
+        seed=seed,
+        device="cpu",
         policy_kwargs=dict(
-            features_extractor_class=ProjectTorso, features_extractor_kwargs=dict(net=init),
-            net_arch=dict(pi=[150], vf=[150]), activation_fn=nn.ReLU, ortho_init=False,
-            share_features_extractor=True, optimizer_kwargs=dict(eps=cfg.adam_eps),
+            features_extractor_class=ProjectTorso,
+            features_extractor_kwargs=dict(net=init),
+            net_arch=dict(pi=[150], vf=[150]),
+            activation_fn=nn.ReLU,
+            ortho_init=False,
+            share_features_extractor=True,
+            optimizer_kwargs=dict(eps=cfg.adam_eps),
         ),
     )
     load_heads_into_sb3(init, model.policy)
@@ -395,34 +437,51 @@ def check_same_ppo_outputs(policy, net: nn.Module, observation_space: gym.Space)
         features = policy.extract_features(obs.float() if obs.dtype != torch.uint8 else obs)
         latent_pi, latent_vf = policy.mlp_extractor(features)
         logits, value = net(ours)
-        diff = max((policy.action_net(latent_pi) - logits).abs().max().item(),
-                   (policy.value_net(latent_vf) - value).abs().max().item())
+        diff = max(
+            (policy.action_net(latent_pi) - logits).abs().max().item(),
+            (policy.value_net(latent_vf) - value).abs().max().item(),
+        )
     assert diff < 1e-5, f"SB3's PPO policy does not reproduce torchrl-lp's network (max |diff| {diff:.2e})"
 
 
-def grasp_result(name: str, frames: int, seconds: float, update_seconds: float, successes: int, episodes: int,
-                 detail: str = "") -> RunResult:
+def grasp_result(
+    name: str, frames: int, seconds: float, update_seconds: float, successes: int, episodes: int, detail: str = ""
+) -> RunResult:
     low, high = wilson_interval(successes, episodes)
     text = f"{successes}/{episodes} from the fixed start, Wilson 95 % [{low:.2f}, {high:.2f}]"
-    return RunResult(name, frames, seconds, update_seconds, successes / episodes, f"{text}{'; ' + detail if detail else ''}")
+    return RunResult(
+        name, frames, seconds, update_seconds, successes / episodes, f"{text}{'; ' + detail if detail else ''}"
+    )
 
 
-def torchrl_ppo(cfg: PPOConfig, frames: int, seed: int, init: nn.Module, obs_mode: str, eval_episodes: int, *,
-                loop_penalty: bool) -> RunResult:
+def torchrl_ppo(
+    cfg: PPOConfig, frames: int, seed: int, init: nn.Module, obs_mode: str, eval_episodes: int, *, loop_penalty: bool
+) -> RunResult:
     seed_all(seed)
-    env = make_grasp_env(seed=seed, categorical_action_encoding=True, obs_mode=obs_mode, start="random",
-                         max_steps=MAX_STEPS)
+    env = make_grasp_env(
+        seed=seed, categorical_action_encoding=True, obs_mode=obs_mode, start="random", max_steps=MAX_STEPS
+    )
     net = copy.deepcopy(init)
     actor, critic = make_ppo_actor_critic(net, num_actions=len(ACTION_NAMES), in_key=obs_key(obs_mode))
     torso, actor_head, critic_head = split_ppo_actor_critic(actor, critic)  # PPOLearner's wiring: one torso pass
-    loss = ClipPPOLPLoss(actor_head, critic_head, loop_penalty=loop_penalty, mask_value_target=loop_penalty,
-                         clip_epsilon=cfg.clip_range, entropy_coeff=cfg.ent_coef, critic_coeff=cfg.vf_coef,
-                         loss_critic_type="l2", normalize_advantage=cfg.normalize_advantage)
+    loss = ClipPPOLPLoss(
+        actor_head,
+        critic_head,
+        loop_penalty=loop_penalty,
+        mask_value_target=loop_penalty,
+        clip_epsilon=cfg.clip_range,
+        entropy_coeff=cfg.ent_coef,
+        critic_coeff=cfg.vf_coef,
+        loss_critic_type="l2",
+        normalize_advantage=cfg.normalize_advantage,
+    )
     estimator = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=None)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
     mask = LoopMaskTransform(GridCell(**GRASP_METRIC)) if loop_penalty else None
     # The rollout writes the values too (SB3's rollout buffer keeps them), for GAE.
-    collector = Collector(env, TensorDictSequential(actor, critic_head), frames_per_batch=cfg.n_steps, total_frames=frames)
+    collector = Collector(
+        env, TensorDictSequential(actor, critic_head), frames_per_batch=cfg.n_steps, total_frames=frames
+    )
 
     start = time.perf_counter()
     seen, update_seconds = 0, 0.0
@@ -433,18 +492,26 @@ def torchrl_ppo(cfg: PPOConfig, frames: int, seed: int, init: nn.Module, obs_mod
             batch = mask(batch)  # whole episodes only: a running episode's tail waits for the next rollout
             if batch.numel() == 0:
                 continue
-        write_gae(batch, critic, estimator, in_key=obs_key(obs_mode), value=batch.get("state_value"))  # once per rollout, as SB3
+        write_gae(
+            batch, critic, estimator, in_key=obs_key(obs_mode), value=batch.get("state_value")
+        )  # once per rollout, as SB3
         for _ in range(cfg.n_epochs):
             for index in torch.randperm(batch.numel()).split(cfg.batch_size):
                 parts = loss(torso(batch[index]))
-                gradient_step(optimizer, net, parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"], cfg.max_grad_norm)
+                gradient_step(
+                    optimizer,
+                    net,
+                    parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"],
+                    cfg.max_grad_norm,
+                )
         update_seconds += time.perf_counter() - update_start
     seconds = time.perf_counter() - start
     collector.shutdown()
     env.close()
 
-    eval_env = make_grasp_env(seed=seed + 1, categorical_action_encoding=True, obs_mode=obs_mode, start="fixed",
-                              max_steps=MAX_STEPS)
+    eval_env = make_grasp_env(
+        seed=seed + 1, categorical_action_encoding=True, obs_mode=obs_mode, start="fixed", max_steps=MAX_STEPS
+    )
     result = evaluate_success(eval_env, actor, episodes=eval_episodes, max_steps=MAX_STEPS)
     eval_env.close()
     detail = f"loop rate {mask.loop_rate:.2f}, {mask.pending_transitions} held back at the end" if mask else ""
@@ -464,10 +531,14 @@ def print_rows(rows: list[RunResult], success_label: str) -> None:
     print(f"  {'run':<24} {'frames':>7} {'wall s':>7} {'(update)':>8} {'frames/s':>9} {'vs SB3':>7}  {success_label}")
     for row in rows:
         tail = f"  ({row.detail})" if row.detail else ""
-        print(f"  {row.name:<24} {row.frames:>7d} {row.seconds:>7.1f} {row.update_seconds:>8.1f} {row.fps:>9.1f} "
-              f"{row.fps / base:>6.2f}x  {row.success:.3f}{tail}")
-    print("  (wall s: the training call; (update): its gradient phase: SB3's train(), torchrl-lp's work after each "
-          "collected batch: buffer/mask, GAE, gradient steps; the rest is collection)")
+        print(
+            f"  {row.name:<24} {row.frames:>7d} {row.seconds:>7.1f} {row.update_seconds:>8.1f} {row.fps:>9.1f} "
+            f"{row.fps / base:>6.2f}x  {row.success:.3f}{tail}"
+        )
+    print(
+        "  (wall s: the training call; (update): its gradient phase: SB3's train(), torchrl-lp's work after each "
+        "collected batch: buffer/mask, GAE, gradient steps; the rest is collection)"
+    )
 
 
 def bench_cliff(frames: int, seed: int) -> list[RunResult]:
@@ -489,8 +560,10 @@ def bench_cliff(frames: int, seed: int) -> list[RunResult]:
 def bench_grasp(frames: int, seed: int, obs_mode: str, eval_episodes: int) -> list[RunResult]:
     cfg = PPOConfig()
     frames = math.ceil(frames / cfg.n_steps) * cfg.n_steps
-    print(f"== PPO on {GRASP_ID} (obs_mode {obs_mode}, training from random starts), {frames} frames per run, "
-          f"seed {seed} ==")
+    print(
+        f"== PPO on {GRASP_ID} (obs_mode {obs_mode}, training from random starts), {frames} frames per run, "
+        f"seed {seed} =="
+    )
     print_config("PPO", cfg)
     seed_all(seed)
     init = grasp_ppo_net(obs_mode)
@@ -512,10 +585,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (and of the shared initial weights)")
     parser.add_argument("--cliff-frames", type=int, default=20_000, help="DQN frames per run on the cliff")
-    parser.add_argument("--grasp-frames", type=int, default=3072, help="PPO frames per run on the grasp env "
-                        "(rounded up to a multiple of n_steps)")
-    parser.add_argument("--grasp-obs", choices=("pixels", "state"), default="pixels",
-                        help="the grasp policy's input: the 64x64 camera image (the paper's) or the 7-vector state")
+    parser.add_argument(
+        "--grasp-frames",
+        type=int,
+        default=3072,
+        help="PPO frames per run on the grasp env (rounded up to a multiple of n_steps)",
+    )
+    parser.add_argument(
+        "--grasp-obs",
+        choices=("pixels", "state"),
+        default="pixels",
+        help="the grasp policy's input: the 64x64 camera image (the paper's) or the 7-vector state",
+    )
     parser.add_argument("--eval-episodes", type=int, default=20, help="greedy evaluation episodes per grasp run")
     parser.add_argument("--tasks", nargs="+", choices=("cliff", "grasp"), default=["cliff", "grasp"])
     parser.add_argument("--quick", action="store_true", help=f"a check that runs in under 2 minutes: {QUICK}")
@@ -526,15 +607,19 @@ def main() -> None:
     torch.set_num_threads(1)
     started = time.perf_counter()
     print(f"stable-baselines3 {stable_baselines3.__version__}, torch {torch.__version__}, torch threads 1")
-    print(f"load average at start (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())} on "
-          f"{os.cpu_count()} cores")
+    print(
+        f"load average at start (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())} on "
+        f"{os.cpu_count()} cores"
+    )
     ratios = []
     if "cliff" in args.tasks:
         ratios += ratios_vs_sb3(bench_cliff(args.cliff_frames, args.seed))
     if "grasp" in args.tasks:
         ratios += ratios_vs_sb3(bench_grasp(args.grasp_frames, args.seed, args.grasp_obs, args.eval_episodes))
-    print(f"load average at end: {', '.join(f'{x:.2f}' for x in os.getloadavg())}; total "
-          f"{time.perf_counter() - started:.0f} s")
+    print(
+        f"load average at end: {', '.join(f'{x:.2f}' for x in os.getloadavg())}; total "
+        f"{time.perf_counter() - started:.0f} s"
+    )
     print(f"min_ratio_vs_sb3={min(ratios):.3f}")
 
 

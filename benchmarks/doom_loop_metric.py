@@ -40,15 +40,26 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=6)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--controllers", nargs="+", default=["short_route", "detour", "random"], choices=["short_route", "detour", "random"])
+    parser.add_argument(
+        "--controllers",
+        nargs="+",
+        default=["short_route", "detour", "random"],
+        choices=["short_route", "detour", "random"],
+    )
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f}")
     env = DoomTwoRoutesEnv()
     try:
         geometry = env.scenario.geometry
-        controllers = {"short_route": WaypointController(geometry.short_route), "detour": WaypointController(geometry.long_route),
-                       "random": RandomController(seed=args.seed)}
-        metrics = {"GridCell (old)": GridCell("position", cell_size=CELL), "GridCellRevisits (new)": GridCellRevisits("position", cell_size=CELL)}
+        controllers = {
+            "short_route": WaypointController(geometry.short_route),
+            "detour": WaypointController(geometry.long_route),
+            "random": RandomController(seed=args.seed),
+        }
+        metrics = {
+            "GridCell (old)": GridCell("position", cell_size=CELL),
+            "GridCellRevisits (new)": GridCellRevisits("position", cell_size=CELL),
+        }
         print(f"{'controller':<12} {'steps/ep':>8} " + " ".join(f"{name:>24}" for name in metrics))
         for name in args.controllers:
             controller = controllers[name]

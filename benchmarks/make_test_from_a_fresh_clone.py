@@ -30,8 +30,9 @@ def main() -> None:
     parser.add_argument("--ref", default="HEAD", help="the commit, branch or tag to clone (default: HEAD)")
     parser.add_argument("--keep", action="store_true", help="keep the clone (its make test log: make_test.log)")
     args = parser.parse_args()
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", args.ref], check=True, capture_output=True,
-                            text=True).stdout.strip()
+    commit = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--short", args.ref], check=True, capture_output=True, text=True
+    ).stdout.strip()
     clone = Path(tempfile.mkdtemp(prefix="torchrl_lp_fresh_"))
     try:
         subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
@@ -45,8 +46,10 @@ def main() -> None:
         summary = (clone / "make_test.log").read_text().strip().splitlines()[-1]
         print(f"make test: {'passed' if code == 0 else f'FAILED (exit {code})'}: {summary}")
         minutes, seconds = divmod(round(total), 60)
-        print(f"in all {total:.0f} s ({minutes} min {seconds:02d} s; target {TARGET_S:.0f} s: "
-              f"{'met' if total < TARGET_S else 'missed'}); venv and installs {installed:.0f} s; the tests {total - installed:.0f} s")
+        print(
+            f"in all {total:.0f} s ({minutes} min {seconds:02d} s; target {TARGET_S:.0f} s: "
+            f"{'met' if total < TARGET_S else 'missed'}); venv and installs {installed:.0f} s; the tests {total - installed:.0f} s"
+        )
         print(f"load average after: {load_average()}")
     finally:
         if args.keep:

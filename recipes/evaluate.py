@@ -15,11 +15,20 @@ from torchrl_lp.training.run_dir import EVALUATION_FILE
 
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    result = evaluate_run(cfg.run_dir, episodes=cfg.episodes, num_envs=cfg.num_envs, seed=cfg.seed, exploration=cfg.exploration,
-                          video_episodes=cfg.video_episodes if cfg.video else 0, logger=cfg.logger)
-    print(f"{result['env']}/{result['algo']} gamma={result['gamma']} seed={result['seed']} (checkpoint after "
-          f"{result['checkpoint_episodes']} episodes): success {result['success_rate']:.3f} [{result['ci_low']:.3f}, "
-          f"{result['ci_high']:.3f}] over {result['episodes']} episodes -> {cfg.run_dir}/{EVALUATION_FILE}")
+    result = evaluate_run(
+        cfg.run_dir,
+        episodes=cfg.episodes,
+        num_envs=cfg.num_envs,
+        seed=cfg.seed,
+        exploration=cfg.exploration,
+        video_episodes=cfg.video_episodes if cfg.video else 0,
+        logger=cfg.logger,
+    )
+    print(
+        f"{result['env']}/{result['algo']} gamma={result['gamma']} seed={result['seed']} (checkpoint after "
+        f"{result['checkpoint_episodes']} episodes): success {result['success_rate']:.3f} [{result['ci_low']:.3f}, "
+        f"{result['ci_high']:.3f}] over {result['episodes']} episodes -> {cfg.run_dir}/{EVALUATION_FILE}"
+    )
     if result["video"]:
         print(f"video: {result['video']}")
     return result["success_rate"]

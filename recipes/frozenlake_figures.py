@@ -27,8 +27,11 @@ def figures_table() -> str:
     for map_name, env_id in ENVS:
         mdp = FiniteMDP.from_gymnasium(gym.make(env_id))
         greedy = [discounted_greedy_success(mdp, gamma=gamma) for gamma in GAMMAS]
-        lines.append(f"| {map_name} | {mdp.max_steps} | {optimal_success_rate(mdp).success_rate:.4f} | "
-                     + " | ".join(f"{value:.4f}" for value in greedy) + " |")
+        lines.append(
+            f"| {map_name} | {mdp.max_steps} | {optimal_success_rate(mdp).success_rate:.4f} | "
+            + " | ".join(f"{value:.4f}" for value in greedy)
+            + " |"
+        )
     return "\n".join(lines)
 
 

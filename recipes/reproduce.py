@@ -43,17 +43,29 @@ def machine() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", nargs="+", default=list(ROWS), choices=list(ROWS))
-    parser.add_argument("--rows", nargs="+", default=["paper"],
-                        help="row or row-set names (" + "; ".join(f"{e}: {', '.join(s)}" for e, s in ROW_SETS.items()) + ")")
+    parser.add_argument(
+        "--rows",
+        nargs="+",
+        default=["paper"],
+        help="row or row-set names (" + "; ".join(f"{e}: {', '.join(s)}" for e, s in ROW_SETS.items()) + ")",
+    )
     parser.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1 of every row")
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time (joblib launcher)")
     parser.add_argument("--launcher", default="joblib", help="hydra launcher: joblib (local) or e.g. submitit_slurm")
     parser.add_argument("--out", type=Path, default=Path("outputs/reproduce"), help="the runs' directories")
-    parser.add_argument("--docs", type=Path, default=None, help="where runs/ and results.md go (default: --out); e.g. docs")
-    parser.add_argument("--also", nargs="*", type=Path, default=[], help="more published-run trees (<root>/<env>/<row>/seed<k>.json)")
-    parser.add_argument("--readme", type=Path, default=None, help="write the reproduction-status table into this README")
+    parser.add_argument(
+        "--docs", type=Path, default=None, help="where runs/ and results.md go (default: --out); e.g. docs"
+    )
+    parser.add_argument(
+        "--also", nargs="*", type=Path, default=[], help="more published-run trees (<root>/<env>/<row>/seed<k>.json)"
+    )
+    parser.add_argument(
+        "--readme", type=Path, default=None, help="write the reproduction-status table into this README"
+    )
     parser.add_argument("--aggregate-only", action="store_true", help="only rebuild the report from the published runs")
-    parser.add_argument("--publish-only", action="store_true", help="publish the finished runs under --out and report; start nothing")
+    parser.add_argument(
+        "--publish-only", action="store_true", help="publish the finished runs under --out and report; start nothing"
+    )
     parser.add_argument("overrides", nargs="*", help="hydra overrides for every run, e.g. train.episodes=2000")
     args = parser.parse_args()
     unknown = [n for n in args.rows if not any(n in ROW_SETS[e] or n in ROWS[e] for e in args.envs)]
@@ -66,23 +78,42 @@ def main() -> None:
             rows = resolve_rows(env, [name for name in args.rows if name in ROW_SETS[env] or name in ROWS[env]])
 
             def publish(rows_done):  # a killed sweep keeps every row it finished published
-                plan = plan_runs(env, rows_done, range(args.seeds), out_dir=args.out, config_dir=CONFIG_DIR, overrides=args.overrides,
-                                  published_root=runs_root)
+                plan = plan_runs(
+                    env,
+                    rows_done,
+                    range(args.seeds),
+                    out_dir=args.out,
+                    config_dir=CONFIG_DIR,
+                    overrides=args.overrides,
+                    published_root=runs_root,
+                )
                 for run in plan:
                     if run.state == "finished":
                         publish_run(run, runs_root)
                 return plan
 
             plan = publish(rows)
-            counts = {state: sum(run.state == state for run in plan) for state in ("finished", "published", "resume", "restart", "new")}
-            print(f"{env}: {len(rows)} rows x {args.seeds} seeds: {counts['finished']} finished, {counts['published']} published "
-                  f"(no run directory), {counts['resume']} to resume, {counts['restart']} to restart (killed before a checkpoint), "
-                  f"{counts['new']} new", flush=True)
+            counts = {
+                state: sum(run.state == state for run in plan)
+                for state in ("finished", "published", "resume", "restart", "new")
+            }
+            print(
+                f"{env}: {len(rows)} rows x {args.seeds} seeds: {counts['finished']} finished, {counts['published']} published "
+                f"(no run directory), {counts['resume']} to resume, {counts['restart']} to restart (killed before a checkpoint), "
+                f"{counts['new']} new",
+                flush=True,
+            )
             if args.publish_only:
                 continue
             for row in rows:
-                for command in sweep_commands([run for run in plan if run.row == row], jobs=args.jobs, out_dir=args.out, train_script=TRAIN,
-                                              launcher=args.launcher, overrides=args.overrides):
+                for command in sweep_commands(
+                    [run for run in plan if run.row == row],
+                    jobs=args.jobs,
+                    out_dir=args.out,
+                    train_script=TRAIN,
+                    launcher=args.launcher,
+                    overrides=args.overrides,
+                ):
                     print("$", " ".join(command[1:]), flush=True)
                     subprocess.run(command, check=True)
                 publish([row])

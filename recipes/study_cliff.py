@@ -30,10 +30,17 @@ def main() -> None:
     parser.add_argument("--budgets", type=int, nargs="+", default=[1000, 10000])
     parser.add_argument("--sweep-epsilons", type=float, nargs="*", default=[0.05, 0.1])
     parser.add_argument("--only", nargs="*", default=None, help="run only rows whose name contains one of these")
-    parser.add_argument("--rows", choices=sorted(ENGINE_ROW_SETS), default="study", help="study: the issue's rows; search: beyond them; demo: make demo's")
+    parser.add_argument(
+        "--rows",
+        choices=sorted(ENGINE_ROW_SETS),
+        default="study",
+        help="study: the issue's rows; search: beyond them; demo: make demo's",
+    )
     parser.add_argument("--figures", default=None, help="also write the study's figures (per budget) into this folder")
     parser.add_argument("--summary", action="store_true", help="print the table of the existing files and stop")
-    parser.add_argument("--readme", default=None, help="also write the tables (and figure links) as markdown to this file")
+    parser.add_argument(
+        "--readme", default=None, help="also write the tables (and figure links) as markdown to this file"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     rows = ENGINE_ROW_SETS[args.rows](args.budgets, args.sweep_epsilons)
@@ -42,22 +49,39 @@ def main() -> None:
     task = make_task("cliff", metric=ExactMatch("observation"))
     mdp = FiniteMDP.from_cliff(task.layout, p_slip=task.p_slip, max_steps=task.max_steps)  # the task each file names
     if not args.summary:
-        references = {g: cliff_references(task.layout, p_slip=task.p_slip, max_steps=task.max_steps, gamma=g) for g in {float(r.gamma) for r in rows}}
+        references = {
+            g: cliff_references(task.layout, p_slip=task.p_slip, max_steps=task.max_steps, gamma=g)
+            for g in {float(r.gamma) for r in rows}
+        }
         for budget in sorted({r.episodes for r in rows}):  # the short rows first: they finish (and are committed) first
-            run_rows(mdp, [r for r in rows if r.episodes == budget], range(args.seeds), args.out, references=references,
-                     progress=lambda total, desc: tqdm(total=total, desc=desc))
+            run_rows(
+                mdp,
+                [r for r in rows if r.episodes == budget],
+                range(args.seeds),
+                args.out,
+                references=references,
+                progress=lambda total, desc: tqdm(total=total, desc=desc),
+            )
     sections = []
     for budget in sorted({r.episodes for r in rows}):
         table = format_summary(summarise(args.out, [row_name(r) for r in rows if r.episodes == budget]))
         sections.append(f"## {budget} training episodes per seed (exact greedy success per seed)\n\n{table}")
         if args.figures:
-            paths, hypothesis = write_study_figures(args.out, args.figures, mdp=mdp, layout=task.layout, p_slip=task.p_slip, episodes=budget)
-            links = "\n".join(f"![{p.stem}]({os.path.relpath(p, Path(args.readme).parent) if args.readme else p})" for p in paths)
-            sections.append(f"### LP's target and the routes' loop-free success under exploration ({budget} episodes)\n\n{hypothesis}\n\n{links}")
+            paths, hypothesis = write_study_figures(
+                args.out, args.figures, mdp=mdp, layout=task.layout, p_slip=task.p_slip, episodes=budget
+            )
+            links = "\n".join(
+                f"![{p.stem}]({os.path.relpath(p, Path(args.readme).parent) if args.readme else p})" for p in paths
+            )
+            sections.append(
+                f"### LP's target and the routes' loop-free success under exploration ({budget} episodes)\n\n{hypothesis}\n\n{links}"
+            )
     text = "\n\n".join(sections)
     print(text)
     if args.readme:
-        Path(args.readme).write_text(f"# Cliff study (torchrl_lp.tabular)\n\nWritten by `python recipes/study_cliff.py {' '.join(sys.argv[1:])}`.\n\n{text}\n")
+        Path(args.readme).write_text(
+            f"# Cliff study (torchrl_lp.tabular)\n\nWritten by `python recipes/study_cliff.py {' '.join(sys.argv[1:])}`.\n\n{text}\n"
+        )
 
 
 if __name__ == "__main__":

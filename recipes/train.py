@@ -28,7 +28,9 @@ def recipe_choices(group: str) -> str:
     if group == "logger":
         return " | ".join(LOGGERS)
     registered = ConfigStore.instance().repo.get(group, {})
-    return " | ".join(sorted({path.stem for path in (CONF / group).glob("*.yaml")} | {Path(name).stem for name in registered}))
+    return " | ".join(
+        sorted({path.stem for path in (CONF / group).glob("*.yaml")} | {Path(name).stem for name in registered})
+    )
 
 
 OmegaConf.register_new_resolver("recipe_choices", recipe_choices, replace=True)
@@ -45,8 +47,10 @@ def main(cfg: DictConfig) -> float:
         if hydra_cfg.mode == RunMode.MULTIRUN:
             raise  # hydra runs the sweep's other jobs, then reports this one
         raise SystemExit(REFUSED_ERR.format(refused=refused)) from None  # its message says what to do: no traceback
-    print(f"{cfg.env.name}/{cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}: success {results['success_rate']:.3f} "
-          f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes -> {run_dir / RESULTS_FILE}")
+    print(
+        f"{cfg.env.name}/{cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}: success {results['success_rate']:.3f} "
+        f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes -> {run_dir / RESULTS_FILE}"
+    )
     return results["success_rate"]
 
 

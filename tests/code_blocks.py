@@ -21,11 +21,10 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
+from conftest import run_script_in_process
 from hydra import compose, initialize_config_dir
 
 import torchrl_lp.training  # noqa: F401  (registers hydra's algo=<family>_lp aliases, as recipes/train.py's import does)
-
-from conftest import run_script_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "recipes" / "conf"
@@ -50,7 +49,10 @@ class Block:
 
 def blocks(path: Path) -> list[Block]:
     text = path.read_text()
-    found = [Block(path.relative_to(ROOT).as_posix(), i, m.group(1), m.group(2), m.group(3)) for i, m in enumerate(FENCE.finditer(text))]
+    found = [
+        Block(path.relative_to(ROOT).as_posix(), i, m.group(1), m.group(2), m.group(3))
+        for i, m in enumerate(FENCE.finditer(text))
+    ]
     for block in found:
         if block.kind not in RUN_KINDS + NOT_CODE:
             raise ValueError(UNKNOWN_KIND_ERR.format(page=block.page, index=block.index, kind=block.kind))
@@ -73,7 +75,8 @@ def run_python(block: Block) -> None:
         checker = doctest.OutputChecker()
         flags = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
         assert checker.check_output(block.expected_output, printed.getvalue(), flags), (
-            f"{block.name}: printed\n{printed.getvalue()}\ninstead of\n{block.expected_output}")
+            f"{block.name}: printed\n{printed.getvalue()}\ninstead of\n{block.expected_output}"
+        )
 
 
 @cache
@@ -118,4 +121,6 @@ def check_command(line: str, block: Block) -> None:
         missing = [o for o in options if o not in script_help(words[1])]
         assert not missing, f"{where}: {words[1]} --help knows no {missing}"
     else:
-        raise AssertionError(f"{where}: a bash block may hold make, pip, python -m/-c and recipes/ or benchmarks/ commands only")
+        raise AssertionError(
+            f"{where}: a bash block may hold make, pip, python -m/-c and recipes/ or benchmarks/ commands only"
+        )

@@ -83,7 +83,9 @@ def run_script_in_process(script, *args, cwd=None) -> subprocess.CompletedProces
         sys.argv, sys.path = argv, path
         os.chdir(cwd_before)
         torch.set_num_threads(threads)
-    return subprocess.CompletedProcess([sys.executable, str(script), *args], returncode, stdout.getvalue(), stderr.getvalue())
+    return subprocess.CompletedProcess(
+        [sys.executable, str(script), *args], returncode, stdout.getvalue(), stderr.getvalue()
+    )
 
 
 @pytest.fixture
@@ -109,8 +111,11 @@ def built_env_sizes(monkeypatch):
 
     def build_task(cfg):
         task = real_build_task(cfg)
-        return dataclasses.replace(task, make_env=recording("train", task.make_env),
-                                   make_eval_env=recording("eval", task.make_eval_env or task.make_env))
+        return dataclasses.replace(
+            task,
+            make_env=recording("train", task.make_env),
+            make_eval_env=recording("eval", task.make_eval_env or task.make_env),
+        )
 
     monkeypatch.setattr(loop, "build_task", build_task)
     return sizes
@@ -142,7 +147,9 @@ def random_episodes(task, env, *, count: int, seed: int) -> list:
     return [loop_mask(collector.collect()) for _ in range(count)]
 
 
-def check_pixel_learner(learner, env, episode, *, privileged_key: str, minibatch_size: int, epochs: int, loop_penalty: bool):
+def check_pixel_learner(
+    learner, env, episode, *, privileged_key: str, minibatch_size: int, epochs: int, loop_penalty: bool
+):
     """What an engine env's env_algo settings must make of a learner built on ``env`` (one slot):
 
     - its policies read the camera frame alone (``step_count``: epsilon per episode), and the greedy one gives one output
@@ -177,18 +184,41 @@ def check_pixel_learner(learner, env, episode, *, privileged_key: str, minibatch
 
 # Markers for subsets (registered in pyproject.toml): by file or name for the engines; for Ray, the tests that start
 # a Ray collector (collector name "ray" as a parameter).
-ENGINE_TEST_FILES = {"test_batched_engines.py", "test_doom_env.py", "test_doom_training.py", "test_engine_faults.py", "test_grasp_env.py",
-                     "test_grasp_training.py"}
+ENGINE_TEST_FILES = {
+    "test_batched_engines.py",
+    "test_doom_env.py",
+    "test_doom_training.py",
+    "test_engine_faults.py",
+    "test_grasp_env.py",
+    "test_grasp_training.py",
+}
 
 
 # The files whose tests take longest (worker processes, Ray, engines, recipe subprocesses), longest first. Under xdist
 # (`make test` hands tests out one at a time to its 2 workers) the tests go out in this order, so that the long ones
 # start first and the many short ones fill in at the end, instead of one worker finishing a long test alone. Measured
 # with `pytest --durations=0`; files not named here follow in their usual order.
-LONGEST_FIRST = ["test_collectors.py", "test_reproduce.py", "test_episode_collection.py", "test_recipes.py", "test_engine_faults.py",
-                 "test_grasp_env.py", "test_training.py", "test_grasp_training.py", "test_docs.py", "test_frozenlake.py",
-                 "test_batched_engines.py", "test_docstrings.py", "test_trainers.py", "test_variants.py", "test_doom_env.py",
-                 "test_checkpoint.py", "test_readme.py", "test_packaging.py", "test_doom_training.py"]
+LONGEST_FIRST = [
+    "test_collectors.py",
+    "test_reproduce.py",
+    "test_episode_collection.py",
+    "test_recipes.py",
+    "test_engine_faults.py",
+    "test_grasp_env.py",
+    "test_training.py",
+    "test_grasp_training.py",
+    "test_docs.py",
+    "test_frozenlake.py",
+    "test_batched_engines.py",
+    "test_docstrings.py",
+    "test_trainers.py",
+    "test_variants.py",
+    "test_doom_env.py",
+    "test_checkpoint.py",
+    "test_readme.py",
+    "test_packaging.py",
+    "test_doom_training.py",
+]
 
 
 def pytest_collection_modifyitems(config, items):

@@ -26,8 +26,8 @@ from torchrl_lp.analysis import (
     value_plateaus,
 )
 from torchrl_lp.envs import DEFAULT_LAYOUT, SlipCliffEnv
-from torchrl_lp.plotting.grid import plot_trajectories, plot_value_heatmap
 from torchrl_lp.mdp.cliff_layout import DOWN, LEFT, RIGHT, UP, parse_layout, transition_probabilities
+from torchrl_lp.plotting.grid import plot_trajectories, plot_value_heatmap
 
 ONLY_SLIP_ROUTE = "S~~G\nCCCC"  # every route acts from two slip cells: optimum (1 - p_slip)^2
 WALLED_LAYOUT = """
@@ -45,7 +45,7 @@ def brute_force_success(layout, p_slip, max_steps, policy=None):
     table = reference_transitions(list(grid.rows), p_slip)
     goal = set(grid.goal_mask.nonzero().flatten().tolist())
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache
     def value(cell: int, t: int) -> float:
         if cell in goal:
             return 1.0

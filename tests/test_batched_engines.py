@@ -43,8 +43,8 @@ def _children_named(name: str) -> dict[int, str]:
             cmdline = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode()
         except OSError:
             continue
-        fields = stat[stat.rindex(")") + 2:].split()
-        if stat[stat.index("(") + 1:stat.rindex(")")] == name and int(fields[1]) == os.getpid() and fields[0] != "Z":
+        fields = stat[stat.rindex(")") + 2 :].split()
+        if stat[stat.index("(") + 1 : stat.rindex(")")] == name and int(fields[1]) == os.getpid() and fields[0] != "Z":
             found[int(entry)] = cmdline
     return found
 
@@ -92,7 +92,9 @@ def test_doom_specs_shapes_and_slot_streams_independent_of_num_envs():
             if terminated or truncated:
                 obs, _ = alone.reset()
         assert healths == big["health"][2, :, 0].tolist()
-        assert not torch.equal(big["health"][0], big["health"][1]) or not torch.equal(big["position"][0], big["position"][1])
+        assert not torch.equal(big["health"][0], big["health"][1]) or not torch.equal(
+            big["position"][0], big["position"][1]
+        )
     finally:
         alone.close()
 
@@ -110,7 +112,9 @@ def test_doom_partial_reset_and_partial_step_touch_only_their_slots():
         assert torch.equal(partial["position"][1], before[1])
         assert not torch.equal(partial["position"][0], before[0]), "slot 0 is back at its start"
         steps = env.engine_steps
-        step_in = partial.clone().set("action", torch.zeros(2, dtype=torch.long)).set("_step", torch.tensor([False, True]))
+        step_in = (
+            partial.clone().set("action", torch.zeros(2, dtype=torch.long)).set("_step", torch.tensor([False, True]))
+        )
         out = env.step(step_in)["next"]
         assert env.engine_steps == steps + 1
         assert torch.equal(out["position"][0], partial["position"][0]) and not out["done"][0]
@@ -144,7 +148,9 @@ def test_doom_killed_engine_of_one_slot_names_the_slot_and_close_releases_everyt
         (victim,) = [pid for pid, cmd in engines.items() if str(scratch[1]) in cmd]
         os.kill(victim, signal.SIGKILL)
         start = time.monotonic()
-        with pytest.raises(EngineSlotError, match=r"BatchedDoomEnv\(num_envs=3\): the engine of slot 1 failed") as error:
+        with pytest.raises(
+            EngineSlotError, match=r"BatchedDoomEnv\(num_envs=3\): the engine of slot 1 failed"
+        ) as error:
             td = env.reset()
             for _ in range(50):
                 td = env.step(td.set("action", torch.zeros(3, dtype=torch.long)))["next"].clone()
@@ -165,7 +171,10 @@ def test_bad_size_or_device_is_refused_before_any_engine_starts():
     for num_envs in (0, -2, 1.5, True):
         with pytest.raises(ValueError, match=rf"BatchedEngineEnv: num_envs must be an int >= 1, got {num_envs!r}"):
             BatchedEngineEnv(never, num_envs=num_envs)
-    with pytest.raises(ValueError, match=r"BatchedEngineEnv: device='cuda:99', but torch sees \d+ CUDA device\(s\) on this machine; use 'cpu'"):
+    with pytest.raises(
+        ValueError,
+        match=r"BatchedEngineEnv: device='cuda:99', but torch sees \d+ CUDA device\(s\) on this machine; use 'cpu'",
+    ):
         BatchedEngineEnv(never, num_envs=2, device="cuda:99")
     before = set(_children_named("vizdoom"))
     with pytest.raises(ValueError, match="BatchedDoomEnv: num_envs must be an int >= 1, got 0"):
@@ -220,7 +229,9 @@ def test_grasp_disconnected_client_names_the_slot_and_close_releases_every_clien
     try:
         td = env.reset().set("action", torch.full((2,), PLUS_Y))
         pybullet.disconnect(physicsClientId=clients[1])
-        with pytest.raises(EngineSlotError, match=r"BatchedGraspEnv\(num_envs=2\): the engine of slot 1 failed during step"):
+        with pytest.raises(
+            EngineSlotError, match=r"BatchedGraspEnv\(num_envs=2\): the engine of slot 1 failed during step"
+        ):
             env.step(td)
     finally:
         env.close()

@@ -12,9 +12,9 @@ import textwrap
 
 import pytest
 import torch
-
 from conftest import without_wall_time
 from test_training import config
+
 from torchrl_lp.training import load_checkpoint, train
 from torchrl_lp.training.checkpoint import CheckpointError, RunDirLock, previous_checkpoint
 
@@ -35,13 +35,21 @@ def corrupt(path, how):
 
 
 @pytest.mark.parametrize("how", ["truncated", "garbled"])
-def test_broken_checkpoint_names_the_file_and_resume_falls_back_to_the_previous_one(how, finished_run, tmp_path, caplog):
+def test_broken_checkpoint_names_the_file_and_resume_falls_back_to_the_previous_one(
+    how, finished_run, tmp_path, caplog
+):
     finished, reference = finished_run
     shutil.copytree(finished, tmp_path, dirs_exist_ok=True)
     checkpoint = tmp_path / "checkpoint.pt"
-    assert load_checkpoint(previous_checkpoint(checkpoint))["iteration"] == 8 and load_checkpoint(checkpoint)["iteration"] == 10
+    assert (
+        load_checkpoint(previous_checkpoint(checkpoint))["iteration"] == 8
+        and load_checkpoint(checkpoint)["iteration"] == 10
+    )
     corrupt(checkpoint, how)
-    with pytest.raises(CheckpointError, match=rf"Checkpoint {checkpoint} cannot be read .*truncated or corrupted.*falls back to the previous checkpoint .*checkpoint.prev.pt"):
+    with pytest.raises(
+        CheckpointError,
+        match=rf"Checkpoint {checkpoint} cannot be read .*truncated or corrupted.*falls back to the previous checkpoint .*checkpoint.prev.pt",
+    ):
         load_checkpoint(checkpoint)
     with caplog.at_level(logging.WARNING):
         resumed = train(config(*ARGS, "resume=true"), tmp_path)
@@ -68,22 +76,30 @@ HOLD_LOCK = textwrap.dedent("""
 
 
 def test_second_run_on_a_directory_is_refused_and_a_killed_runs_lock_is_taken_over(tmp_path, caplog):
-    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(tmp_path)], stdout=subprocess.PIPE, text=True,
-                              env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(tmp_path)],
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         with pytest.raises(RuntimeError, match=rf"in use by another run \(pid {holder.pid} on host .*\)"):
             train(config(*ARGS), tmp_path)
         assert not (tmp_path / "checkpoint.pt").exists()
         (tmp_path / "results.json").write_text("the other run's")
-        with pytest.raises(RuntimeError, match="in use by another run"):  # overwrite=true deletes nothing under a live lock
+        with pytest.raises(
+            RuntimeError, match="in use by another run"
+        ):  # overwrite=true deletes nothing under a live lock
             train(config(*ARGS, "overwrite=true"), tmp_path)
         assert (tmp_path / "results.json").read_text() == "the other run's"
         (tmp_path / "results.json").unlink()
     finally:
         os.kill(holder.pid, signal.SIGKILL)
         holder.wait()
-    assert str(holder.pid) in (tmp_path / "run.lock").read_text(), "the killed run's lock file is gone: nothing is stale"
+    assert str(holder.pid) in (tmp_path / "run.lock").read_text(), (
+        "the killed run's lock file is gone: nothing is stale"
+    )
     with caplog.at_level(logging.WARNING):
         train(config(*ARGS), tmp_path)
     assert f"stale lock {tmp_path / 'run.lock'} of a run that is gone (pid {holder.pid}" in caplog.text
@@ -95,11 +111,15 @@ def test_second_run_on_a_directory_is_refused_and_a_killed_runs_lock_is_taken_ov
 def test_unwritable_run_directory_fails_before_training(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    with pytest.raises(PermissionError, match=rf"Run directory {blocker / 'run'} is not writable .*choose another hydra.run.dir"):
+    with pytest.raises(
+        PermissionError, match=rf"Run directory {blocker / 'run'} is not writable .*choose another hydra.run.dir"
+    ):
         train(config(*ARGS), blocker / "run")
 
 
-def test_full_disk_at_a_checkpoint_is_a_clear_error_and_the_last_good_checkpoint_survives(finished_run, tmp_path, monkeypatch):
+def test_full_disk_at_a_checkpoint_is_a_clear_error_and_the_last_good_checkpoint_survives(
+    finished_run, tmp_path, monkeypatch
+):
     real_save, saves = torch.save, []
 
     def disk_full_on_the_second_checkpoint(obj, file, *args, **kwargs):
@@ -110,7 +130,10 @@ def test_full_disk_at_a_checkpoint_is_a_clear_error_and_the_last_good_checkpoint
         return real_save(obj, file, *args, **kwargs)
 
     monkeypatch.setattr(torch, "save", disk_full_on_the_second_checkpoint)
-    with pytest.raises(CheckpointError, match=rf"Could not write checkpoint {tmp_path / 'checkpoint.pt'} .*No space left on device.*rerun with resume=true"):
+    with pytest.raises(
+        CheckpointError,
+        match=rf"Could not write checkpoint {tmp_path / 'checkpoint.pt'} .*No space left on device.*rerun with resume=true",
+    ):
         train(config(*ARGS), tmp_path)
     monkeypatch.setattr(torch, "save", real_save)
     assert load_checkpoint(tmp_path / "checkpoint.pt")["iteration"] == 4

@@ -12,7 +12,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from torchrl_lp.training.checkpoint import load_checkpoint, load_resumable_checkpoint, previous_checkpoint, save_checkpoint
+from torchrl_lp.training.checkpoint import (
+    load_checkpoint,
+    load_resumable_checkpoint,
+    previous_checkpoint,
+    save_checkpoint,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SAVE_AS_CUDA = """

@@ -260,7 +260,9 @@ def test_qvalue_actor_drives_the_env():
     env = SlipCliffEnv(batch_size=[8], seed=0)
     q_table = torch.zeros(30, 4)
     q_table[:, RIGHT] = 1.0
-    table = TensorDictModule(torch.nn.Embedding.from_pretrained(q_table), in_keys=["observation"], out_keys=["action_value"])
+    table = TensorDictModule(
+        torch.nn.Embedding.from_pretrained(q_table), in_keys=["observation"], out_keys=["action_value"]
+    )
     actor = QValueActor(table, in_keys=["observation"], spec=env.action_spec_unbatched)
     td = env.rollout(5, actor, break_when_any_done=False)
     assert (td["action"] == RIGHT).all()

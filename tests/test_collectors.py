@@ -12,16 +12,25 @@ import sys
 
 import pytest
 import torch
-
-from conftest import CONFIG_DIR, compose_config as config, without_wall_time
+from conftest import CONFIG_DIR, without_wall_time
+from conftest import compose_config as config
 from test_engine_faults import STOP_WITHIN_S, train_and_sabotage_after_the_first_checkpoint
+
 from torchrl_lp.training import load_checkpoint, train
 from torchrl_lp.training.collectors import check_collector, make_collector
 from torchrl_lp.training.loop import STARTING_WORKER_ERR, build_task
 from torchrl_lp.transforms import LoopMaskTransform
 
-SMALL = ["train.episodes=40", "train.num_envs=4", "eval.every=5", "eval.final_episodes=20", "eval.final_num_envs=10",
-         "progress=false", "plots=false", "collector.num_workers=2"]
+SMALL = [
+    "train.episodes=40",
+    "train.num_envs=4",
+    "eval.every=5",
+    "eval.final_episodes=20",
+    "eval.final_num_envs=10",
+    "progress=false",
+    "plots=false",
+    "collector.num_workers=2",
+]
 
 
 @pytest.fixture(scope="module")
@@ -69,8 +78,9 @@ def built_collectors(monkeypatch):
 # run through Ray starts and stops its own local instance, as a user's run does; the rerun shares the module's. (The
 # engines in workers: doom through MultiSyncCollector below; Ray starts cost seconds, so no engine run goes through Ray.)
 @pytest.mark.parametrize("name, algo", [("multisync", "ql_lp"), ("ray", "ppo_lp")])
-def test_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(name, algo, tmp_path, request, brute_force,
-                                                                                  built_collectors):
+def test_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(
+    name, algo, tmp_path, request, brute_force, built_collectors
+):
     overrides = ["env=cliff", f"algo={algo}", f"collector={name}", *SMALL]
     results = train(config(*overrides), tmp_path / "a")
     saved = json.loads((tmp_path / "a" / "results.json").read_text())
@@ -78,7 +88,11 @@ def test_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(
     assert 40 <= saved["train_frames"] == saved["history"][-1]["frames"] <= 40 * 30
     assert saved["ci_low"] <= saved["success_rate"] <= saved["ci_high"]
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"])
-    learnt = torch.tensor(saved["q_table"]).abs().sum() > 0 if algo == "ql_lp" else any(row["loss"] != 0 for row in saved["history"])
+    learnt = (
+        torch.tensor(saved["q_table"]).abs().sum() > 0
+        if algo == "ql_lp"
+        else any(row["loss"] != 0 for row in saved["history"])
+    )
     assert learnt, "the workers' episodes reached the learner"
     # Every batch the workers gave the loop: one whole episode per env, trajectory ids unique across workers and batches,
     # and the loop mask of each equal to the brute-force one.
@@ -92,9 +106,13 @@ def test_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(
         done = episodes["next", "done"].reshape(-1)
         assert int(done.sum()) == 4, "exactly one finished episode per env"
         ids = episodes["collector", "traj_ids"]
-        assert len(torch.unique_consecutive(ids)) == 4 and not seen_ids & set(ids.tolist()), "ids unique across workers and batches"
+        assert len(torch.unique_consecutive(ids)) == 4 and not seen_ids & set(ids.tolist()), (
+            "ids unique across workers and batches"
+        )
         seen_ids |= set(ids.tolist())
-        assert episodes["loop_mask"].reshape(-1).tolist() == brute_force(episodes["observation"].tolist(), done.tolist())
+        assert episodes["loop_mask"].reshape(-1).tolist() == brute_force(
+            episodes["observation"].tolist(), done.tolist()
+        )
     # Weights reach the workers after every update: the greedy evaluations use the same policy the workers act with, and
     # a rerun with the same seed (worker RNGs seeded from it) collects the same episodes and learns the same values.
     if name == "ray":
@@ -120,10 +138,13 @@ def worker_pid(collector, name: str) -> int:
 # tested in test_engine_faults.py). Never a hang.
 # Ray reports it where the run meets the dead actor first: a batch it waits for (Ray's ActorDiedError) or a weight
 # update (TorchRL's weight sync over torch.distributed's gloo).
-@pytest.mark.parametrize("name, names_the_worker", [("multisync", r"worker 1 \(exit code -9\)"),
-                                                    ("ray", r"The actor died|caused by a remote worker crashing")])
-def test_a_killed_worker_stops_the_run_naming_the_env_and_its_checkpoint_loads(name, names_the_worker, tmp_path, request,
-                                                                                built_collectors):
+@pytest.mark.parametrize(
+    "name, names_the_worker",
+    [("multisync", r"worker 1 \(exit code -9\)"), ("ray", r"The actor died|caused by a remote worker crashing")],
+)
+def test_a_killed_worker_stops_the_run_naming_the_env_and_its_checkpoint_loads(
+    name, names_the_worker, tmp_path, request, built_collectors
+):
     if name == "ray":
         request.getfixturevalue("ray_runtime")  # the actors start in seconds; the own-start path is tested above
 
@@ -156,19 +177,38 @@ def test_an_unguarded_script_with_workers_fails_saying_what_to_do_instead_of_han
     script = tmp_path / "unguarded.py"
     script.write_text(UNGUARDED_SCRIPT)
     try:  # before the fix, the workers and then the script itself hung at their exits
-        run = subprocess.run([sys.executable, str(script), CONFIG_DIR, str(tmp_path / "run")], capture_output=True,
-                             text=True, cwd=tmp_path, timeout=180)
+        run = subprocess.run(
+            [sys.executable, str(script), CONFIG_DIR, str(tmp_path / "run")],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            timeout=180,
+        )
     except subprocess.TimeoutExpired as hang:
-        raise AssertionError(f"the script still ran after 180 s: {hang.stderr[-3000:] if hang.stderr else ''}") from None
+        raise AssertionError(
+            f"the script still ran after 180 s: {hang.stderr[-3000:] if hang.stderr else ''}"
+        ) from None
     assert run.returncode != 0 and not (tmp_path / "run" / "results.json").exists()
     assert STARTING_WORKER_ERR in run.stderr, run.stderr[-3000:]  # each worker's own error says what to change
     assert "Training env=cliff (ql_lp, seed 0) stopped in" in run.stderr, run.stderr[-3000:]  # and the script's
 
 
 def test_mc_lp_trains_on_doom_through_multisync(tmp_path):
-    overrides = ["env=doom", "algo=mc_lp", "collector=multisync", "collector.num_workers=2", "env.kwargs.max_steps=40",
-                 "train.episodes=4", "train.num_envs=2", "eval.every=2", "eval.episodes=1", "eval.num_envs=1", "eval.final_episodes=2",
-                 "eval.final_num_envs=2", "progress=false"]
+    overrides = [
+        "env=doom",
+        "algo=mc_lp",
+        "collector=multisync",
+        "collector.num_workers=2",
+        "env.kwargs.max_steps=40",
+        "train.episodes=4",
+        "train.num_envs=2",
+        "eval.every=2",
+        "eval.episodes=1",
+        "eval.num_envs=1",
+        "eval.final_episodes=2",
+        "eval.final_num_envs=2",
+        "progress=false",
+    ]
     saved = train(config(*overrides), tmp_path)
     assert saved["train_episodes"] == 4 and len(saved["history"]) == 2 and 4 <= saved["train_frames"] <= 4 * 40
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"]) and saved["eval_episodes"] == 2

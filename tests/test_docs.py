@@ -6,9 +6,8 @@ import subprocess
 import sys
 
 import pytest
-from hydra.errors import HydraException
-
 from code_blocks import ROOT, Block, blocks, run_block
+from hydra.errors import HydraException
 
 PAGES = sorted((ROOT / "docs").rglob("*.md"))
 BLOCKS = [block for page in PAGES for block in blocks(page)]
@@ -16,8 +15,12 @@ BLOCKS = [block for page in PAGES for block in blocks(page)]
 
 def test_the_site_builds_with_warnings_as_errors(tmp_path):
     """``make docs``: a broken link, a page outside the nav or a docstring mkdocstrings cannot render fails it."""
-    build = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
-                           cwd=ROOT, capture_output=True, text=True)
+    build = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert build.returncode == 0, build.stderr[-3000:]
     assert (tmp_path / "site" / "results" / "index.html").is_file()
 

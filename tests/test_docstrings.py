@@ -45,7 +45,9 @@ def test_docstring_examples_run(name):
     torch.manual_seed(0)  # examples that sample (random actions) must not depend on which modules' examples ran before
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.failed == 0, f"{result.failed} of {result.attempted} examples failed in {name}"
-    assert result.attempted > 0 or name in WITHOUT_EXAMPLES, f"{name} has no docstring example (add one, or list it in WITHOUT_EXAMPLES with why)"
+    assert result.attempted > 0 or name in WITHOUT_EXAMPLES, (
+        f"{name} has no docstring example (add one, or list it in WITHOUT_EXAMPLES with why)"
+    )
 
 
 def test_a_module_without_examples_is_caught():

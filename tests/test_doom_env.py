@@ -19,7 +19,7 @@ from torchrl.envs.utils import check_env_specs
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
 from torchrl_lp.envs.doom import ACTIONS, DoomEngineError, DoomMapConfig, DoomTwoRoutesEnv, make_doom_env
 from torchrl_lp.envs.doom.calibration import RandomController, WaypointController, run_episodes
-from torchrl_lp.envs.doom.mapgen import Rect, build_geometry, pack_wad, textmap_text
+from torchrl_lp.envs.doom.mapgen import build_geometry, pack_wad, textmap_text
 
 torch.set_num_threads(1)
 FORWARD = [name for name, _ in ACTIONS].index("forward")
@@ -43,7 +43,7 @@ def _vizdoom_children() -> list[int]:
             stat = Path(f"/proc/{entry}/stat").read_text()
         except OSError:
             continue
-        name, fields = stat[stat.index("(") + 1:stat.rindex(")")], stat[stat.rindex(")") + 2:].split()
+        name, fields = stat[stat.index("(") + 1 : stat.rindex(")")], stat[stat.rindex(")") + 2 :].split()
         if name == "vizdoom" and int(fields[1]) == os.getpid():
             pids.append(int(entry))
     return pids
@@ -75,13 +75,18 @@ def _episode(env, seed, actions):
 
 # ---------------------------------------------------------------- map generator (pure)
 
+
 def test_textmap_walls_match_an_independent_boundary_count():
     """Every unit of sector boundary is a wall exactly where no other sector lies beyond it (brute force on a grid)."""
     config = DoomMapConfig()
     geometry = build_geometry(config)
     text = textmap_text(config, geometry)
-    vertices = [tuple(map(float, chunk.split("x = ")[1].split("; y = "))) for chunk in
-                (line.replace("; }", "").replace("vertex { ", "") for line in text.splitlines() if line.startswith("vertex"))]
+    vertices = [
+        tuple(map(float, chunk.split("x = ")[1].split("; y = ")))
+        for chunk in (
+            line.replace("; }", "").replace("vertex { ", "") for line in text.splitlines() if line.startswith("vertex")
+        )
+    ]
     one_sided = two_sided = 0.0
     for line in text.splitlines():
         if line.startswith("linedef"):
@@ -114,13 +119,15 @@ def test_pack_wad_directory_points_at_the_lumps():
     assert (magic, count) == (b"PWAD", 3)
     entries = [struct.unpack_from("<ii8s", wad, directory + 16 * i) for i in range(count)]
     offset, size, name = entries[1]
-    assert name.rstrip(b"\0") == b"TEXTMAP" and wad[offset:offset + size] == b"abc"
+    assert name.rstrip(b"\0") == b"TEXTMAP" and wad[offset : offset + size] == b"abc"
     with pytest.raises(ValueError, match="LONGNAME9"):
         pack_wad([("LONGNAME9", b"")])
 
 
-@pytest.mark.parametrize("field, value", [("monster_offset", 1.0), ("skill", 6), ("corridor_width", 20),
-                                          ("monster_damage", 0), ("extra_health_max", -1)])
+@pytest.mark.parametrize(
+    "field, value",
+    [("monster_offset", 1.0), ("skill", 6), ("corridor_width", 20), ("monster_damage", 0), ("extra_health_max", -1)],
+)
 def test_config_rejects_bad_values_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         DoomMapConfig(**{field: value})
@@ -134,16 +141,23 @@ def test_geometry_routes_stay_inside_the_map_and_risk_only_on_the_short_route():
             for t in np.linspace(0, 1, 50):
                 point = np.add(a, t * np.subtract(b, a))
                 assert any(r.contains(*point) for r in rects), (route, point)
-    short_points = [np.add(a, t * np.subtract(b, a)) for a, b in zip(geometry.short_route, geometry.short_route[1:])
-                    for t in np.linspace(0, 1, 50)]
-    long_points = [np.add(a, t * np.subtract(b, a)) for a, b in zip(geometry.long_route, geometry.long_route[1:])
-                   for t in np.linspace(0, 1, 50)]
+    short_points = [
+        np.add(a, t * np.subtract(b, a))
+        for a, b in zip(geometry.short_route, geometry.short_route[1:])
+        for t in np.linspace(0, 1, 50)
+    ]
+    long_points = [
+        np.add(a, t * np.subtract(b, a))
+        for a, b in zip(geometry.long_route, geometry.long_route[1:])
+        for t in np.linspace(0, 1, 50)
+    ]
     assert any(geometry.risk_area.contains(*p) for p in short_points)
     assert not any(geometry.risk_area.contains(*p) for p in long_points)
     assert geometry.goal.contains(*geometry.short_route[-1]) and not geometry.goal.contains(*geometry.start)
 
 
 # ---------------------------------------------------------------- gymnasium env
+
 
 def test_gymnasium_check_env(env):
     with pytest.warns(UserWarning, match="infinity"):  # health is unbounded below (overkill damage)
@@ -251,6 +265,7 @@ def test_random_initial_health_is_drawn_in_range(env):
 
 # ---------------------------------------------------------------- calibration smoke
 
+
 def test_calibration_smoke_orders_the_routes(env):
     geometry = env.scenario.geometry
     short = run_episodes(env, WaypointController(geometry.short_route), episodes=12, seed=100)
@@ -262,6 +277,7 @@ def test_calibration_smoke_orders_the_routes(env):
 
 
 # ---------------------------------------------------------------- TorchRL wrapping
+
 
 def test_torchrl_single_env_specs_and_keys():
     env = make_doom_env(seed=0, categorical_action_encoding=True)
@@ -293,9 +309,11 @@ def test_torchrl_parallel_env_specs():
         td = env.rollout(4)
         assert td.batch_size == (2, 4) and td["next", "success"].shape == (2, 4, 1)
         assert td["action"].shape == (2, 4, len(ACTIONS)) and (td["action"].sum(-1) == 1).all()  # one-hot
-        assert not torch.equal(td["next", "health"][0], td["next", "health"][1]) or \
-            not torch.equal(td["next", "position"][0], td["next", "position"][1]) or \
-            not torch.equal(td["pixels"][0], td["pixels"][1])
+        assert (
+            not torch.equal(td["next", "health"][0], td["next", "health"][1])
+            or not torch.equal(td["next", "position"][0], td["next", "position"][1])
+            or not torch.equal(td["pixels"][0], td["pixels"][1])
+        )
     finally:
         env.close()
     with pytest.raises(ValueError, match="num_workers"):
@@ -303,6 +321,7 @@ def test_torchrl_parallel_env_specs():
 
 
 # ---------------------------------------------------------------- robustness
+
 
 def test_killed_engine_raises_a_clear_error_without_hanging():
     before = set(_vizdoom_children())

@@ -22,8 +22,15 @@ time.sleep(600)
 
 def killed_env_scratch_dir(root: Path) -> Path:
     """The scratch directory of an env in a process killed by SIGKILL, with its engine (the whole session)."""
-    process = subprocess.Popen([sys.executable, "-c", HOLD_AN_ENV], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               cwd=ROOT, env={**os.environ, "TMPDIR": str(root)}, start_new_session=True)
+    process = subprocess.Popen(
+        [sys.executable, "-c", HOLD_AN_ENV],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "TMPDIR": str(root)},
+        start_new_session=True,
+    )
     try:
         line = process.stdout.readline().strip()
         assert line, process.communicate(timeout=60)[1][-3000:]

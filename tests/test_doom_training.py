@@ -7,15 +7,27 @@ import math
 
 import pytest
 import torch
+from conftest import check_pixel_learner, random_episodes
+from conftest import compose_config as config
 
-from conftest import check_pixel_learner, compose_config as config, random_episodes
 from torchrl_lp.training import make_learner, train
 from torchrl_lp.training.loop import algo_config, build_task
 from torchrl_lp.transforms import GridCell, LoopMaskTransform
 
 ALGOS = ["mc", "mc_lp", "ql", "ql_lp", "ppo", "ppo_lp"]
-TINY = ["env=doom", "env.kwargs.max_steps=40", "train.episodes=2", "train.num_envs=1", "eval.every=1", "eval.episodes=1",
-        "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false"]
+TINY = [
+    "env=doom",
+    "env.kwargs.max_steps=40",
+    "train.episodes=2",
+    "train.num_envs=1",
+    "eval.every=1",
+    "eval.episodes=1",
+    "eval.num_envs=1",
+    "eval.final_episodes=2",
+    "eval.final_num_envs=1",
+    "checkpoint.every=1",
+    "progress=false",
+]
 # What recipes/conf/env_algo/doom_<algo>.yaml make of each algorithm over the generic defaults of config.yaml and
 # algo/<algo>.yaml (SGD at 0.01 / 0.1 in one step per episode, or PPO's minibatches of 256): Adam at 1e-4 over
 # minibatches of 64, for this many epochs.
@@ -43,9 +55,18 @@ def doom_episode(doom_task, doom_env):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_doom_learners_read_pixels_and_train_with_the_env_algo_settings(algo, doom_task, doom_env, doom_episode):
     learner = make_learner(doom_task, doom_env, algo_config(config(*TINY, f"algo={algo}")))
-    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4), "the tabular rates make Adam diverge on conv nets"
-    check_pixel_learner(learner, doom_env, doom_episode, privileged_key="position", minibatch_size=MINIBATCH,
-                        epochs=EPOCHS[algo], loop_penalty=algo.endswith("_lp"))
+    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4), (
+        "the tabular rates make Adam diverge on conv nets"
+    )
+    check_pixel_learner(
+        learner,
+        doom_env,
+        doom_episode,
+        privileged_key="position",
+        minibatch_size=MINIBATCH,
+        epochs=EPOCHS[algo],
+        loop_penalty=algo.endswith("_lp"),
+    )
     overridden = make_learner(doom_task, doom_env, algo_config(config(*TINY, f"algo={algo}", "algo.lr=3e-4")))
     assert overridden.optimizer.param_groups[0]["lr"] == pytest.approx(3e-4), "the command line wins over env_algo"
 
@@ -53,11 +74,26 @@ def test_doom_learners_read_pixels_and_train_with_the_env_algo_settings(algo, do
 # mc_lp: the run settings of env_algo/doom_shared.yaml, only the budgets shortened on the command line: one engine per
 # update (the generic train.num_envs is 8), no evaluation before the 25th update (generic: every update) and a final
 # evaluation on 10 engines (the generic 100 would start 100 ViZDoom engines). ppo_lp: the command line wins over them.
-@pytest.mark.parametrize("algo, overrides, built, evaluations", [
-    ("mc_lp", ["env=doom", "env.kwargs.max_steps=40", "train.episodes=2", "eval.num_envs=1", "eval.final_episodes=2",
-               "checkpoint.every=1", "progress=false"], [("train", 1), ("eval", 1), ("eval", 10)], 0),
-    ("ppo_lp", TINY, [("train", 1), ("eval", 1), ("eval", 1)], 2),
-])
+@pytest.mark.parametrize(
+    "algo, overrides, built, evaluations",
+    [
+        (
+            "mc_lp",
+            [
+                "env=doom",
+                "env.kwargs.max_steps=40",
+                "train.episodes=2",
+                "eval.num_envs=1",
+                "eval.final_episodes=2",
+                "checkpoint.every=1",
+                "progress=false",
+            ],
+            [("train", 1), ("eval", 1), ("eval", 10)],
+            0,
+        ),
+        ("ppo_lp", TINY, [("train", 1), ("eval", 1), ("eval", 1)], 2),
+    ],
+)
 def test_train_on_doom_writes_the_run_directory(algo, overrides, built, evaluations, built_env_sizes, tmp_path):
     results = train(config(*overrides, f"algo={algo}"), tmp_path)
     assert built_env_sizes == built

@@ -12,14 +12,26 @@ from pathlib import Path
 
 import pybullet
 import pytest
-
 from test_training import ROOT, config
+
 from torchrl_lp.training import load_checkpoint, train
 
 pytestmark = pytest.mark.engine
 
-DOOM = ["env=doom", "algo=mc_lp", "env.kwargs.max_steps=30", "train.episodes=6", "eval.every=1000", "eval.episodes=1",
-        "eval.num_envs=1", "eval.final_episodes=1", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false", "plots=false"]
+DOOM = [
+    "env=doom",
+    "algo=mc_lp",
+    "env.kwargs.max_steps=30",
+    "train.episodes=6",
+    "eval.every=1000",
+    "eval.episodes=1",
+    "eval.num_envs=1",
+    "eval.final_episodes=1",
+    "eval.final_num_envs=1",
+    "checkpoint.every=1",
+    "progress=false",
+    "plots=false",
+]
 STOP_WITHIN_S = 30  # generous for a loaded 2-core machine; a hang would run into the test's own deadline
 
 
@@ -111,9 +123,20 @@ def test_killed_vizdoom_engine_stops_the_run_naming_the_env_and_resume_finishes(
 
 
 def test_disconnected_pybullet_client_stops_the_run_naming_the_env_and_resume_finishes(tmp_path):
-    args = ["env=grasp", "algo=ql_lp", "train.episodes=6", "train.num_envs=1", "eval.every=1000", "eval.episodes=1",
-            "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1", "progress=false",
-            "plots=false"]
+    args = [
+        "env=grasp",
+        "algo=ql_lp",
+        "train.episodes=6",
+        "train.num_envs=1",
+        "eval.every=1000",
+        "eval.episodes=1",
+        "eval.num_envs=1",
+        "eval.final_episodes=2",
+        "eval.final_num_envs=1",
+        "checkpoint.every=1",
+        "progress=false",
+        "plots=false",
+    ]
     connected_before = {client for client in range(64) if pybullet.isConnected(physicsClientId=client)}
 
     def disconnect_this_runs_clients():  # the training env's and the evaluation env's
@@ -122,7 +145,9 @@ def test_disconnected_pybullet_client_stops_the_run_naming_the_env_and_resume_fi
             pybullet.disconnect(physicsClientId=client)
         return bool(clients)
 
-    message, stopped_after = train_and_sabotage_after_the_first_checkpoint(config(*args), tmp_path, disconnect_this_runs_clients)
+    message, stopped_after = train_and_sabotage_after_the_first_checkpoint(
+        config(*args), tmp_path, disconnect_this_runs_clients
+    )
     assert stopped_after < STOP_WITHIN_S
     assert "grasp" in message and "resume=true" in message, message
     iteration = load_checkpoint(tmp_path / "checkpoint.pt")["iteration"]

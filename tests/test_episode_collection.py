@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import compose_config, without_wall_time
 from torchrl.envs import GymEnv, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
 from torchrl.objectives.value import GAE
 
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
-from conftest import compose_config, without_wall_time
 from torchrl_lp.envs.cliff import SlipCliffEnv
 from torchrl_lp.objectives import ClipPPOLPLoss
 from torchrl_lp.training import make_learner, train
@@ -27,12 +27,42 @@ from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
 ROOT = Path(__file__).resolve().parents[1]
 # Small runs of each env: many short iterations, so that a SIGKILL after the first checkpoint lands mid-run.
 RUNS = {
-    "cliff": ["env=cliff", "algo=ql_lp", "seed=1", "train.episodes=160", "train.num_envs=4", "eval.every=1", "checkpoint.every=10",
-              "eval.final_episodes=100", "eval.final_num_envs=10"],
-    "doom": ["env=doom", "algo=mc_lp", "env.kwargs.max_steps=20", "train.episodes=8", "train.num_envs=2", "eval.every=2", "eval.episodes=1",
-             "eval.num_envs=1", "eval.final_episodes=2", "eval.final_num_envs=2", "checkpoint.every=1"],
-    "grasp": ["env=grasp", "algo=ppo_lp", "train.episodes=6", "train.num_envs=2", "eval.every=2", "eval.episodes=1", "eval.num_envs=1",
-              "eval.final_episodes=2", "eval.final_num_envs=1", "checkpoint.every=1"],
+    "cliff": [
+        "env=cliff",
+        "algo=ql_lp",
+        "seed=1",
+        "train.episodes=160",
+        "train.num_envs=4",
+        "eval.every=1",
+        "checkpoint.every=10",
+        "eval.final_episodes=100",
+        "eval.final_num_envs=10",
+    ],
+    "doom": [
+        "env=doom",
+        "algo=mc_lp",
+        "env.kwargs.max_steps=20",
+        "train.episodes=8",
+        "train.num_envs=2",
+        "eval.every=2",
+        "eval.episodes=1",
+        "eval.num_envs=1",
+        "eval.final_episodes=2",
+        "eval.final_num_envs=2",
+        "checkpoint.every=1",
+    ],
+    "grasp": [
+        "env=grasp",
+        "algo=ppo_lp",
+        "train.episodes=6",
+        "train.num_envs=2",
+        "eval.every=2",
+        "eval.episodes=1",
+        "eval.num_envs=1",
+        "eval.final_episodes=2",
+        "eval.final_num_envs=1",
+        "checkpoint.every=1",
+    ],
 }
 
 
@@ -42,7 +72,9 @@ def config(*overrides):
 
 def test_finished_envs_are_not_stepped_and_every_stepped_frame_is_learnt():
     # Four real gymnasium cliff engines in one SerialEnv: each counts the actions it really took, after its episode too.
-    env = SerialEnv(4, lambda: TransformedEnv(GymEnv("torchrl_lp/SlipCliff-v0", categorical_action_encoding=True), StepCounter()))
+    env = SerialEnv(
+        4, lambda: TransformedEnv(GymEnv("torchrl_lp/SlipCliff-v0", categorical_action_encoding=True), StepCounter())
+    )
     torch.manual_seed(0)
     collector = EpisodeCollector(env, RandomPolicy(env.action_spec), max_steps=30)
     try:
@@ -55,9 +87,15 @@ def test_finished_envs_are_not_stepped_and_every_stepped_frame_is_learnt():
             assert lengths.tolist() == engine_steps, "an env was stepped after its episode ended"
             assert collector.frames_stepped == episodes.batch_size.numel() == sum(engine_steps)
             done = episodes["next", "done"].reshape(-1)
-            assert done.tolist() == [bool(i == len(ids) - 1 or ids[i + 1] != ids[i]) for i in range(len(ids))], "one whole episode per env"
-            assert (episodes["step_count"].reshape(-1) == torch.cat([torch.arange(n) for n in lengths])).all(), "each starts at a reset"
-            assert ids.unique().tolist() == list(range(4 * seed, 4 * seed + 4)), "trajectory ids never repeat across batches"
+            assert done.tolist() == [bool(i == len(ids) - 1 or ids[i + 1] != ids[i]) for i in range(len(ids))], (
+                "one whole episode per env"
+            )
+            assert (episodes["step_count"].reshape(-1) == torch.cat([torch.arange(n) for n in lengths])).all(), (
+                "each starts at a reset"
+            )
+            assert ids.unique().tolist() == list(range(4 * seed, 4 * seed + 4)), (
+                "trajectory ids never repeat across batches"
+            )
     finally:
         collector.shutdown()
 
@@ -79,11 +117,17 @@ def test_unfinished_episodes_are_refused():
         EpisodeCollector(env, RandomPolicy(env.action_spec), max_steps=2).collect()
 
 
-@pytest.mark.parametrize("value, message", [
-    ("cuda:7" if not torch.cuda.is_available() else "cuda:999", r"device='cuda:\d+', but torch sees \d+ CUDA device\(s\)"),
-    ("tpu", r"device must be 'auto', 'cpu', 'cuda' or 'cuda:<index>', got 'tpu'"),
-    ("cpu:1", r"got 'cpu:1'"),
-])
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        (
+            "cuda:7" if not torch.cuda.is_available() else "cuda:999",
+            r"device='cuda:\d+', but torch sees \d+ CUDA device\(s\)",
+        ),
+        ("tpu", r"device must be 'auto', 'cpu', 'cuda' or 'cuda:<index>', got 'tpu'"),
+        ("cpu:1", r"got 'cpu:1'"),
+    ],
+)
 def test_a_device_this_machine_lacks_is_refused_before_any_engine_starts(value, message, tmp_path):
     with pytest.raises(ValueError, match=message):
         train(config("env=doom", f"device={value}"), tmp_path)
@@ -116,7 +160,9 @@ def test_sigkill_then_resume_gives_the_uninterrupted_result(env, tmp_path):
         time.sleep(0.02)
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()
-    assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "results.json").exists(), "the run was not killed mid-way"
+    assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "results.json").exists(), (
+        "the run was not killed mid-way"
+    )
     train(config(*RUNS[env], "resume=true"), run_dir)  # what `recipes/train.py ... resume=true` runs, in this process
     result = json.loads((run_dir / "results.json").read_text())
     assert without_wall_time(result["history"]) == without_wall_time(reference["history"])
@@ -140,8 +186,15 @@ def test_ppo_update_shares_values_and_the_torso_without_changing_the_math():
     for key in ("advantage", "value_target"):
         torch.testing.assert_close(episodes[key], reference[key], rtol=0, atol=1e-6)
     # The heads' loss on a torso output computed once = ClipPPOLPLoss on the full actor and critic (torso run twice).
-    full = ClipPPOLPLoss(learner.greedy, learner.critic, loop_penalty=True, mask_value_target=True, clip_epsilon=cfg.algo.clip_epsilon,
-                         entropy_coeff=cfg.algo.entropy_coeff, normalize_advantage=cfg.algo.normalize_advantage)
+    full = ClipPPOLPLoss(
+        learner.greedy,
+        learner.critic,
+        loop_penalty=True,
+        mask_value_target=True,
+        clip_epsilon=cfg.algo.clip_epsilon,
+        entropy_coeff=cfg.algo.entropy_coeff,
+        normalize_advantage=cfg.algo.normalize_advantage,
+    )
     grads = []
     for parts in (learner.loss(learner.torso(episodes.clone())), full(episodes.clone())):
         learner.optimizer.zero_grad()

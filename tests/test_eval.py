@@ -90,7 +90,10 @@ class LoggedEpisodesEnv(EnvBase):
         self.generator.manual_seed(seed)
 
     def _observation(self, risk):
-        out = {"observation": self.t.float().unsqueeze(-1), "success": torch.zeros(*self.batch_size, 1, dtype=torch.bool)}
+        out = {
+            "observation": self.t.float().unsqueeze(-1),
+            "success": torch.zeros(*self.batch_size, 1, dtype=torch.bool),
+        }
         if self.emit_risk:
             out["risk_area"] = risk.unsqueeze(-1)
         return out
@@ -185,8 +188,10 @@ def test_no_risk_key_gives_none():
     assert result.success_rate == 1.0 and result.risky_success_fraction is None
 
 
-@pytest.mark.parametrize("kwargs,match", [({"episodes": 0}, "episodes"), ({"max_steps": -1}, "max_steps"),
-                                          ({"confidence": 0.0}, "confidence")])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [({"episodes": 0}, "episodes"), ({"max_steps": -1}, "max_steps"), ({"confidence": 0.0}, "confidence")],
+)
 def test_bad_arguments(kwargs, match):
     env = LoggedEpisodesEnv(num_envs=1, success_prob=1.0, success_length=1, failure_length=1)
     with pytest.raises(ValueError, match=match):
@@ -214,8 +219,9 @@ def test_slip_cliff_routes_have_their_exact_success_rates():
     assert risky.risky_success_fraction == 1.0
     up, down = 0, 2
     safe_route = {18: up, 12: up, 11: down, 17: down}  # cells are row * 6 + col; right (the default) along row 1
-    safe = evaluate_success(SlipCliffEnv(batch_size=[8], seed=0), greedy_table_actor(safe_route), episodes=50,
-                            max_steps=30)
+    safe = evaluate_success(
+        SlipCliffEnv(batch_size=[8], seed=0), greedy_table_actor(safe_route), episodes=50, max_steps=30
+    )
     assert (safe.success_rate, safe.mean_length, safe.risky_success_fraction) == (1.0, 9.0, 0.0)
 
 

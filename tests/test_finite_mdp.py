@@ -38,7 +38,9 @@ def two_state_fields(**changes):
     """A valid 3-state model's fields (0 -a0-> goal 2 w.p. 0.5 else stays; a1 -> failure 1), with ``changes``."""
     fields = dict(
         next_states=torch.tensor([[[2, 0], [1, 0]], [[1, 1], [1, 1]], [[2, 2], [2, 2]]]),
-        probs=torch.tensor([[[0.5, 0.5], [1.0, 0.0]], [[1.0, 0.0], [1.0, 0.0]], [[1.0, 0.0], [1.0, 0.0]]], dtype=torch.float64),
+        probs=torch.tensor(
+            [[[0.5, 0.5], [1.0, 0.0]], [[1.0, 0.0], [1.0, 0.0]], [[1.0, 0.0], [1.0, 0.0]]], dtype=torch.float64
+        ),
         goal=torch.tensor([False, False, True]),
         failure=torch.tensor([False, True, False]),
         start=torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64),
@@ -69,13 +71,23 @@ def test_reachable_states_of_the_walled_cliff():
 
 
 def test_from_table_dense_and_mapping_agree():
-    table = {0: {0: [(0.5, 2, 1.0, True), (0.5, 0, 0.0, False)], 1: [(1.0, 1)]}, 1: {0: [(1.0, 1)], 1: [(1.0, 1)]},
-             2: {0: [(1.0, 2)], 1: [(1.0, 2)]}}
+    table = {
+        0: {0: [(0.5, 2, 1.0, True), (0.5, 0, 0.0, False)], 1: [(1.0, 1)]},
+        1: {0: [(1.0, 1)], 1: [(1.0, 1)]},
+        2: {0: [(1.0, 2)], 1: [(1.0, 2)]},
+    }
     from_mapping = FiniteMDP.from_table(table, goal=[2], failure=[1], start=0, max_steps=4)
-    from_dense = FiniteMDP.from_table(dense(from_mapping), goal=torch.tensor([False, False, True]), failure=[1],
-                                      start=torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64), max_steps=4)
+    from_dense = FiniteMDP.from_table(
+        dense(from_mapping),
+        goal=torch.tensor([False, False, True]),
+        failure=[1],
+        start=torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64),
+        max_steps=4,
+    )
     reference = FiniteMDP(**two_state_fields())
-    from_pair = FiniteMDP.from_table((reference.next_states, reference.probs.float()), goal=[2], failure=[1], start=0, max_steps=4)
+    from_pair = FiniteMDP.from_table(
+        (reference.next_states, reference.probs.float()), goal=[2], failure=[1], start=0, max_steps=4
+    )
     for mdp in (from_mapping, from_dense, from_pair):
         torch.testing.assert_close(dense(mdp), dense(FiniteMDP(**two_state_fields())), rtol=0, atol=0)
         own = torch.arange(3).view(-1, 1, 1).expand_as(mdp.next_states)
@@ -85,16 +97,39 @@ def test_from_table_dense_and_mapping_agree():
 @pytest.mark.parametrize(
     ("changes", "error", "message"),
     [
-        ({"probs": torch.tensor([[[0.5, 0.4], [1.0, 0.0]], [[1.0, 0.0]] * 2, [[1.0, 0.0]] * 2], dtype=torch.float64)},
-         ValueError, r"probs must sum to 1 over the outcomes .*\(state 0, action 0\) sums to 0.9"),
-        ({"probs": torch.tensor([[[1.5, -0.5], [1.0, 0.0]], [[1.0, 0.0]] * 2, [[1.0, 0.0]] * 2], dtype=torch.float64)},
-         ValueError, r"probs must be >= 0, got -0.5 at \(state, action, outcome\) \(0, 0, 1\)"),
-        ({"next_states": torch.tensor([[[2, 3], [1, 0]], [[1, 1], [1, 1]], [[2, 2], [2, 2]]])},
-         ValueError, r"next_states must be state indices in \[0, 3\), got 3"),
-        ({"next_states": torch.tensor([[[2, 0], [1, 2]], [[1, 1], [1, 1]], [[2, 2], [2, 2]]])},
-         ValueError, r"probability 0 must point to its own state .*\(0, 1, 1\) points to state 2"),
-        ({"action_mask": torch.tensor([[False, False], [True, True], [True, True]])},
-         ValueError, r"allows no action in non-terminal states \[0\]"),
+        (
+            {
+                "probs": torch.tensor(
+                    [[[0.5, 0.4], [1.0, 0.0]], [[1.0, 0.0]] * 2, [[1.0, 0.0]] * 2], dtype=torch.float64
+                )
+            },
+            ValueError,
+            r"probs must sum to 1 over the outcomes .*\(state 0, action 0\) sums to 0.9",
+        ),
+        (
+            {
+                "probs": torch.tensor(
+                    [[[1.5, -0.5], [1.0, 0.0]], [[1.0, 0.0]] * 2, [[1.0, 0.0]] * 2], dtype=torch.float64
+                )
+            },
+            ValueError,
+            r"probs must be >= 0, got -0.5 at \(state, action, outcome\) \(0, 0, 1\)",
+        ),
+        (
+            {"next_states": torch.tensor([[[2, 3], [1, 0]], [[1, 1], [1, 1]], [[2, 2], [2, 2]]])},
+            ValueError,
+            r"next_states must be state indices in \[0, 3\), got 3",
+        ),
+        (
+            {"next_states": torch.tensor([[[2, 0], [1, 2]], [[1, 1], [1, 1]], [[2, 2], [2, 2]]])},
+            ValueError,
+            r"probability 0 must point to its own state .*\(0, 1, 1\) points to state 2",
+        ),
+        (
+            {"action_mask": torch.tensor([[False, False], [True, True], [True, True]])},
+            ValueError,
+            r"allows no action in non-terminal states \[0\]",
+        ),
         ({"max_steps": 0}, ValueError, "max_steps must be an integer >= 1, got 0"),
         ({"max_steps": 2.5}, ValueError, "max_steps must be an integer >= 1, got 2.5"),
         ({"goal": torch.tensor([False, True, True])}, ValueError, r"states \[1\] are both goal and failure"),
@@ -104,7 +139,11 @@ def test_from_table_dense_and_mapping_agree():
         ({"goal": [False, False, True]}, TypeError, "goal must be a torch.bool tensor, got list"),
         ({"start": torch.ones(4, dtype=torch.float64) / 4}, ValueError, r"start must have shape \[3\], got \[4\]"),
         ({"action_mask": torch.ones(3, 3, dtype=torch.bool)}, ValueError, r"action_mask must have shape \[3, 2\]"),
-        ({"next_states": torch.zeros(3, 2, dtype=torch.long)}, ValueError, r"\[n_states, n_actions, n_outcomes\].*\[3, 2\]"),
+        (
+            {"next_states": torch.zeros(3, 2, dtype=torch.long)},
+            ValueError,
+            r"\[n_states, n_actions, n_outcomes\].*\[3, 2\]",
+        ),
     ],
 )
 def test_bad_model_raises(changes, error, message):
@@ -120,7 +159,9 @@ def test_model_is_frozen():
 
 def test_from_table_rejects_unreachable_goal_and_bad_tables():
     cut_off = {0: {0: [(1.0, 0)]}, 1: {0: [(1.0, 2)]}, 2: {0: [(1.0, 2)]}}
-    with pytest.raises(ValueError, match=r"no goal state can be reached from the start distribution \(goal states: \[2\]\)"):
+    with pytest.raises(
+        ValueError, match=r"no goal state can be reached from the start distribution \(goal states: \[2\]\)"
+    ):
         FiniteMDP.from_table(cut_off, goal=[2], start=0, max_steps=5)
     with pytest.raises(ValueError, match="the model has no goal state"):
         FiniteMDP.from_table(cut_off, goal=[], start=0, max_steps=5)
@@ -135,13 +176,20 @@ def test_from_table_rejects_unreachable_goal_and_bad_tables():
     with pytest.raises(ValueError, match="transitions must be a float"):
         FiniteMDP.from_table(torch.zeros(2, 1, 3), goal=[1], start=0, max_steps=5)
     with pytest.raises(ValueError, match=r"a pair of torch.int32 \[2, 1, 1\] and torch.float64 \[2, 1, 1\] tensors"):
-        FiniteMDP.from_table((torch.zeros(2, 1, 1, dtype=torch.int32), torch.ones(2, 1, 1, dtype=torch.float64)), goal=[1], start=0, max_steps=5)
+        FiniteMDP.from_table(
+            (torch.zeros(2, 1, 1, dtype=torch.int32), torch.ones(2, 1, 1, dtype=torch.float64)),
+            goal=[1],
+            start=0,
+            max_steps=5,
+        )
 
 
 # --- exact quantities on any model, against enumeration of every action/outcome sequence --------------------------
 
 
-def random_model(seed: int, *, n_states: int = 6, n_actions: int = 3, n_outcomes: int = 2, max_steps: int = 4, masked: bool = False):
+def random_model(
+    seed: int, *, n_states: int = 6, n_actions: int = 3, n_outcomes: int = 2, max_steps: int = 4, masked: bool = False
+):
     """A random model: state 4 goal, state 5 failure, start spread over 0..2, some actions disallowed when ``masked``."""
     generator = torch.Generator().manual_seed(seed)
     next_states = torch.randint(0, n_states, (n_states, n_actions, n_outcomes), generator=generator)
@@ -154,21 +202,28 @@ def random_model(seed: int, *, n_states: int = 6, n_actions: int = 3, n_outcomes
         action_mask = torch.rand(n_states, n_actions, generator=generator) < 0.6
         action_mask[:, 0] = True
     return FiniteMDP.from_table(
-        _dense_from(next_states, probs), goal=[4], failure=[5], start=start, max_steps=max_steps, action_mask=action_mask
+        _dense_from(next_states, probs),
+        goal=[4],
+        failure=[5],
+        start=start,
+        max_steps=max_steps,
+        action_mask=action_mask,
     )
 
 
 def _dense_from(next_states, probs):
-    return torch.zeros(next_states.shape[0], next_states.shape[1], next_states.shape[0], dtype=torch.float64).scatter_add_(
-        2, next_states, probs
-    )
+    return torch.zeros(
+        next_states.shape[0], next_states.shape[1], next_states.shape[0], dtype=torch.float64
+    ).scatter_add_(2, next_states, probs)
 
 
 def enumerated_success(mdp: FiniteMDP, policy=None) -> list[float]:
     """Success from each state at time 0 by walking every action/outcome sequence (no memoisation, plain Python on the
     table's lists): the best actions when ``policy`` is None, else ``policy(state, t) -> [A] action probabilities``."""
-    table = [[list(zip(mdp.probs[s, a].tolist(), mdp.next_states[s, a].tolist())) for a in range(mdp.n_actions)]
-             for s in range(mdp.n_states)]
+    table = [
+        [list(zip(mdp.probs[s, a].tolist(), mdp.next_states[s, a].tolist())) for a in range(mdp.n_actions)]
+        for s in range(mdp.n_states)
+    ]
     allowed = mdp.action_mask.tolist()
     goal, failure = mdp.goal.tolist(), mdp.failure.tolist()
 
@@ -177,8 +232,10 @@ def enumerated_success(mdp: FiniteMDP, policy=None) -> list[float]:
             return 1.0
         if failure[state] or t == mdp.max_steps:
             return 0.0
-        per_action = [sum(p * walk(nxt, t + 1) for p, nxt in table[state][a] if p > 0) if allowed[state][a] else None
-                      for a in range(mdp.n_actions)]
+        per_action = [
+            sum(p * walk(nxt, t + 1) for p, nxt in table[state][a] if p > 0) if allowed[state][a] else None
+            for a in range(mdp.n_actions)
+        ]
         if policy is None:
             return max(v for v in per_action if v is not None)
         return sum(w * v for w, v in zip(policy(state, t), per_action) if w > 0)
@@ -214,13 +271,17 @@ def test_policy_success_matches_enumeration_in_every_form(seed):
         (stochastic, lambda s, t: stochastic[s].tolist()),
         (time_dependent, lambda s, t: one_hot(time_dependent[t, s], actions).tolist()),
         (time_stochastic, lambda s, t: time_stochastic[t, s].tolist()),
-        (lambda all_states, t: time_dependent[t][all_states], lambda s, t: one_hot(time_dependent[t, s], actions).tolist()),
+        (
+            lambda all_states, t: time_dependent[t][all_states],
+            lambda s, t: one_hot(time_dependent[t, s], actions).tolist(),
+        ),
         (lambda all_states, t: time_stochastic[t], lambda s, t: time_stochastic[t, s].tolist()),
     ]
     for policy, reference_policy in cases:
         values = evaluate_policy(mdp, policy).values[0]
-        torch.testing.assert_close(values, torch.tensor(enumerated_success(mdp, reference_policy), dtype=torch.float64),
-                                   rtol=0, atol=1e-12)
+        torch.testing.assert_close(
+            values, torch.tensor(enumerated_success(mdp, reference_policy), dtype=torch.float64), rtol=0, atol=1e-12
+        )
     q_values = torch.randn(states, actions, generator=generator)
     assert greedy_success(mdp, q_values) == evaluate_policy(mdp, q_values.argmax(-1)).success_rate
 
@@ -239,17 +300,21 @@ def test_many_policies_at_once_match_enumeration_and_each_policy_alone(seed):
             alone = evaluate_policy(mdp, policy[0] if steps == 1 else policy).success_rate
             assert got[n].item() == alone  # the same arithmetic, to the bit
             row = (lambda t: 0) if steps == 1 else (lambda t: t)
-            reference = enumerated_success(mdp, lambda s, t: torch.nn.functional.one_hot(policy[row(t), s], mdp.n_actions).tolist())
+            reference = enumerated_success(
+                mdp, lambda s, t: torch.nn.functional.one_hot(policy[row(t), s], mdp.n_actions).tolist()
+            )
             assert got[n].item() == pytest.approx(sum(w * v for w, v in zip(mdp.start.tolist(), reference)), abs=1e-12)
 
 
 def test_many_policies_at_once_refuse_bad_policies():
     mdp = random_model(0, masked=True)
     shape = r"policies must be int \[n_policies, 1, n_states\] \(stationary\) or \[n_policies, max_steps, n_states\], with n_states=6 and max_steps=4; got dtype {} and shape {}"
-    for bad, dtype, got in [(torch.zeros(2, 6, dtype=torch.long), "torch.int64", r"\(2, 6\)"),
-                            (torch.zeros(2, 3, 6, dtype=torch.long), "torch.int64", r"\(2, 3, 6\)"),
-                            (torch.zeros(2, 1, 5, dtype=torch.long), "torch.int64", r"\(2, 1, 5\)"),
-                            (torch.zeros(2, 1, 6), "torch.float32", r"\(2, 1, 6\)")]:
+    for bad, dtype, got in [
+        (torch.zeros(2, 6, dtype=torch.long), "torch.int64", r"\(2, 6\)"),
+        (torch.zeros(2, 3, 6, dtype=torch.long), "torch.int64", r"\(2, 3, 6\)"),
+        (torch.zeros(2, 1, 5, dtype=torch.long), "torch.int64", r"\(2, 1, 5\)"),
+        (torch.zeros(2, 1, 6), "torch.float32", r"\(2, 1, 6\)"),
+    ]:
         with pytest.raises(ValueError, match=shape.format(dtype, got)):
             evaluate_policies(mdp, bad)
     with pytest.raises(ValueError, match=r"policy actions must be in \{0, 1, 2\}, got \[3\]"):
@@ -257,7 +322,9 @@ def test_many_policies_at_once_refuse_bad_policies():
     disallowed = (~mdp.action_mask & ~mdp.terminal.unsqueeze(-1)).nonzero()[0].tolist()  # a (state, action) pair
     policies = torch.zeros(2, 1, 6, dtype=torch.long)
     policies[1, 0, disallowed[0]] = disallowed[1]
-    with pytest.raises(ValueError, match=rf"policy takes disallowed actions \(action_mask False\) in states \[{disallowed[0]}\]"):
+    with pytest.raises(
+        ValueError, match=rf"policy takes disallowed actions \(action_mask False\) in states \[{disallowed[0]}\]"
+    ):
         evaluate_policies(mdp, policies)
 
 
@@ -268,10 +335,18 @@ def test_greedy_success_breaks_ties_to_the_lowest_allowed_action():
     mask = mdp.action_mask.clone()
     mask[:, 0] = False
     mask[:, 1] = True
-    masked = FiniteMDP(**{**{f: getattr(mdp, f) for f in ("next_states", "probs", "goal", "failure", "start", "max_steps")},
-                          "action_mask": mask})
-    assert greedy_success(masked, flat) == evaluate_policy(masked, torch.ones(mdp.n_states, dtype=torch.long)).success_rate
-    with pytest.raises(ValueError, match=r"policy takes disallowed actions \(action_mask False\) in states \[0, 1, 2, 3\]"):
+    masked = FiniteMDP(
+        **{
+            **{f: getattr(mdp, f) for f in ("next_states", "probs", "goal", "failure", "start", "max_steps")},
+            "action_mask": mask,
+        }
+    )
+    assert (
+        greedy_success(masked, flat) == evaluate_policy(masked, torch.ones(mdp.n_states, dtype=torch.long)).success_rate
+    )
+    with pytest.raises(
+        ValueError, match=r"policy takes disallowed actions \(action_mask False\) in states \[0, 1, 2, 3\]"
+    ):
         evaluate_policy(masked, torch.zeros(mdp.n_states, dtype=torch.long))
 
 
@@ -283,7 +358,9 @@ def test_discounted_optimum_solves_its_bellman_equations(gamma):
     chain = policy_transition_matrix(mdp, solution.policy)
     live = ~mdp.terminal
     reward = chain[:, mdp.goal].sum(-1)
-    exact = torch.linalg.solve(torch.eye(int(live.sum()), dtype=torch.float64) - gamma * chain[live][:, live], reward[live])
+    exact = torch.linalg.solve(
+        torch.eye(int(live.sum()), dtype=torch.float64) - gamma * chain[live][:, live], reward[live]
+    )
     torch.testing.assert_close(solution.values[live], exact, rtol=0, atol=1e-10)
     backup = mdp.backup(mdp.goal.double() + gamma * live.double() * solution.values)
     assert (backup[live].max(-1).values - solution.values[live]).abs().max() < 1e-10
@@ -302,8 +379,12 @@ def test_a_model_rejects_cliff_arguments():
 
 def test_uniformity_on_a_model_uses_reachable_deterministic_states():
     # 0 <-> 1 deterministic loop, 2 unreachable loop, 3 goal; action 1 from 0 reaches the goal w.p. 0.5.
-    table = {0: {0: [(1.0, 1)], 1: [(0.5, 3), (0.5, 0)]}, 1: {0: [(1.0, 0)], 1: [(1.0, 0)]}, 2: {0: [(1.0, 2)], 1: [(1.0, 2)]},
-             3: {0: [(1.0, 3)], 1: [(1.0, 3)]}}
+    table = {
+        0: {0: [(1.0, 1)], 1: [(0.5, 3), (0.5, 0)]},
+        1: {0: [(1.0, 0)], 1: [(1.0, 0)]},
+        2: {0: [(1.0, 2)], 1: [(1.0, 2)]},
+        3: {0: [(1.0, 3)], 1: [(1.0, 3)]},
+    }
     mdp = FiniteMDP.from_table(table, goal=[3], start=0, max_steps=10)
     assert [c.tolist() for c in looping_classes(mdp, torch.zeros(4, dtype=torch.long))] == [[0, 1]]  # not [2]
     assert greedy_loop_cells(mdp, torch.tensor([[0.0, 1.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])).tolist() == []
@@ -340,7 +421,9 @@ def test_frozenlake_models():
     for map_name, steps, goal, holes in [("4x4", 100, [15], [5, 7, 11, 12]), ("8x8", 200, [63], None)]:
         env = gym.make("FrozenLake-v1", map_name=map_name, max_episode_steps=steps)
         mdp = FiniteMDP.from_gymnasium(env)
-        assert mdp.n_states == mdp.start.numel() == int(map_name[0]) ** 2 and mdp.n_actions == 4 and mdp.max_steps == steps
+        assert (
+            mdp.n_states == mdp.start.numel() == int(map_name[0]) ** 2 and mdp.n_actions == 4 and mdp.max_steps == steps
+        )
         assert mdp.goal.nonzero().flatten().tolist() == goal and mdp.start.tolist()[0] == 1.0
         desc = env.unwrapped.desc.flatten()
         assert mdp.failure.nonzero().flatten().tolist() == [i for i, c in enumerate(desc) if c == b"H"]
@@ -406,24 +489,43 @@ class _TableEnv(gym.Env):
 
 
 def test_from_gymnasium_bad_envs():
-    with pytest.raises(ValueError, match="CartPoleEnv has no transition table: FiniteMDP.from_gymnasium needs env.unwrapped.P"):
+    with pytest.raises(
+        ValueError, match="CartPoleEnv has no transition table: FiniteMDP.from_gymnasium needs env.unwrapped.P"
+    ):
         FiniteMDP.from_gymnasium(gym.make("CartPole-v1"))
     with pytest.raises(ValueError, match=r"CliffWalkingEnv has no step limit .*pass max_steps="):
         FiniteMDP.from_gymnasium(gym.make("CliffWalking-v1").unwrapped)
-    with pytest.raises(ValueError, match=r"FrozenLakeEnv: no goal can be reached: no transition reachable from the start ends"):
+    with pytest.raises(
+        ValueError, match=r"FrozenLakeEnv: no goal can be reached: no transition reachable from the start ends"
+    ):
         FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1", desc=["SH", "HG"]))
-    with pytest.raises(ValueError, match=r"no goal state can be reached from the start distribution \(goal states: \[3\]\)"):
+    with pytest.raises(
+        ValueError, match=r"no goal state can be reached from the start distribution \(goal states: \[3\]\)"
+    ):
         FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1", desc=["SH", "HG"]), goal_states=[3])
     with pytest.raises(ValueError, match="max_steps must be an integer >= 1, got 0"):
         FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1"), max_steps=0)
-    mixed = {0: {0: [(0.5, 1, 1.0, True), (0.5, 2, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}, 2: {0: [(1.0, 1, 0.0, False)]}}
-    with pytest.raises(ValueError, match="state 1 is entered both by transitions that end the episode and by ones that do not"):
+    mixed = {
+        0: {0: [(0.5, 1, 1.0, True), (0.5, 2, 0.0, False)]},
+        1: {0: [(1.0, 1, 0.0, True)]},
+        2: {0: [(1.0, 1, 0.0, False)]},
+    }
+    with pytest.raises(
+        ValueError, match="state 1 is entered both by transitions that end the episode and by ones that do not"
+    ):
         FiniteMDP.from_gymnasium(_TableEnv(mixed), max_steps=3)
     # Choosing the goal states resolves it: entering 1 is success however it is entered.
     chosen = FiniteMDP.from_gymnasium(_TableEnv(mixed), max_steps=3, goal_states=[1])
     assert optimal_success_rate(chosen).success_rate == 1.0
-    outcomes = {0: {0: [(0.5, 1, 1.0, True), (0.5, 2, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}, 2: {0: [(1.0, 1, 0.0, True)]}}
-    with pytest.raises(ValueError, match=r"state 1 is entered by successful and unsuccessful terminating transitions \(rewards \[0.0, 1.0\]\)"):
+    outcomes = {
+        0: {0: [(0.5, 1, 1.0, True), (0.5, 2, 0.0, False)]},
+        1: {0: [(1.0, 1, 0.0, True)]},
+        2: {0: [(1.0, 1, 0.0, True)]},
+    }
+    with pytest.raises(
+        ValueError,
+        match=r"state 1 is entered by successful and unsuccessful terminating transitions \(rewards \[0.0, 1.0\]\)",
+    ):
         FiniteMDP.from_gymnasium(_TableEnv(outcomes), max_steps=3)
 
 
@@ -432,9 +534,16 @@ def test_time_indexed_q_table_acts_by_steps_left():
     mdp = random_model(2, max_steps=4)
     generator = torch.Generator().manual_seed(7)
     table = torch.randn(mdp.n_states * (mdp.max_steps + 1), mdp.n_actions, generator=generator)
-    expected = torch.tensor([[int(table[s * (mdp.max_steps + 1) + (mdp.max_steps - t)].argmax()) for s in range(mdp.n_states)]
-                             for t in range(mdp.max_steps)])
+    expected = torch.tensor(
+        [
+            [int(table[s * (mdp.max_steps + 1) + (mdp.max_steps - t)].argmax()) for s in range(mdp.n_states)]
+            for t in range(mdp.max_steps)
+        ]
+    )
     assert torch.equal(greedy_table_policy(mdp, table), expected)
     assert greedy_success(mdp, table) == evaluate_policy(mdp, expected).success_rate
-    with pytest.raises(ValueError, match=r"\[n_cells, 3\] = \[6, 3\] or, time-indexed, \[n_cells \* \(max_steps \+ 1\), 3\] = \[30, 3\]; got \(7, 3\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"\[n_cells, 3\] = \[6, 3\] or, time-indexed, \[n_cells \* \(max_steps \+ 1\), 3\] = \[30, 3\]; got \(7, 3\)",
+    ):
         greedy_success(mdp, torch.zeros(7, 3))

@@ -10,6 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 import torch
+from conftest import compose_config, run_script_in_process
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from torchrl_lp.analysis import FiniteMDP, greedy_success, optimal_success_rate
@@ -17,11 +18,18 @@ from torchrl_lp.envs.finite import FiniteMDPEnv
 from torchrl_lp.training import train
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
-from conftest import compose_config, run_script_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["train.episodes=24", "train.num_envs=4", "eval.every=3", "eval.episodes=4", "eval.num_envs=4", "eval.final_episodes=40",
-         "eval.final_num_envs=20", "progress=false"]
+SMALL = [
+    "train.episodes=24",
+    "train.num_envs=4",
+    "eval.every=3",
+    "eval.episodes=4",
+    "eval.num_envs=4",
+    "eval.final_episodes=40",
+    "eval.final_num_envs=20",
+    "progress=false",
+]
 
 
 def config(*overrides):
@@ -46,9 +54,15 @@ def test_finite_mdp_env_steps_the_model():
     """The optimal time-dependent policy succeeds in the env as the oracle predicts (5-sigma binomial bound), on
     FrozenLake with a 12-step limit and on a model with a start distribution and a stay-or-advance table."""
     frozen = FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1", max_episode_steps=12))
-    table = {0: {0: [(0.3, 1), (0.7, 0)], 1: [(1.0, 3)]}, 1: {0: [(0.5, 2), (0.5, 1)], 1: [(1.0, 3)]},
-             2: {0: [(1.0, 2)], 1: [(1.0, 2)]}, 3: {0: [(1.0, 3)], 1: [(1.0, 3)]}}
-    chain = FiniteMDP.from_table(table, goal=[2], failure=[3], start=torch.tensor([0.6, 0.4, 0.0, 0.0], dtype=torch.float64), max_steps=4)
+    table = {
+        0: {0: [(0.3, 1), (0.7, 0)], 1: [(1.0, 3)]},
+        1: {0: [(0.5, 2), (0.5, 1)], 1: [(1.0, 3)]},
+        2: {0: [(1.0, 2)], 1: [(1.0, 2)]},
+        3: {0: [(1.0, 3)], 1: [(1.0, 3)]},
+    }
+    chain = FiniteMDP.from_table(
+        table, goal=[2], failure=[3], start=torch.tensor([0.6, 0.4, 0.0, 0.0], dtype=torch.float64), max_steps=4
+    )
     for mdp in (frozen, chain):
         solution = optimal_success_rate(mdp)
         assert 0.05 < solution.success_rate < 0.95
@@ -70,8 +84,12 @@ def test_finite_mdp_env_specs_resets_and_errors():
     assert again["step_count"].flatten().tolist() == [0, 1, 1] and again["observation"][0] == 0
     with pytest.raises(ValueError, match=r"integer categorical 'action' of shape \(3,\) in \[0, 4\)"):
         env.step(again.set("action", torch.tensor([0, 4, 0])))
-    masked = FiniteMDP(**{**{f: getattr(mdp, f) for f in ("next_states", "probs", "goal", "failure", "start", "max_steps")},
-                          "action_mask": torch.ones(16, 4, dtype=torch.bool).index_fill_(1, torch.tensor([3]), False)})
+    masked = FiniteMDP(
+        **{
+            **{f: getattr(mdp, f) for f in ("next_states", "probs", "goal", "failure", "start", "max_steps")},
+            "action_mask": torch.ones(16, 4, dtype=torch.bool).index_fill_(1, torch.tensor([3]), False),
+        }
+    )
     env = FiniteMDPEnv(masked, batch_size=[2], seed=0)
     with pytest.raises(ValueError, match=r"actions \[3, 3\] are not allowed in states \[0, 0\]"):
         env.step(env.reset().set("action", torch.tensor([3, 3])))
@@ -80,8 +98,12 @@ def test_finite_mdp_env_specs_resets_and_errors():
 def test_same_seed_same_episodes():
     mdp = FiniteMDP.from_gymnasium(gym.make("FrozenLake8x8-v1"))
     always_right = lambda td: td.set("action", torch.full((5,), 2))  # noqa: E731  (the env's own draws only)
-    runs = [FiniteMDPEnv(mdp, batch_size=[5], seed=seed).rollout(40, always_right, break_when_any_done=False)["next", "observation"]
-            for seed in (3, 3, 4)]
+    runs = [
+        FiniteMDPEnv(mdp, batch_size=[5], seed=seed).rollout(40, always_right, break_when_any_done=False)[
+            "next", "observation"
+        ]
+        for seed in (3, 3, 4)
+    ]
     assert torch.equal(runs[0], runs[1]) and not torch.equal(runs[0], runs[2])
 
 
@@ -110,7 +132,10 @@ def test_frozenlake_8x8_and_its_step_limit(tmp_path):
     assert saved["optimal_success_rate"] == pytest.approx(expected, abs=1e-12)
     task = make_task("frozenlake", metric=ExactMatch("observation"), map_name="8x8", is_slippery=False, max_steps=14)
     assert task.max_steps == 14 and task.optimal_success_rate == 1.0  # 14 moves: the shortest route
-    assert make_task("frozenlake", metric=ExactMatch("observation"), is_slippery=False, max_steps=5).optimal_success_rate == 0.0
+    assert (
+        make_task("frozenlake", metric=ExactMatch("observation"), is_slippery=False, max_steps=5).optimal_success_rate
+        == 0.0
+    )
     with pytest.raises(ValueError, match=r"env.kwargs.map_name must be one of \['4x4', '8x8'\], got '5x5'"):
         make_task("frozenlake", metric=ExactMatch("observation"), map_name="5x5")
 
@@ -130,8 +155,18 @@ def test_docs_page_holds_the_generated_figures():
 
 def test_oracle_benchmark_runs_on_a_small_setting():
     """benchmarks/bench_oracle.py checks the oracle against its plain-Python baseline and prints the ratios."""
-    result = run_script_in_process(ROOT / "benchmarks" / "bench_oracle.py", "--states", "300", "--steps", "20", "--python-steps",
-                                   "3", "--repeats", "1", cwd=ROOT)
+    result = run_script_in_process(
+        ROOT / "benchmarks" / "bench_oracle.py",
+        "--states",
+        "300",
+        "--steps",
+        "20",
+        "--python-steps",
+        "3",
+        "--repeats",
+        "1",
+        cwd=ROOT,
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     out = result.stdout
     assert out.count("speed-up") == 3 and "S=300 A=4 K=4 T=20" in out and "load average" in out

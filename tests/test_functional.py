@@ -4,10 +4,10 @@ import re
 
 import pytest
 import torch
+from conftest import brute_force_loop_mask
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import brute_force_loop_mask
 from torchrl_lp.transforms.functional import episode_ids, loop_mask, loop_mask_pairwise
 
 
@@ -17,7 +17,9 @@ def rows_of_episodes(draw, max_rows=4, max_len=14):
     rows = draw(st.integers(1, max_rows))
     length = draw(st.integers(1, max_len))
     alphabet = draw(st.sampled_from([2, 3, 5, 1000]))
-    keys = draw(st.lists(st.lists(st.integers(0, alphabet - 1), min_size=length, max_size=length), min_size=rows, max_size=rows))
+    keys = draw(
+        st.lists(st.lists(st.integers(0, alphabet - 1), min_size=length, max_size=length), min_size=rows, max_size=rows)
+    )
     done = draw(st.lists(st.lists(st.booleans(), min_size=length, max_size=length), min_size=rows, max_size=rows))
     return torch.tensor(keys), torch.tensor(done)
 
@@ -43,7 +45,11 @@ def test_pairwise_exact_predicate_equals_algorithm_1(data, chunk_size):
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.lists(st.floats(-3, 3), min_size=1, max_size=12), st.lists(st.booleans(), min_size=12, max_size=12), st.integers(1, 4))
+@given(
+    st.lists(st.floats(-3, 3), min_size=1, max_size=12),
+    st.lists(st.booleans(), min_size=12, max_size=12),
+    st.integers(1, 4),
+)
 def test_pairwise_epsilon_ball_equals_algorithm_1(positions, done, chunk_size):
     """A non-transitive predicate (|a - b| <= 0.5): the brute force compares every pair too."""
     done = done[: len(positions)]
@@ -59,7 +65,9 @@ def test_pairwise_equals_keyed_on_long_rows(chunk_size):
     generator = torch.Generator().manual_seed(chunk_size)
     keys = torch.randint(0, 40, (3, 700), generator=generator)
     done = torch.rand(3, 700, generator=generator) < 0.01
-    phi = loop_mask_pairwise(keys.unsqueeze(-1).float(), done, lambda a, b: torch.cdist(a, b) < 0.5, chunk_size=chunk_size)
+    phi = loop_mask_pairwise(
+        keys.unsqueeze(-1).float(), done, lambda a, b: torch.cdist(a, b) < 0.5, chunk_size=chunk_size
+    )
     assert torch.equal(phi, loop_mask(keys, done))
 
 
@@ -114,7 +122,12 @@ def test_errors_name_the_offending_dtype_shape_and_tensor():
     with pytest.raises(ValueError, match=re.escape("state_keys must have the shape of done (4,), got (2, 2).")):
         loop_mask(torch.zeros(2, 2, dtype=torch.int64), done)
     for dtype in (torch.float32, torch.bool, torch.complex64):  # not integer keys, whatever the dtype's kind
-        with pytest.raises(TypeError, match=re.escape(f"state_keys must be an integer tensor (int64 keys from a keyed metric), got dtype {dtype}.")):
+        with pytest.raises(
+            TypeError,
+            match=re.escape(
+                f"state_keys must be an integer tensor (int64 keys from a keyed metric), got dtype {dtype}."
+            ),
+        ):
             loop_mask(torch.zeros(4, dtype=dtype), done)
 
 
@@ -137,8 +150,11 @@ def test_outputs_stay_on_the_inputs_device_whatever_the_default_device():
     keys, done = torch.tensor([[1, 2, 1, 3]]), torch.tensor([[False, False, False, True]])
     states = keys.unsqueeze(-1).float()
     with torch.device("meta"):
-        outputs = [loop_mask(keys, done), loop_mask_pairwise(states, done, lambda a, b: torch.cdist(a, b) < 0.5, chunk_size=2),
-                   episode_ids(torch.zeros(2, 0, dtype=torch.bool, device="cpu"))]
+        outputs = [
+            loop_mask(keys, done),
+            loop_mask_pairwise(states, done, lambda a, b: torch.cdist(a, b) < 0.5, chunk_size=2),
+            episode_ids(torch.zeros(2, 0, dtype=torch.bool, device="cpu")),
+        ]
     assert [out.device.type for out in outputs] == ["cpu"] * 3
     assert outputs[0].tolist() == outputs[1].tolist() == [[True, False, True, True]]
 

@@ -16,13 +16,13 @@ from torchrl.envs.utils import check_env_specs
 
 import torchrl_lp.envs  # noqa: F401  (registers the gymnasium ids)
 from torchrl_lp.envs.grasp import ACTION_NAMES, GRASP_ACTION, GraspLayout, JacoGraspEnv, make_grasp_env
-from torchrl_lp.envs.grasp.scene import JacoScene
 from torchrl_lp.envs.grasp.calibration import (
     WaypointController,
     risky_controller,
     run_controller,
     safe_controller,
 )
+from torchrl_lp.envs.grasp.scene import JacoScene
 from torchrl_lp.evaluation import wilson_interval
 
 torch.set_num_threads(1)

@@ -6,15 +6,25 @@ import json
 
 import pytest
 import torch
+from conftest import brute_force_loop_mask, check_pixel_learner, random_episodes
+from conftest import compose_config as config
 
-from conftest import brute_force_loop_mask, check_pixel_learner, compose_config as config, random_episodes
 from torchrl_lp.envs.grasp import GraspLayout
 from torchrl_lp.training import make_learner, train
 from torchrl_lp.training.loop import algo_config, build_task
 from torchrl_lp.transforms import GridCell
 
-TINY = ["env=grasp", "train.episodes=4", "eval.every=1", "eval.episodes=2", "eval.num_envs=1", "eval.final_episodes=4",
-        "eval.final_num_envs=1", "progress=false", "plots=false"]
+TINY = [
+    "env=grasp",
+    "train.episodes=4",
+    "eval.every=1",
+    "eval.episodes=2",
+    "eval.num_envs=1",
+    "eval.final_episodes=4",
+    "eval.final_num_envs=1",
+    "progress=false",
+    "plots=false",
+]
 ALGOS = ["ql", "ql_lp", "mc", "mc_lp", "ppo", "ppo_lp"]
 # What recipes/conf/env_algo/grasp_<algo>.yaml make of each algorithm over the generic defaults of config.yaml and
 # algo/<algo>.yaml (SGD at 0.01 / 0.1 in one step per episode, or PPO's minibatches of 256): Adam at 1e-4 over
@@ -42,9 +52,18 @@ def grasp_episodes(grasp_task, grasp_env):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_grasp_learners_read_pixels_and_train_with_the_env_algo_settings(algo, grasp_task, grasp_env, grasp_episodes):
     learner = make_learner(grasp_task, grasp_env, algo_config(config(*TINY, f"algo={algo}")))
-    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4), "the tabular rates make Adam diverge on conv nets"
-    check_pixel_learner(learner, grasp_env, torch.cat(grasp_episodes), privileged_key="ee_pose", minibatch_size=MINIBATCH,
-                        epochs=EPOCHS[algo], loop_penalty=algo.endswith("_lp"))
+    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4), (
+        "the tabular rates make Adam diverge on conv nets"
+    )
+    check_pixel_learner(
+        learner,
+        grasp_env,
+        torch.cat(grasp_episodes),
+        privileged_key="ee_pose",
+        minibatch_size=MINIBATCH,
+        epochs=EPOCHS[algo],
+        loop_penalty=algo.endswith("_lp"),
+    )
     overridden = make_learner(grasp_task, grasp_env, algo_config(config(*TINY, f"algo={algo}", "algo.lr=3e-4")))
     assert overridden.optimizer.param_groups[0]["lr"] == pytest.approx(3e-4), "the command line wins over env_algo"
 
@@ -77,9 +96,12 @@ def test_grasp_loop_mask_is_gridcell_on_ee_pose_and_matches_brute_force(grasp_ta
         # The reference cell: the nearest point of the env's 10 cm action lattice (the config's cell size and origin
         # put each lattice point at a cell centre, so they agree while the IK tracks the target to within 5 cm).
         lattice = torch.round((episode["ee_pose"].to(torch.float64) - start) / step)
-        assert (episode["ee_pose"].to(torch.float64) - (start + lattice * step)).abs().max() < 0.02, "hand off the lattice"
-        expected = brute_force_loop_mask([tuple(row) for row in lattice.to(torch.int64).tolist()],
-                                         episode["next", "done"].reshape(-1).tolist())
+        assert (episode["ee_pose"].to(torch.float64) - (start + lattice * step)).abs().max() < 0.02, (
+            "hand off the lattice"
+        )
+        expected = brute_force_loop_mask(
+            [tuple(row) for row in lattice.to(torch.int64).tolist()], episode["next", "done"].reshape(-1).tolist()
+        )
         assert episode["loop_mask"].squeeze(-1).tolist() == expected
         masked, kept = masked + expected.count(False), kept + expected.count(True)
     assert masked > 0 and kept > 0, "the episodes exercised only one side of the mask"

@@ -7,8 +7,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Top to bottom; a package may import only packages of the layers below its own.
-LAYERS = (("study",), ("training",), ("plotting",), ("tabular", "envs"), ("objectives", "analysis", "models"),
-          ("evaluation", "mdp", "transforms"))
+LAYERS = (
+    ("study",),
+    ("training",),
+    ("plotting",),
+    ("tabular", "envs"),
+    ("objectives", "analysis", "models"),
+    ("evaluation", "mdp", "transforms"),
+)
 RANK = {package: len(LAYERS) - depth for depth, packages in enumerate(LAYERS) for package in packages}
 PACKAGE = "torchrl_lp"
 #: Where each installed package's sources are, under the repository root: ``transforms/`` is ``torchrl_lp.transforms``.
@@ -80,7 +86,7 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
     def walk(node, path):
         if node in path:
-            found.append([*path[path.index(node):], node])
+            found.append([*path[path.index(node) :], node])
             return
         if node in done:
             return
@@ -113,9 +119,19 @@ def write(root: Path, relative: str, text: str = "") -> None:
 def test_the_checker_finds_an_import_up_the_layers_even_inside_a_function(tmp_path):
     write(tmp_path, "torchrl_lp/__init__.py")
     write(tmp_path, "torchrl_lp/mdp/__init__.py")
-    write(tmp_path, "torchrl_lp/analysis/__init__.py", "from torchrl_lp.mdp import grid\nfrom torchrl_lp.transforms import x\n")
-    write(tmp_path, "torchrl_lp/mdp/grid.py", "import math\n\n\ndef late():\n    from ..training import loop\n    return loop\n")
-    write(tmp_path, "torchrl_lp/training/__init__.py", "from torchrl_lp.mdp import grid\nimport torchrl_lp.study.rows\n")
+    write(
+        tmp_path,
+        "torchrl_lp/analysis/__init__.py",
+        "from torchrl_lp.mdp import grid\nfrom torchrl_lp.transforms import x\n",
+    )
+    write(
+        tmp_path,
+        "torchrl_lp/mdp/grid.py",
+        "import math\n\n\ndef late():\n    from ..training import loop\n    return loop\n",
+    )
+    write(
+        tmp_path, "torchrl_lp/training/__init__.py", "from torchrl_lp.mdp import grid\nimport torchrl_lp.study.rows\n"
+    )
     write(tmp_path, "torchrl_lp/study/__init__.py", "from torchrl_lp import training\n")
     write(tmp_path, "torchrl_lp/extra.py", "from torchrl_lp import mdp\n")
     write(tmp_path, "transforms/__init__.py", "from .functional import loop_mask\n")

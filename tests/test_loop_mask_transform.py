@@ -4,12 +4,12 @@ import copy
 
 import pytest
 import torch
+from conftest import brute_force_loop_mask
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import Compose, GymEnv, RenameTransform, SerialEnv, StepCounter, TransformedEnv
 
-from conftest import brute_force_loop_mask
 from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
 
 
@@ -72,10 +72,22 @@ def test_replay_buffer_attaches_on_extend_and_sample_passes_through():
 def test_cut_rows_come_out_flat_even_when_self_contained():
     """A [B, T] collector batch whose episodes all end on its last step is emitted flat like the batches around it,
     so a replay buffer (whose storage takes the first batch's layout) stores both."""
-    rows = TensorDict({"observation": torch.tensor([[1, 2], [3, 3]]), ("next", "done"): torch.tensor([[[False], [True]], [[True], [True]]]),
-                       ("collector", "traj_ids"): torch.tensor([[0, 0], [1, 2]])}, [2, 2])
-    cut = TensorDict({"observation": torch.tensor([[4, 5], [6, 7]]), ("next", "done"): torch.tensor([[[False], [True]], [[False], [False]]]),
-                      ("collector", "traj_ids"): torch.tensor([[3, 3], [4, 4]])}, [2, 2])
+    rows = TensorDict(
+        {
+            "observation": torch.tensor([[1, 2], [3, 3]]),
+            ("next", "done"): torch.tensor([[[False], [True]], [[True], [True]]]),
+            ("collector", "traj_ids"): torch.tensor([[0, 0], [1, 2]]),
+        },
+        [2, 2],
+    )
+    cut = TensorDict(
+        {
+            "observation": torch.tensor([[4, 5], [6, 7]]),
+            ("next", "done"): torch.tensor([[[False], [True]], [[False], [False]]]),
+            ("collector", "traj_ids"): torch.tensor([[3, 3], [4, 4]]),
+        },
+        [2, 2],
+    )
     transform = LoopMaskTransform(ExactMatch("observation"))
     rb = ReplayBuffer(storage=LazyTensorStorage(20), transform=transform)
     rb.extend(rows)
@@ -89,7 +101,9 @@ def test_cut_rows_come_out_flat_even_when_self_contained():
 def test_whole_episode_batches_keep_their_shape(traj_format):
     torch.manual_seed(0)  # the collector's random actions
     transform = LoopMaskTransform(ExactMatch("observation"))
-    collector = Collector(make_env(seed=2), None, frames_per_batch=6, trajs_per_batch=4, traj_format=traj_format, total_frames=204)
+    collector = Collector(
+        make_env(seed=2), None, frames_per_batch=6, trajs_per_batch=4, traj_format=traj_format, total_frames=204
+    )
     for batch in collector:
         out = transform(batch)
         assert out.shape == batch.shape and transform.pending_transitions == 0
@@ -103,10 +117,14 @@ def test_whole_episode_batches_keep_their_shape(traj_format):
 
 def test_compose_with_other_offline_transforms():
     torch.manual_seed(0)  # the collector's random actions
-    collector = Collector(make_env(seed=3), None, frames_per_batch=30, trajs_per_batch=6, traj_format="cat", total_frames=-1)
+    collector = Collector(
+        make_env(seed=3), None, frames_per_batch=30, trajs_per_batch=6, traj_format="cat", total_frames=-1
+    )
     batch = next(iter(collector))
     collector.shutdown()
-    composed = Compose(LoopMaskTransform(ExactMatch("observation"), dtype=torch.float32), RenameTransform(["loop_mask"], ["phi"]))
+    composed = Compose(
+        LoopMaskTransform(ExactMatch("observation"), dtype=torch.float32), RenameTransform(["loop_mask"], ["phi"])
+    )
     out = composed(batch.clone())
     assert out["phi"].dtype == torch.float32 and "loop_mask" not in out.keys()
     exact = out.clone().rename_key_("phi", "loop_mask")
@@ -164,7 +182,9 @@ def test_held_tail_is_joined_with_its_continuation():
 def test_ended_ids_outside_the_collector_range_are_remembered_too(big):
     transform = LoopMaskTransform(ExactMatch("observation"))
     transform(_steps([1, 2], [False, True], [big, big]))
-    transform(_steps([1, 2, 5], [False, True, False], [7, 7, min(big, 0) - 1]))  # an older id is still open: big may recur
+    transform(
+        _steps([1, 2, 5], [False, True, False], [7, 7, min(big, 0) - 1])
+    )  # an older id is still open: big may recur
     with pytest.raises(ValueError, match="continue after their episode ended"):
         transform(_steps([3], [True], [big]))
 
@@ -181,7 +201,10 @@ def test_trajectory_id_going_back_to_an_ended_episode_is_an_error():
 def test_rows_without_trajectory_ids():
     transform = LoopMaskTransform(ExactMatch("observation"))
     rows = TensorDict(
-        {"observation": torch.tensor([[1, 2, 1, 3], [4, 4, 4, 4]]), ("next", "done"): torch.tensor([[False, False, False, True], [False, True, False, True]]).unsqueeze(-1)},
+        {
+            "observation": torch.tensor([[1, 2, 1, 3], [4, 4, 4, 4]]),
+            ("next", "done"): torch.tensor([[False, False, False, True], [False, True, False, True]]).unsqueeze(-1),
+        },
         batch_size=[2, 4],
     )
     cut = rows.clone()
@@ -198,9 +221,22 @@ def test_bad_input_names_the_key_or_shape():
     with pytest.raises(KeyError, match=r"no done entry \('next', 'done'\)"):
         transform(TensorDict({"observation": torch.zeros(3, dtype=torch.int64)}, batch_size=[3]))
     with pytest.raises(KeyError, match="reads the key .*observation"):
-        transform(TensorDict({"obs": torch.zeros(3, dtype=torch.int64), ("next", "done"): torch.ones(3, 1, dtype=torch.bool)}, batch_size=[3]))
+        transform(
+            TensorDict(
+                {"obs": torch.zeros(3, dtype=torch.int64), ("next", "done"): torch.ones(3, 1, dtype=torch.bool)},
+                batch_size=[3],
+            )
+        )
     with pytest.raises(ValueError, match=r"\('next', 'done'\) must have shape \[3\]"):
-        transform(TensorDict({"observation": torch.zeros(3, dtype=torch.int64), ("next", "done"): torch.ones(3, 2, dtype=torch.bool)}, batch_size=[3]))
+        transform(
+            TensorDict(
+                {
+                    "observation": torch.zeros(3, dtype=torch.int64),
+                    ("next", "done"): torch.ones(3, 2, dtype=torch.bool),
+                },
+                batch_size=[3],
+            )
+        )
     with pytest.raises(TypeError, match="KeyedMetric or a PairwiseMetric"):
         LoopMaskTransform(lambda td: td)
     empty = transform(_steps([], [], []))
@@ -212,7 +248,9 @@ def test_an_env_that_never_ends_raises_at_the_pending_bound():
     for start in range(0, 8, 4):  # 8 held-back transitions: at the bound, still fine
         transform(_steps(list(range(start, start + 4)), [False] * 4, [0] * 4))
     assert transform.pending_transitions == 8
-    with pytest.raises(RuntimeError, match=r"9 transitions of unfinished trajectories \[0\] .*max_pending_transitions=8"):
+    with pytest.raises(
+        RuntimeError, match=r"9 transitions of unfinished trajectories \[0\] .*max_pending_transitions=8"
+    ):
         transform(_steps([9], [False], [0]))
     assert transform.pending_transitions == 8, "a refused batch changed the state"
     with pytest.raises(ValueError, match="max_pending_transitions must be a positive integer, got 0"):
@@ -246,7 +284,9 @@ def test_ended_ids_are_forgotten_once_they_cannot_recur():
 
 def test_padding_key_is_configurable():
     torch.manual_seed(0)  # the collector's random actions
-    collector = Collector(make_env(seed=6), None, frames_per_batch=6, trajs_per_batch=4, traj_format="padded", total_frames=60)
+    collector = Collector(
+        make_env(seed=6), None, frames_per_batch=6, trajs_per_batch=4, traj_format="padded", total_frames=60
+    )
     batch = next(iter(collector))
     collector.shutdown()
     expected = LoopMaskTransform(ExactMatch("observation"))(batch.clone())["loop_mask"]
@@ -254,7 +294,9 @@ def test_padding_key_is_configurable():
     renamed["valid"] = renamed.pop(("collector", "mask"))
     transform = LoopMaskTransform(ExactMatch("observation")).set_keys(padding_mask="valid", loop_mask="phi")
     assert torch.equal(transform(renamed)["phi"], expected) and not expected.all()
-    assert torch.equal(LoopMaskTransform(ExactMatch("observation"), padding_key="valid")(renamed.clone())["loop_mask"], expected)
+    assert torch.equal(
+        LoopMaskTransform(ExactMatch("observation"), padding_key="valid")(renamed.clone())["loop_mask"], expected
+    )
     assert transform.out_keys == ["phi"]
     with pytest.raises(ValueError, match=r"unknown key name\(s\) \['mask'\]"):
         transform.set_keys(mask="valid")
@@ -265,7 +307,9 @@ def _memmap_buffer(path):
 
     transform = LoopMaskTransform(ExactMatch("observation"))
     sampler = SliceSampler(num_slices=2, traj_key=("collector", "traj_ids"), strict_length=False)
-    return ReplayBuffer(storage=LazyMemmapStorage(1000, scratch_dir=path), sampler=sampler, transform=transform, batch_size=8), transform
+    return ReplayBuffer(
+        storage=LazyMemmapStorage(1000, scratch_dir=path), sampler=sampler, transform=transform, batch_size=8
+    ), transform
 
 
 # A resuming user's lazy storage is uninitialised when the checkpoint loads, which TorchRL warns about; the test checks

@@ -34,8 +34,11 @@ def test_q_table_zero_init_and_indexing():
 
 @pytest.mark.parametrize(
     "obs,error,match",
-    [(torch.tensor([5]), ValueError, r"\[0, 5\)"), (torch.tensor([-1]), ValueError, r"\[0, 5\)"),
-     (torch.tensor([0.0]), TypeError, "integer")],
+    [
+        (torch.tensor([5]), ValueError, r"\[0, 5\)"),
+        (torch.tensor([-1]), ValueError, r"\[0, 5\)"),
+        (torch.tensor([0.0]), TypeError, "integer"),
+    ],
 )
 def test_q_table_rejects_bad_observations(obs, error, match):
     with pytest.raises(error, match=match):
@@ -63,8 +66,11 @@ def linear_layers(module: nn.Module) -> list[tuple[int, int]]:
 
 
 def conv_layers(module: nn.Module) -> list[tuple[int, int, int, int]]:
-    return [(m.in_channels, m.out_channels, m.kernel_size[0], m.stride[0]) for m in module.modules()
-            if isinstance(m, nn.Conv2d)]
+    return [
+        (m.in_channels, m.out_channels, m.kernel_size[0], m.stride[0])
+        for m in module.modules()
+        if isinstance(m, nn.Conv2d)
+    ]
 
 
 def test_mc_network_matches_figure_7():
@@ -107,10 +113,13 @@ def test_mlp_variants():
     assert logits.shape == (2, 3) and value.shape == (2, 1)
 
 
-@pytest.mark.parametrize("net,in_key,obs", [
-    (PPOMLPNet(in_features=4, num_actions=3), "observation", torch.randn(6, 4)),
-    (PPOConvNet(num_actions=3), "pixels", torch.randint(0, 256, (6, 3, 64, 64), dtype=torch.uint8)),
-])
+@pytest.mark.parametrize(
+    "net,in_key,obs",
+    [
+        (PPOMLPNet(in_features=4, num_actions=3), "observation", torch.randn(6, 4)),
+        (PPOConvNet(num_actions=3), "pixels", torch.randint(0, 256, (6, 3, 64, 64), dtype=torch.uint8)),
+    ],
+)
 def test_ppo_actor_critic_share_the_torso(net, in_key, obs):
     actor, critic = make_ppo_actor_critic(net, num_actions=3, in_key=in_key)
     td = critic(actor(TensorDict({in_key: obs}, [6])))
@@ -120,7 +129,8 @@ def test_ppo_actor_critic_share_the_torso(net, in_key, obs):
     torch.testing.assert_close(td["state_value"], expected_value)
     log_prob = torch.distributions.Categorical(logits=expected_logits).log_prob(td["action"])
     torch.testing.assert_close(td["action_log_prob"], log_prob)
-    torso_params = {id(p) for p in net.conv.parameters()} if hasattr(net, "conv") else {
-        id(p) for p in net.mlp.parameters()}
+    torso_params = (
+        {id(p) for p in net.conv.parameters()} if hasattr(net, "conv") else {id(p) for p in net.mlp.parameters()}
+    )
     assert torso_params <= {id(p) for p in actor.parameters()}
     assert torso_params <= {id(p) for p in critic.parameters()}

@@ -25,9 +25,7 @@ N_STATES, N_ACTIONS = 12, 3
 def brute_force_loop_mask(states: list[int]) -> list[bool]:
     """phi_t = False iff some i < t < j of the episode has states[i] == states[j]."""
     n = len(states)
-    return [
-        not any(states[i] == states[j] for i in range(t) for j in range(t + 1, n)) for t in range(n)
-    ]
+    return [not any(states[i] == states[j] for i in range(t) for j in range(t + 1, n)) for t in range(n)]
 
 
 def random_episode(generator, *, length, terminated=True):
@@ -169,8 +167,9 @@ def test_dqn_lp_with_target_network_masks_base_target(double_dqn):
 def test_dqn_lp_off_equals_torchrl_dqn(double_dqn, loss_function):
     torch.manual_seed(1)
     actor = make_q_value_actor(MLPQNet(in_features=4, num_actions=N_ACTIONS, hidden=(16,)), num_actions=N_ACTIONS)
-    ours = DQNLPLoss(copy.deepcopy(actor), loop_penalty=False, gamma=0.9, double_dqn=double_dqn,
-                     loss_function=loss_function)
+    ours = DQNLPLoss(
+        copy.deepcopy(actor), loop_penalty=False, gamma=0.9, double_dqn=double_dqn, loss_function=loss_function
+    )
     base = DQNLoss(copy.deepcopy(actor), double_dqn=double_dqn, loss_function=loss_function)
     base.make_value_estimator(ValueEstimators.TD0, gamma=0.9)
     noise = {k: 0.2 * torch.randn_like(v) for k, v in base.target_value_network_params.flatten_keys().items()}
@@ -184,8 +183,9 @@ def test_dqn_lp_off_equals_torchrl_dqn(double_dqn, loss_function):
     torch.testing.assert_close(out_ours["loss"], out_base["loss"])
     out_ours["loss"].backward()
     out_base["loss"].backward()
-    for (k, p), (_, p_base) in zip(ours.value_network_params.flatten_keys().items(),
-                                   base.value_network_params.flatten_keys().items()):
+    for (k, p), (_, p_base) in zip(
+        ours.value_network_params.flatten_keys().items(), base.value_network_params.flatten_keys().items()
+    ):
         torch.testing.assert_close(p.grad, p_base.grad, msg=str(k))
 
 
@@ -250,7 +250,11 @@ def test_tabular_sgd_on_a_batch_equals_simultaneous_updates():
     for t in range(20):  # every target from the pre-update table, updates summed (repeated (s, a) included)
         s, a, s_next = int(episode["observation"][t]), int(episode["action"][t]), int(episode["next", "observation"][t])
         r = float(episode["next", "reward"][t])
-        y = r if bool(episode["next", "terminated"][t]) else (r + float(q[s_next].max())) * float(episode["loop_mask"][t])
+        y = (
+            r
+            if bool(episode["next", "terminated"][t])
+            else (r + float(q[s_next].max())) * float(episode["loop_mask"][t])
+        )
         expected[s, a] += 0.1 * (y - q[s, a])
     optimizer = torch.optim.SGD(loss.parameters(), lr=0.1)
     loss(episode)["loss"].backward()
@@ -282,8 +286,11 @@ def test_dqn_lp_missing_mask_names_the_key():
 
 @pytest.mark.parametrize(
     "mask,match",
-    [(torch.ones(5, dtype=torch.bool), "shape"), (torch.ones(5, 1, dtype=torch.long), "dtype"),
-     (torch.full((5, 1), 2.0), "values")],
+    [
+        (torch.ones(5, dtype=torch.bool), "shape"),
+        (torch.ones(5, 1, dtype=torch.long), "dtype"),
+        (torch.full((5, 1), 2.0), "values"),
+    ],
 )
 def test_dqn_lp_bad_mask(mask, match):
     actor, _ = q_table_actor()
@@ -366,8 +373,12 @@ def mc_batch(generator, batch=3, length=10):
             "observation": torch.randperm(n, generator=generator).reshape(batch, length) % N_STATES,
             "action": torch.randint(0, N_ACTIONS, (batch, length), generator=generator),
             "loop_mask": torch.rand(batch, length, 1, generator=generator) < 0.7,
-            "next": {"observation": torch.zeros(batch, length, dtype=torch.long), "reward": reward, "done": done,
-                     "terminated": done.clone()},
+            "next": {
+                "observation": torch.zeros(batch, length, dtype=torch.long),
+                "reward": reward,
+                "done": done,
+                "terminated": done.clone(),
+            },
         },
         [batch, length],
     )
@@ -380,9 +391,12 @@ def test_mc_lp_targets_are_masked_returns():
     actor, _ = q_table_actor(generator)
     loss = MCLPLoss(actor, gamma=0.9, loss_function="half_l2", reduction="sum")
     y = targets_from_gradient(loss, data[0])
-    expected = brute_force_returns(data["next", "reward"][0, :, 0].tolist(), data["next", "done"][0, :, 0].tolist(), 0.9)
-    torch.testing.assert_close(y, torch.tensor(expected).unsqueeze(-1) * data["loop_mask"][0].float(),
-                               atol=1e-5, rtol=1e-5)
+    expected = brute_force_returns(
+        data["next", "reward"][0, :, 0].tolist(), data["next", "done"][0, :, 0].tolist(), 0.9
+    )
+    torch.testing.assert_close(
+        y, torch.tensor(expected).unsqueeze(-1) * data["loop_mask"][0].float(), atol=1e-5, rtol=1e-5
+    )
 
 
 def test_mc_lp_tabular_sgd_is_the_every_visit_mc_update():
@@ -473,8 +487,9 @@ def test_mc_lp_missing_mask_names_the_key():
 
 def ppo_setup(seed=0, batch=3, length=6):
     torch.manual_seed(seed)
-    actor, critic = make_ppo_actor_critic(PPOMLPNet(in_features=4, num_actions=N_ACTIONS, hidden=(16,)),
-                                          num_actions=N_ACTIONS, in_key="observation")
+    actor, critic = make_ppo_actor_critic(
+        PPOMLPNet(in_features=4, num_actions=N_ACTIONS, hidden=(16,)), num_actions=N_ACTIONS, in_key="observation"
+    )
     obs = torch.randn(batch, length + 1, 4)
     done = torch.zeros(batch, length, 1, dtype=torch.bool)
     done[:, -1] = True
@@ -484,8 +499,13 @@ def ppo_setup(seed=0, batch=3, length=6):
     with torch.no_grad():
         data = actor(TensorDict({"observation": obs[:, :-1]}, [batch, length]))
     data["next"] = TensorDict(
-        {"observation": obs[:, 1:], "reward": (torch.rand(batch, length, 1) < 0.3).float(), "done": done,
-         "terminated": terminated, "truncated": done & ~terminated},
+        {
+            "observation": obs[:, 1:],
+            "reward": (torch.rand(batch, length, 1) < 0.3).float(),
+            "done": done,
+            "terminated": terminated,
+            "truncated": done & ~terminated,
+        },
         [batch, length],
     )
     data["loop_mask"] = torch.rand(batch, length, 1) < 0.6
@@ -559,8 +579,7 @@ def test_ppo_lp_value_target_option(mask_value_target):
     actor, critic, data = ppo_setup(seed=3)
     data["advantage"] = torch.randn(*data.shape, 1)
     data["value_target"] = torch.randn(*data.shape, 1)
-    ours = ClipPPOLPLoss(copy.deepcopy(actor), copy.deepcopy(critic), mask_value_target=mask_value_target,
-                         **PPO_KWARGS)
+    ours = ClipPPOLPLoss(copy.deepcopy(actor), copy.deepcopy(critic), mask_value_target=mask_value_target, **PPO_KWARGS)
     base = ClipPPOLoss(copy.deepcopy(actor), copy.deepcopy(critic), **PPO_KWARGS)
     reference = data.clone()
     if mask_value_target:
@@ -632,16 +651,26 @@ def test_td0_estimator_reads_terminated_only():
 # The TorchRL hooks the LP losses override have no public equivalent. If this test fails after a TorchRL upgrade, the
 # message says which hook changed; move the LP code to wherever TorchRL now does that step.
 TORCHRL_HOOKS = [
-    (ClipPPOLoss, "_maybe_normalize_advantage", ["self", "advantage", "tensordict", "update_norm"],
-     "ClipPPOLPLoss multiplies the advantage by phi right after TorchRL's normalisation in this hook"),
-    (DQNLoss, "_forward_value_estimator_keys", ["self", "kwargs"],
-     "DQNLPLoss / MCLPLoss forward the loop_mask / return_to_go keys to their estimator in this hook"),
+    (
+        ClipPPOLoss,
+        "_maybe_normalize_advantage",
+        ["self", "advantage", "tensordict", "update_norm"],
+        "ClipPPOLPLoss multiplies the advantage by phi right after TorchRL's normalisation in this hook",
+    ),
+    (
+        DQNLoss,
+        "_forward_value_estimator_keys",
+        ["self", "kwargs"],
+        "DQNLPLoss / MCLPLoss forward the loop_mask / return_to_go keys to their estimator in this hook",
+    ),
     (DQNLoss, "_set_in_keys", ["self"], "the LP losses add the loop-mask key to in_keys in this hook"),
     (ClipPPOLoss, "_set_in_keys", ["self"], "the LP losses add the loop-mask key to in_keys in this hook"),
 ]
 
 
-@pytest.mark.parametrize("base, name, params, why", TORCHRL_HOOKS, ids=[f"{b.__name__}.{n}" for b, n, _, _ in TORCHRL_HOOKS])
+@pytest.mark.parametrize(
+    "base, name, params, why", TORCHRL_HOOKS, ids=[f"{b.__name__}.{n}" for b, n, _, _ in TORCHRL_HOOKS]
+)
 def test_torchrl_private_hooks_are_unchanged(base, name, params, why):
     import inspect
 
@@ -650,7 +679,9 @@ def test_torchrl_private_hooks_are_unchanged(base, name, params, why):
     hook = getattr(base, name, None)
     assert hook is not None, f"TorchRL {torchrl.__version__} removed {base.__name__}.{name}; {why}."
     found = list(inspect.signature(hook).parameters)
-    assert found == params, f"TorchRL {torchrl.__version__} changed {base.__name__}.{name}{found} (was {params}); {why}."
+    assert found == params, (
+        f"TorchRL {torchrl.__version__} changed {base.__name__}.{name}{found} (was {params}); {why}."
+    )
 
 
 def test_torchrl_clip_ppo_forward_calls_the_normalisation_hook_once():
@@ -681,7 +712,9 @@ def test_monte_carlo_returns_shape_error_names_both_shapes(shape, done_shape):
 
 
 def test_monte_carlo_returns_incomplete_error_names_the_keys():
-    with pytest.raises(ValueError, match=r"1 episode\(s\) do not end with \('next', 'done'\) = True .*\('collector', 'traj_ids'\)"):
+    with pytest.raises(
+        ValueError, match=r"1 episode\(s\) do not end with \('next', 'done'\) = True .*\('collector', 'traj_ids'\)"
+    ):
         monte_carlo_returns(torch.zeros(3, 1), torch.tensor([[True], [False], [False]]))
 
 
@@ -704,9 +737,18 @@ def test_monte_carlo_estimator_defaults_and_what_it_reads_from_the_input():
     est = MonteCarloReturnEstimator()
     assert (est.gamma, est.loop_penalty) == (1.0, True)
     assert (est.loop_mask_key, est.return_key, est.traj_ids_key, est.valid_key) == (
-        "loop_mask", "return_to_go", ("collector", "traj_ids"), ("collector", "mask"))
-    td = TensorDict({"next": {"reward": torch.tensor([[1.0], [0.0], [1.0]]), "done": torch.tensor([[False], [True], [True]])},
-                     "loop_mask": torch.tensor([[True], [False], [True]])}, [3])
+        "loop_mask",
+        "return_to_go",
+        ("collector", "traj_ids"),
+        ("collector", "mask"),
+    )
+    td = TensorDict(
+        {
+            "next": {"reward": torch.tensor([[1.0], [0.0], [1.0]]), "done": torch.tensor([[False], [True], [True]])},
+            "loop_mask": torch.tensor([[True], [False], [True]]),
+        },
+        [3],
+    )
     torch.testing.assert_close(est.value_estimate(td.clone()).squeeze(-1), torch.tensor([1.0, 0.0, 1.0]))
     padded = td.clone()
     padded["collector", "mask"] = torch.tensor([True, True, False])
@@ -736,8 +778,13 @@ def test_mc_lp_is_dqn_without_target_network_and_keeps_its_options():
 def test_monte_carlo_estimator_forward_writes_returns_and_masked_target():
     from torchrl_lp.objectives import MonteCarloReturnEstimator
 
-    td = TensorDict({"next": {"reward": torch.tensor([[0.0], [1.0], [1.0]]), "done": torch.tensor([[False], [True], [True]])},
-                     "loop_mask": torch.tensor([[False], [True], [True]])}, [3])
+    td = TensorDict(
+        {
+            "next": {"reward": torch.tensor([[0.0], [1.0], [1.0]]), "done": torch.tensor([[False], [True], [True]])},
+            "loop_mask": torch.tensor([[False], [True], [True]]),
+        },
+        [3],
+    )
     out = MonteCarloReturnEstimator(gamma=0.5)(td)
     assert out is td
     assert td["return_to_go"].squeeze(-1).tolist() == [0.5, 1.0, 1.0]
@@ -802,7 +849,9 @@ def test_action_space_reaches_torchrl_for_a_value_network_without_a_spec(loss_cl
     from torchrl.modules import QValueModule
 
     def network():
-        table = TensorDictModule(QTable(num_states=N_STATES, num_actions=N_ACTIONS), in_keys=["observation"], out_keys=["action_value"])
+        table = TensorDictModule(
+            QTable(num_states=N_STATES, num_actions=N_ACTIONS), in_keys=["observation"], out_keys=["action_value"]
+        )
         return TensorDictSequential(table, QValueModule(action_space="categorical"))
 
     with pytest.raises(ValueError, match="action space could not be retrieved"):
@@ -847,7 +896,11 @@ def test_mc_lp_is_a_sibling_of_dqn_lp_not_a_subclass():
 def loss_of_each_kind():
     actor, _ = q_table_actor()
     ppo_actor, ppo_critic, _ = ppo_setup()
-    return [DQNLPLoss(copy.deepcopy(actor)), MCLPLoss(copy.deepcopy(actor)), ClipPPOLPLoss(ppo_actor, ppo_critic, **PPO_KWARGS)]
+    return [
+        DQNLPLoss(copy.deepcopy(actor)),
+        MCLPLoss(copy.deepcopy(actor)),
+        ClipPPOLPLoss(ppo_actor, ppo_critic, **PPO_KWARGS),
+    ]
 
 
 @pytest.mark.parametrize("index", [0, 1, 2], ids=["DQNLPLoss", "MCLPLoss", "ClipPPOLPLoss"])

@@ -5,10 +5,10 @@ import pathlib
 import shutil
 import subprocess
 import sys
-import tomllib
 import zipfile
 
 import pytest
+import tomllib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -43,7 +43,10 @@ def test_wheel_maps_transforms_folder_into_the_package(wheel):
 def test_every_package_folder_is_listed_and_shipped(wheel):
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     on_disk = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "torchrl_lp").rglob("__init__.py")}
-    on_disk |= {"torchrl_lp.transforms" + "".join("." + part for part in p.parent.relative_to(ROOT / "transforms").parts) for p in (ROOT / "transforms").rglob("__init__.py")}
+    on_disk |= {
+        "torchrl_lp.transforms" + "".join("." + part for part in p.parent.relative_to(ROOT / "transforms").parts)
+        for p in (ROOT / "transforms").rglob("__init__.py")
+    }
     assert on_disk == listed, "pyproject.toml's package list and the package folders differ"
     names = set(zipfile.ZipFile(wheel).namelist())
     for package in listed:
@@ -52,7 +55,9 @@ def test_every_package_folder_is_listed_and_shipped(wheel):
 
 def test_installed_wheel_imports_from_a_clean_directory(wheel, tmp_path):
     target = tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)], check=True)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)], check=True
+    )
     code = (
         "import importlib.util, sys; sys.path.insert(0, sys.argv[1]);"
         "import torchrl_lp.transforms as t; assert t.__file__.startswith(sys.argv[1]), t.__file__;"
@@ -60,6 +65,8 @@ def test_installed_wheel_imports_from_a_clean_directory(wheel, tmp_path):
         "assert importlib.util.find_spec('transforms') is None; print('ok')"
     )
     clean = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}  # a PYTHONPATH=. run, too
-    result = subprocess.run([sys.executable, "-c", code, str(target)], cwd=tmp_path, capture_output=True, text=True, env=clean)
+    result = subprocess.run(
+        [sys.executable, "-c", code, str(target)], cwd=tmp_path, capture_output=True, text=True, env=clean
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ok"

@@ -5,10 +5,10 @@ import json
 from pathlib import Path
 
 import pytest
-
 from conftest import run_script_in_process
-from torchrl_lp.tabular import TabularConfig
+
 from torchrl_lp.study.published import dense_json, load_runs, write_published
+from torchrl_lp.tabular import TabularConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,19 +22,42 @@ def test_a_run_without_its_config_is_never_published(tmp_path):
     run = {"seed": 0, "success_rate": 0.5, "config": {"gamma": 1.0}}
     assert write_published(path, run) == path and path.read_text() == dense_json(run)
     assert write_published(path, {**run, "success_rate": 0.75}, dumps=lambda r: json.dumps(r, indent=1)) == path
-    assert json.loads(path.read_text())["success_rate"] == 0.75 and sorted(p.name for p in path.parent.iterdir()) == ["seed0.json"]
+    assert json.loads(path.read_text())["success_rate"] == 0.75 and sorted(p.name for p in path.parent.iterdir()) == [
+        "seed0.json"
+    ]
 
 
 def test_the_cliff_study_publishes_runs_that_name_their_task_and_config(tmp_path):
     out = tmp_path / "runs" / "cliff"
-    result = run_script_in_process(ROOT / "recipes" / "study_cliff.py", "--rows", "demo", "--budgets", "20", "--seeds", "2",
-                                   "--only", "ql_lp", "mc_gamma", "--out", str(out), cwd=ROOT)
+    result = run_script_in_process(
+        ROOT / "recipes" / "study_cliff.py",
+        "--rows",
+        "demo",
+        "--budgets",
+        "20",
+        "--seeds",
+        "2",
+        "--only",
+        "ql_lp",
+        "mc_gamma",
+        "--out",
+        str(out),
+        cwd=ROOT,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     runs = load_runs(tmp_path / "runs")
-    assert sorted((r["row"], r["seed"]) for r in runs) == [(row, seed) for row in ("mc_gamma1.0_eps0.3_ep20", "ql_lp_gamma1.0_eps0.3_ep20")
-                                                           for seed in (0, 1)]
+    assert sorted((r["row"], r["seed"]) for r in runs) == [
+        (row, seed) for row in ("mc_gamma1.0_eps0.3_ep20", "ql_lp_gamma1.0_eps0.3_ep20") for seed in (0, 1)
+    ]
     for run in runs:
         config = TabularConfig(**run["config"])  # the engine's whole config, as the study trained it
-        assert (config.family, config.loop_penalty, config.episodes) == (run["row"][:2], run["row"].startswith("ql_lp"), 20)
-        assert run["layout"] == "......\n......\n.~~~~.\nS~~~~G\nCCCCCC\n" and (run["p_slip"], run["max_steps"]) == (0.1, 30)
+        assert (config.family, config.loop_penalty, config.episodes) == (
+            run["row"][:2],
+            run["row"].startswith("ql_lp"),
+            20,
+        )
+        assert run["layout"] == "......\n......\n.~~~~.\nS~~~~G\nCCCCCC\n" and (run["p_slip"], run["max_steps"]) == (
+            0.1,
+            30,
+        )
         assert run["eval_episodes"] == 1000 and run["engine"] == "torchrl_lp.tabular"

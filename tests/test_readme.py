@@ -4,7 +4,6 @@
 import pathlib
 
 import pytest
-
 from code_blocks import ROOT, blocks, run_block
 
 README = ROOT / "README.md"
@@ -14,7 +13,9 @@ BLOCKS = blocks(README)
 def test_readme_is_a_landing_page():
     text = README.read_text()
     assert len(text) <= 12_000, f"README.md has {len(text)} characters; move detail to docs/"
-    assert text.count("<!-- status:start -->") == 1 and text.index("<!-- status:start -->") < text.index("<!-- status:end -->")
+    assert text.count("<!-- status:start -->") == 1 and text.index("<!-- status:start -->") < text.index(
+        "<!-- status:end -->"
+    )
     assert sum(b.kind == "python" for b in BLOCKS) >= 1 and any(b.expected_output for b in BLOCKS)
 
 

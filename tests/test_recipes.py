@@ -13,29 +13,50 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import compose_config as config
+from conftest import run_script_in_process
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from conftest import compose_config as config, run_script_in_process
 from torchrl_lp.training import train, validate_config
 from torchrl_lp.training.evaluate_checkpoint import evaluate_run
-from torchrl_lp.training.run_dir import EVALUATION_FILE
-from torchrl_lp.training.run_dir import claim_run_dir
+from torchrl_lp.training.run_dir import EVALUATION_FILE, claim_run_dir
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["train.episodes=8", "train.num_envs=4", "eval.every=2", "eval.final_episodes=20", "eval.final_num_envs=10",
-         "progress=false", "plots=false"]
+SMALL = [
+    "train.episodes=8",
+    "train.num_envs=4",
+    "eval.every=2",
+    "eval.final_episodes=20",
+    "eval.final_num_envs=10",
+    "progress=false",
+    "plots=false",
+]
 ENGINE_TINY = {
     "doom": ["env=doom", "env.kwargs.max_steps=20", "algo=ppo_lp"],
     "grasp": ["env=grasp", "env.kwargs.max_steps=8", "algo=ppo_lp"],
 }
-ENGINE_COMMON = ["train.episodes=1", "train.num_envs=1", "eval.every=1", "eval.episodes=1", "eval.num_envs=1",
-                 "eval.final_episodes=1", "eval.final_num_envs=1", "progress=false", "plots=false"]
+ENGINE_COMMON = [
+    "train.episodes=1",
+    "train.num_envs=1",
+    "eval.every=1",
+    "eval.episodes=1",
+    "eval.num_envs=1",
+    "eval.final_episodes=1",
+    "eval.final_num_envs=1",
+    "progress=false",
+    "plots=false",
+]
 
 
 def recipe(script, *args, cwd, env=None):
-    return subprocess.run([sys.executable, str(ROOT / "recipes" / script), *args], cwd=cwd, capture_output=True, text=True,
-                          env={**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *(env or [])])})
+    return subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / script), *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *(env or [])])},
+    )
 
 
 def test_the_same_command_twice_keeps_the_first_result_and_says_what_to_do(tmp_path):
@@ -49,29 +70,49 @@ def test_the_same_command_twice_keeps_the_first_result_and_says_what_to_do(tmp_p
     second = run_script_in_process(ROOT / "recipes" / "train.py", *SMALL, cwd=tmp_path)  # refused before training
     assert second.returncode != 0
     assert "is not empty" in second.stderr and "resume=true" in second.stderr and "overwrite=true" in second.stderr
-    assert {path: path.read_bytes() for path in run_dir.rglob("*") if path.is_file()} == before, "the refused run touched a file"
+    assert {path: path.read_bytes() for path in run_dir.rglob("*") if path.is_file()} == before, (
+        "the refused run touched a file"
+    )
     train(config(*SMALL, "overwrite=true", "algo=mc"), run_dir)  # overwrite: the old run is deleted, not mixed in
     assert json.loads(results.read_text())["algo"] == "mc" and len(list(run_dir.glob("*/scalars/loss.csv"))) == 1
     compare = run_script_in_process(ROOT / "recipes" / "compare.py", str(run_dir), "--out", "cmp.png", cwd=tmp_path)
     assert compare.returncode == 0, compare.stderr[-2000:]
-    assert "MC gamma=1.0 seed=0" in compare.stdout and "MC-LP" not in compare.stdout, "the table names the run by its algorithm"
+    assert "MC gamma=1.0 seed=0" in compare.stdout and "MC-LP" not in compare.stdout, (
+        "the table names the run by its algorithm"
+    )
 
 
 def test_each_override_set_gets_its_own_directory_and_compare_reads_the_folder_above(tmp_path):
     sweep = recipe("train.py", "-m", "algo=mc_lp", "algo.lr=0.05", "gamma=0.9,1.0", "seed=0,1", *SMALL, cwd=tmp_path)
     assert sweep.returncode == 0, sweep.stderr[-2000:]
-    runs = sorted(path.parent.relative_to(tmp_path / "outputs").as_posix() for path in tmp_path.glob("outputs/**/results.json"))
+    runs = sorted(
+        path.parent.relative_to(tmp_path / "outputs").as_posix() for path in tmp_path.glob("outputs/**/results.json")
+    )
     suffix = "eval.every:2+eval.final_episodes:20+eval.final_num_envs:10+train.episodes:8+train.num_envs:4"
     assert runs == [f"cliff/mc_lp_gamma{g}/algo.lr:0.05+{suffix}/seed{s}" for g in ("0.9", "1.0") for s in (0, 1)]
-    assert [json.loads((tmp_path / "outputs" / run / "results.json").read_text())["seed"] for run in runs] == [0, 1, 0, 1]
+    assert [json.loads((tmp_path / "outputs" / run / "results.json").read_text())["seed"] for run in runs] == [
+        0,
+        1,
+        0,
+        1,
+    ]
     before = {path: path.read_bytes() for path in tmp_path.glob("outputs/**/results.json")}
-    overlapping = run_script_in_process(ROOT / "recipes" / "train.py", "-m", "algo=mc_lp", "algo.lr=0.05,0.02", "gamma=1.0", *SMALL,
-                                        cwd=tmp_path)  # a second sweep: the first went through a subprocess
+    overlapping = run_script_in_process(
+        ROOT / "recipes" / "train.py", "-m", "algo=mc_lp", "algo.lr=0.05,0.02", "gamma=1.0", *SMALL, cwd=tmp_path
+    )  # a second sweep: the first went through a subprocess
     assert overlapping.returncode != 0 and "is not empty" in overlapping.stderr, "the finished lr=0.05 run is refused"
-    assert (tmp_path / f"outputs/cliff/mc_lp_gamma1.0/algo.lr:0.02+{suffix}/seed0/results.json").is_file(), "the sweep's new run ran"
+    assert (tmp_path / f"outputs/cliff/mc_lp_gamma1.0/algo.lr:0.02+{suffix}/seed0/results.json").is_file(), (
+        "the sweep's new run ran"
+    )
     assert all(path.read_bytes() == content for path, content in before.items())
-    compare = run_script_in_process(ROOT / "recipes" / "compare.py", "outputs/cliff", "outputs/cliff/mc_lp_gamma1.0", "--out",
-                                    "cmp.png", cwd=tmp_path)
+    compare = run_script_in_process(
+        ROOT / "recipes" / "compare.py",
+        "outputs/cliff",
+        "outputs/cliff/mc_lp_gamma1.0",
+        "--out",
+        "cmp.png",
+        cwd=tmp_path,
+    )
     assert compare.returncode == 0, compare.stderr[-2000:]
     assert compare.stdout.count("MC-LP gamma=") == 5, "each run once, though two arguments hold the gamma-1 runs"
     assert compare.stdout.count("MC-LP gamma=0.9 seed=1") == 1 and (tmp_path / "cmp.png").stat().st_size > 0
@@ -82,7 +123,10 @@ def test_each_override_set_gets_its_own_directory_and_compare_reads_the_folder_a
 def test_help_lists_the_real_choices_of_each_group(tmp_path):
     result = run_script_in_process(ROOT / "recipes" / "train.py", "--help", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
-    assert "env: cliff | doom | frozenlake | grasp" in result.stdout and "algo: mc | mc_lp | ppo | ppo_lp | ql | ql_lp" in result.stdout
+    assert (
+        "env: cliff | doom | frozenlake | grasp" in result.stdout
+        and "algo: mc | mc_lp | ppo | ppo_lp | ql | ql_lp" in result.stdout
+    )
     assert "logger: csv | tensorboard | wandb" in result.stdout and "collector: multisync | ray | sync" in result.stdout
     assert "_shared" not in result.stdout and "env_algo" not in result.stdout
 
@@ -93,7 +137,9 @@ def test_an_lp_alias_is_its_family_with_loop_penalty(env, family):
     alias = OmegaConf.to_container(config(f"env={env}", f"algo={family}_lp"), resolve=True)
     spelled_out = OmegaConf.to_container(config(f"env={env}", f"algo={family}", "algo.loop_penalty=true"), resolve=True)
     assert alias == spelled_out and alias["algo"]["loop_penalty"] is True
-    assert alias["algo"]["name"] == f"{family}_lp", "results.json's algo and the run directory, however LP was asked for"
+    assert alias["algo"]["name"] == f"{family}_lp", (
+        "results.json's algo and the run directory, however LP was asked for"
+    )
     plain = OmegaConf.to_container(config(f"env={env}", f"algo={family}"), resolve=True)
     assert plain["algo"]["loop_penalty"] is False and plain["algo"]["name"] == family
     if (env, family) == ("grasp", "ppo"):  # env_algo/grasp_ppo.yaml: LP on the critic too, only for PPO-LP
@@ -108,8 +154,10 @@ def test_an_env_with_per_algo_settings_refuses_a_family_without_its_file(tmp_pat
     (conf / "env_algo" / "doom_mc.yaml").unlink()
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         cfg = compose(config_name="config", overrides=["env=doom", "algo=mc_lp"])
-    message = (r"env=doom sets per-algorithm settings \(recipes/conf/env_algo/doom_<family>.yaml\), but none for the mc "
-               r"family of algo=mc_lp: add recipes/conf/env_algo/doom_mc.yaml")
+    message = (
+        r"env=doom sets per-algorithm settings \(recipes/conf/env_algo/doom_<family>.yaml\), but none for the mc "
+        r"family of algo=mc_lp: add recipes/conf/env_algo/doom_mc.yaml"
+    )
     with pytest.raises(ValueError, match=message):
         validate_config(cfg)
     validate_config(config("env=cliff", "algo=mc_lp"))  # an env without per-algo settings needs no file
@@ -120,12 +168,17 @@ def test_claim_run_dir_refuses_resumes_and_overwrites_only_runs(tmp_path):
     (run_dir / "checkpoint.pt").write_bytes(b"x")
     with pytest.raises(FileExistsError, match=r"is not empty \(it holds checkpoint.pt\); nothing in it was changed"):
         claim_run_dir(run_dir, resume=False, overwrite=False)
-    assert claim_run_dir(run_dir, resume=True, overwrite=False) == run_dir and (run_dir / "checkpoint.pt").read_bytes() == b"x"
+    assert (
+        claim_run_dir(run_dir, resume=True, overwrite=False) == run_dir
+        and (run_dir / "checkpoint.pt").read_bytes() == b"x"
+    )
     with pytest.raises(ValueError, match="resume=true and overwrite=true contradict each other"):
         claim_run_dir(run_dir, resume=True, overwrite=True)
     (tmp_path / "notes").mkdir()
     (tmp_path / "notes" / "mine.txt").write_text("keep")
-    with pytest.raises(FileExistsError, match="overwrite=true refuses to delete .*notes: it holds none of a run's files"):
+    with pytest.raises(
+        FileExistsError, match="overwrite=true refuses to delete .*notes: it holds none of a run's files"
+    ):
         claim_run_dir(tmp_path / "notes", resume=False, overwrite=True)
     assert (tmp_path / "notes" / "mine.txt").read_text() == "keep"
 
@@ -137,7 +190,9 @@ def test_train_refuses_a_finished_run_directory_before_building_anything(tmp_pat
         train(config(*SMALL, "algo=mc"), tmp_path)
     assert (tmp_path / "results.json").read_bytes() == before
     hparams = next(tmp_path.glob("*/texts/hparams0.txt")).read_text()
-    assert "algo.lr: 0.1" in hparams and "env.name: cliff" in hparams, "the resolved config is logged as hyper-parameters"
+    assert "algo.lr: 0.1" in hparams and "env.name: cliff" in hparams, (
+        "the resolved config is logged as hyper-parameters"
+    )
 
 
 def video_frames(evaluation):
@@ -149,8 +204,15 @@ def video_frames(evaluation):
 def test_evaluate_recipe_on_the_cliff_writes_evaluate_json_and_a_video(tmp_path):
     run_dir = tmp_path / "run"
     train(config(*SMALL, "algo=ql_lp", "train.episodes=40"), run_dir)
-    result = run_script_in_process(ROOT / "recipes" / "evaluate.py", f"run_dir={run_dir}", "episodes=30", "num_envs=5", "video=true",
-                                   "video_episodes=2", cwd=tmp_path)
+    result = run_script_in_process(
+        ROOT / "recipes" / "evaluate.py",
+        f"run_dir={run_dir}",
+        "episodes=30",
+        "num_envs=5",
+        "video=true",
+        "video_episodes=2",
+        cwd=tmp_path,
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     evaluation = json.loads((run_dir / EVALUATION_FILE).read_text())
     assert evaluation["episodes"] == 30 and evaluation["checkpoint_episodes"] == 40 and evaluation["env"] == "cliff"
@@ -214,24 +276,35 @@ CORRIDOR = textwrap.dedent('''
     def make_env(num_envs, seed):
         return Corridor(num_envs, seed)
 ''')
-CORRIDOR_CONFIG = textwrap.dedent('''
+CORRIDOR_CONFIG = textwrap.dedent("""
     name: corridor
     kwargs:
       make_env: {_target_: corridor_env.make_env, _partial_: true}
       observation_key: observation
       max_steps: 12
     metric: {_target_: torchrl_lp.transforms.ExactMatch, key: cell}
-''')
+""")
 
 
 def test_a_users_own_env_trains_through_the_recipe(tmp_path):
     (tmp_path / "corridor_env.py").write_text(CORRIDOR)
     (tmp_path / "conf" / "env").mkdir(parents=True)
     (tmp_path / "conf" / "env" / "corridor.yaml").write_text(CORRIDOR_CONFIG)
-    result = recipe("train.py", "--config-dir", str(tmp_path / "conf"), "env=corridor", "algo=ppo_lp", *SMALL,
-                    f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, env=[str(tmp_path)])
+    result = recipe(
+        "train.py",
+        "--config-dir",
+        str(tmp_path / "conf"),
+        "env=corridor",
+        "algo=ppo_lp",
+        *SMALL,
+        f"hydra.run.dir={tmp_path / 'run'}",
+        cwd=tmp_path,
+        env=[str(tmp_path)],
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     saved = json.loads((tmp_path / "run" / "results.json").read_text())
     assert saved["env"] == "corridor" and saved["eval_episodes"] == 20 and saved["train_episodes"] == 8
-    assert all(row["frames"] <= row["episodes"] * 12 for row in saved["history"]), "the StepCounter(max_steps) limit holds"
+    assert all(row["frames"] <= row["episodes"] * 12 for row in saved["history"]), (
+        "the StepCounter(max_steps) limit holds"
+    )
     assert 0.0 < saved["history"][0]["loop_rate"] < 1.0, "the loop mask read the user's privileged cell"

@@ -8,8 +8,8 @@ import shutil
 from pathlib import Path
 
 import pytest
-
 from conftest import run_script_in_process, without_wall_time
+
 from torchrl_lp.evaluation import mean_interval, student_t_quantile
 from torchrl_lp.study.claims import CLAIMS, Claim
 from torchrl_lp.study.published import load_runs, thin_history
@@ -32,11 +32,31 @@ def reproduce(*args):
 def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_runs_alone(tmp_path):
     out, docs = tmp_path / "runs", tmp_path / "docs"
     # --jobs 1: joblib runs the seeds in the multirun's own process (no worker start-up: a faster test)
-    sweep = ["--envs", "cliff", "--rows", "ql_lp_gamma1.0", "--seeds", "2", "--jobs", "1", "--out", str(out), "--docs", str(docs), *TINY]
+    sweep = [
+        "--envs",
+        "cliff",
+        "--rows",
+        "ql_lp_gamma1.0",
+        "--seeds",
+        "2",
+        "--jobs",
+        "1",
+        "--out",
+        str(out),
+        "--docs",
+        str(docs),
+        *TINY,
+    ]
     first = reproduce(*sweep)
-    assert "0 finished, 0 published (no run directory), 0 to resume, 0 to restart (killed before a checkpoint), 2 new" in first
+    assert (
+        "0 finished, 0 published (no run directory), 0 to resume, 0 to restart (killed before a checkpoint), 2 new"
+        in first
+    )
     published = sorted(docs.glob("runs/cliff/*/seed*.json"))
-    assert [p.relative_to(docs / "runs").as_posix() for p in published] == ["cliff/ql_lp_gamma1.0/seed0.json", "cliff/ql_lp_gamma1.0/seed1.json"]
+    assert [p.relative_to(docs / "runs").as_posix() for p in published] == [
+        "cliff/ql_lp_gamma1.0/seed0.json",
+        "cliff/ql_lp_gamma1.0/seed1.json",
+    ]
     runs = [json.loads(p.read_text()) for p in published]
     assert {(r["algo"], r["seed"], r["train_episodes"]) for r in runs} == {("ql_lp", s, 16) for s in (0, 1)}
     report = (docs / "results.md").read_text()
@@ -57,32 +77,67 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     for name in ("results.json", "checkpoint.pt", "checkpoint.prev.pt"):
         (out / "cliff" / "ql_lp_gamma1.0" / "seed1" / name).unlink(missing_ok=True)
     third = reproduce(*sweep)
-    assert "1 finished, 0 published (no run directory), 0 to resume, 1 to restart" in third and "overwrite=true" in third
+    assert (
+        "1 finished, 0 published (no run directory), 0 to resume, 1 to restart" in third and "overwrite=true" in third
+    )
     restarted = json.loads((out / "cliff" / "ql_lp_gamma1.0" / "seed1" / "results.json").read_text())
     assert without_wall_time(restarted["history"]) == without_wall_time(reference["history"])
-    assert plan_runs("cliff", ["ql_lp_gamma1.0"], [1], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY)[0].state == "finished"
+    assert (
+        plan_runs("cliff", ["ql_lp_gamma1.0"], [1], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY)[
+            0
+        ].state
+        == "finished"
+    )
 
     # Another config in the same run directories is refused, never overwritten.
     with pytest.raises(ValueError, match=r"holds a run of another config \(differing keys: \['train.episodes'\]\)"):
-        plan_runs("cliff", ["ql_lp_gamma1.0"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",
-                  overrides=[*TINY, "train.episodes=32"])
+        plan_runs(
+            "cliff",
+            ["ql_lp_gamma1.0"],
+            [0],
+            out_dir=out,
+            config_dir=ROOT / "recipes" / "conf",
+            overrides=[*TINY, "train.episodes=32"],
+        )
 
     # A fresh clone has the published runs and no run directories: the sweep skips them, it reruns nothing.
     shutil.rmtree(out)
-    assert all(r["config"]["seed"] == r["seed"] and r["config"]["algo"]["name"] == "ql_lp" for r in
-               (json.loads(p.read_text()) for p in published))
+    assert all(
+        r["config"]["seed"] == r["seed"] and r["config"]["algo"]["name"] == "ql_lp"
+        for r in (json.loads(p.read_text()) for p in published)
+    )
     continued = reproduce(*sweep)
-    assert "0 finished, 2 published (no run directory), 0 to resume, 0 to restart (killed before a checkpoint), 0 new" in continued and "$ " not in continued
+    assert (
+        "0 finished, 2 published (no run directory), 0 to resume, 0 to restart (killed before a checkpoint), 0 new"
+        in continued
+        and "$ " not in continued
+    )
     assert not out.exists()
-    with pytest.raises(ValueError, match=r"seed0.json holds a run of another config \(differing keys: \['train.episodes'\]\)"):
-        plan_runs("cliff", ["ql_lp_gamma1.0"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf",
-                  overrides=[*TINY, "train.episodes=32"], published_root=docs / "runs")
+    with pytest.raises(
+        ValueError, match=r"seed0.json holds a run of another config \(differing keys: \['train.episodes'\]\)"
+    ):
+        plan_runs(
+            "cliff",
+            ["ql_lp_gamma1.0"],
+            [0],
+            out_dir=out,
+            config_dir=ROOT / "recipes" / "conf",
+            overrides=[*TINY, "train.episodes=32"],
+            published_root=docs / "runs",
+        )
     legacy = tmp_path / "legacy" / "cliff" / "ql_lp_gamma1.0" / "seed0.json"
     legacy.parent.mkdir(parents=True)
     legacy.write_text(json.dumps({k: v for k, v in runs[0].items() if k != "config"}))
     with pytest.raises(ValueError, match=r"seed0.json holds no 'config'.*--publish-only"):
-        plan_runs("cliff", ["ql_lp_gamma1.0"], [0], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY,
-                  published_root=tmp_path / "legacy")
+        plan_runs(
+            "cliff",
+            ["ql_lp_gamma1.0"],
+            [0],
+            out_dir=out,
+            config_dir=ROOT / "recipes" / "conf",
+            overrides=TINY,
+            published_root=tmp_path / "legacy",
+        )
 
     # --aggregate-only reads docs/runs alone: the run directories are not needed.
     again = tmp_path / "again"
@@ -123,21 +178,34 @@ def test_thin_history_keeps_the_ends_and_at_most_the_points():
 
 def summary(name, values):
     low, high = mean_interval(values)
-    return {"row": name, "mean": sum(values) / len(values), "low": low, "high": high, "seeds": len(values), "per_seed": values,
-            "worst": min(values), "optimum": 1.0}
+    return {
+        "row": name,
+        "mean": sum(values) / len(values),
+        "low": low,
+        "high": high,
+        "seeds": len(values),
+        "per_seed": values,
+        "worst": min(values),
+        "optimum": 1.0,
+    }
 
 
-@pytest.mark.parametrize("lp, baseline, verdict", [
-    ([0.9, 0.92, 0.94], [0.5, 0.52, 0.54], "holds"),          # intervals apart
-    ([0.9, 0.5, 0.94], [0.5, 0.52, 0.54], "partly holds"),    # higher mean, overlapping intervals
-    ([0.9], [0.5, 0.52], "too few seeds"),                    # one seed: no interval, whichever mean is higher
-    ([0.5, 0.52], [0.9], "too few seeds"),
-    ([0.5, 0.52, 0.54], [0.9, 0.92, 0.94], "does not hold"),
-])
+@pytest.mark.parametrize(
+    "lp, baseline, verdict",
+    [
+        ([0.9, 0.92, 0.94], [0.5, 0.52, 0.54], "holds"),  # intervals apart
+        ([0.9, 0.5, 0.94], [0.5, 0.52, 0.54], "partly holds"),  # higher mean, overlapping intervals
+        ([0.9], [0.5, 0.52], "too few seeds"),  # one seed: no interval, whichever mean is higher
+        ([0.5, 0.52], [0.9], "too few seeds"),
+        ([0.5, 0.52, 0.54], [0.9, 0.92, 0.94], "does not hold"),
+    ],
+)
 def test_claim_verdicts_follow_the_stated_rule(lp, baseline, verdict):
     rows = [summary("lp", lp), summary("base", baseline), summary("other", [0.1, 0.1])]
     assert judge_claim(Claim("x", "LP wins", "lp", ("base",)), rows)["verdict"] == verdict
-    assert judge_claim(Claim("x", "LP wins", "lp", ("base", "other")), rows)["verdict"] == verdict, "the worst verdict of several"
+    assert judge_claim(Claim("x", "LP wins", "lp", ("base", "other")), rows)["verdict"] == verdict, (
+        "the worst verdict of several"
+    )
     assert judge_claim(Claim("x", "LP wins", "lp", ("missing",)), rows)["verdict"] == "not run yet"
 
 
@@ -155,7 +223,10 @@ def test_status_table_goes_between_the_markers_and_nowhere_else(tmp_path):
     write_status(readme, verdicts, link="docs/results.md")
     write_status(readme, verdicts, link="docs/results.md")  # idempotent
     text = readme.read_text()
-    assert text == f"# Title\n\nintro\n\n{STATUS_START}\n{status_table(verdicts, 'docs/results.md')}\n{STATUS_END}\n\n## Rest\n"
+    assert (
+        text
+        == f"# Title\n\nintro\n\n{STATUS_START}\n{status_table(verdicts, 'docs/results.md')}\n{STATUS_END}\n\n## Rest\n"
+    )
     assert "| LP wins | doom | holds | `mc_lp` 0.9 | [doom](docs/results.md#doom) |" in text
     (tmp_path / "plain.md").write_text("no markers\n")
     with pytest.raises(ValueError, match="has no reproduction-status block"):
@@ -195,9 +266,13 @@ def test_a_claim_names_its_rows_exactly():
     rows = [summary("engine_lp", [0.9, 0.95, 0.92]), summary("base", [0.5, 0.52, 0.51])]
     judged = judge_claim(Claim("x", "LP wins", "engine_lp", ("base",)), rows)
     assert judged["figures"] == "`engine_lp` 0.923 [0.861, 0.986] (3 seeds); `base` 0.510 [0.485, 0.535] (3 seeds)"
-    alone = judge_claim(Claim("x", "LP wins", "lp", ("base",)), [summary("lp", [0.9]), summary("base", [0.5, 0.52, 0.51])])
+    alone = judge_claim(
+        Claim("x", "LP wins", "lp", ("base",)), [summary("lp", [0.9]), summary("base", [0.5, 0.52, 0.51])]
+    )
     assert alone["figures"].startswith("`lp` 0.900 (1 seed); ") and alone["verdict"] == "too few seeds"
-    assert judge_claim(Claim("x", "LP wins", "engine_lp", ("a", "base", "b")), rows)["figures"] == "missing rows: `a`, `b`"
+    assert (
+        judge_claim(Claim("x", "LP wins", "engine_lp", ("a", "base", "b")), rows)["figures"] == "missing rows: `a`, `b`"
+    )
 
 
 def test_every_claim_names_published_rows():
@@ -213,8 +288,13 @@ def test_every_row_is_named_by_its_declaration_and_runs_on_one_path():
             assert row_overrides(env, name)[1] == f"algo={row.algo}"
     assert row_overrides("cliff", "ql_lp_decay_gamma1.0")[-1] == "algo.epsilon_decay_episodes=${train.episodes}"
     assert row_overrides("grasp", "ppo_lp_maskedcritic_gamma1.0")[-1] == "algo.mask_value_target=true"
-    with pytest.raises(ValueError, match=r"Row 'ql_lp_gamma1.0' pins no epsilon and episodes: it runs through recipes/train.py"):
+    with pytest.raises(
+        ValueError, match=r"Row 'ql_lp_gamma1.0' pins no epsilon and episodes: it runs through recipes/train.py"
+    ):
         tabular_config(ROWS["cliff"]["ql_lp_gamma1.0"])
     with pytest.raises(ValueError, match=r"Row 'ppo_gamma1.0' has no tabular family"):
         tabular_config(ROWS["grasp"]["ppo_gamma1.0"])
-    assert tabular_config(Row("ql", loop_penalty=True, greedy_loops=True, epsilon=0.1, episodes=500)).loop_mask_actions == "greedy"
+    assert (
+        tabular_config(Row("ql", loop_penalty=True, greedy_loops=True, epsilon=0.1, episodes=500)).loop_mask_actions
+        == "greedy"
+    )

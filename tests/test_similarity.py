@@ -85,7 +85,10 @@ def test_missing_key_names_the_key():
 def test_key_function_and_embedding_ball_drive_the_transform():
     # A user metric: the column of a 4-wide grid. Steps 0 (col 0), 1 (col 1), 2 (col 0 again): step 1 is in a loop.
     td = TensorDict(
-        {"observation": torch.tensor([0, 5, 8, 3]), ("next", "done"): torch.tensor([[False], [False], [False], [True]])},
+        {
+            "observation": torch.tensor([0, 5, 8, 3]),
+            ("next", "done"): torch.tensor([[False], [False], [False], [True]]),
+        },
         batch_size=[4],
     )
     column = KeyFunction(lambda obs: obs % 4, in_keys=["observation"])

@@ -6,8 +6,8 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_lp.analysis import evaluate_policy
-from torchrl_lp.mdp.finite_mdp import FiniteMDP
 from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, LEFT, RIGHT
+from torchrl_lp.mdp.finite_mdp import FiniteMDP
 from torchrl_lp.tabular import (
     EpisodeBatch,
     TabularConfig,
@@ -61,8 +61,16 @@ def line_episode(q_right_from_1: float) -> tuple[EpisodeBatch, torch.Tensor]:
     actions = torch.tensor([[[RIGHT, LEFT, RIGHT, RIGHT]]])
     next_states = torch.tensor([[[1, 0, 1, 2]]])
     goal = torch.tensor([[[False, False, False, True]]])
-    batch = EpisodeBatch(states=states, actions=actions, next_states=next_states, success=goal, terminated=goal,
-                         valid=torch.ones_like(goal), greedy=torch.ones_like(goal), max_steps=LINE.max_steps)
+    batch = EpisodeBatch(
+        states=states,
+        actions=actions,
+        next_states=next_states,
+        success=goal,
+        terminated=goal,
+        valid=torch.ones_like(goal),
+        greedy=torch.ones_like(goal),
+        max_steps=LINE.max_steps,
+    )
     q = torch.zeros(1, 1, 3, 4, dtype=torch.float64)
     q[0, 0, 1, RIGHT] = q_right_from_1
     return batch, q
@@ -93,7 +101,14 @@ def test_ql_updates_match_hand_computed_episode(loop_penalty, update, expected):
 
 def test_mc_sequential_moves_a_repeated_pair_once_per_visit():
     batch, q = line_episode(0.0)
-    update_tables(LINE, q, TabularConfig(family="mc", update="sequential", lr=0.5), batch, shaped_rewards(batch), torch.ones(1, 1, 4, dtype=torch.float64))
+    update_tables(
+        LINE,
+        q,
+        TabularConfig(family="mc", update="sequential", lr=0.5),
+        batch,
+        shaped_rewards(batch),
+        torch.ones(1, 1, 4, dtype=torch.float64),
+    )
     assert q[0, 0, 0, RIGHT].item() == 0.75  # G = 1 at both visits: 0 -> 0.5 -> 0.75 (episode_mean: 0.5)
 
 
@@ -101,14 +116,36 @@ def test_time_aware_ql_does_not_bootstrap_after_the_last_step():
     mdp = FiniteMDP.from_cliff("S.G", p_slip=0.0, max_steps=2)
     states, actions, next_states = torch.tensor([[[0, 1]]]), torch.tensor([[[RIGHT, LEFT]]]), torch.tensor([[[1, 0]]])
     no = torch.zeros(1, 1, 2, dtype=torch.bool)
-    batch = EpisodeBatch(states=states, actions=actions, next_states=next_states, success=no, terminated=no,
-                         valid=~no, greedy=~no, max_steps=2)
+    batch = EpisodeBatch(
+        states=states,
+        actions=actions,
+        next_states=next_states,
+        success=no,
+        terminated=no,
+        valid=~no,
+        greedy=~no,
+        max_steps=2,
+    )
     q = torch.ones(1, 2, 3, 4, dtype=torch.float64)
-    update_tables(mdp, q, TabularConfig(family="ql", time_aware=True, lr=0.5), batch, shaped_rewards(batch), torch.ones(1, 1, 2, dtype=torch.float64))
+    update_tables(
+        mdp,
+        q,
+        TabularConfig(family="ql", time_aware=True, lr=0.5),
+        batch,
+        shaped_rewards(batch),
+        torch.ones(1, 1, 2, dtype=torch.float64),
+    )
     assert q[0, 0, 0, RIGHT].item() == 1.0  # y = max Q(t=1, s=1) = 1
     assert q[0, 1, 1, LEFT].item() == 0.5  # truncated: y = 0, no value after step 2
     stationary = torch.ones(1, 1, 3, 4, dtype=torch.float64)
-    update_tables(mdp, stationary, TabularConfig(family="ql", lr=0.5), batch, shaped_rewards(batch), torch.ones(1, 1, 2, dtype=torch.float64))
+    update_tables(
+        mdp,
+        stationary,
+        TabularConfig(family="ql", lr=0.5),
+        batch,
+        shaped_rewards(batch),
+        torch.ones(1, 1, 2, dtype=torch.float64),
+    )
     assert stationary[0, 0, 1, LEFT].item() == 1.0  # a stationary table bootstraps a truncation (TorchRL's convention)
 
 
@@ -122,7 +159,10 @@ def test_shaped_rewards_living_and_count_penalties():
 def brute_force_greedy_loop_mask(states, greedy):
     """phi_t = 0 iff some i < t < j has s_i == s_j and every action a_i .. a_{j-1} was greedy."""
     n = len(states)
-    return [not any(states[i] == states[j] and all(greedy[i:j]) for i in range(t) for j in range(t + 1, n)) for t in range(n)]
+    return [
+        not any(states[i] == states[j] and all(greedy[i:j]) for i in range(t) for j in range(t + 1, n))
+        for t in range(n)
+    ]
 
 
 def test_loop_masks_equal_brute_force(brute_force):
@@ -145,12 +185,21 @@ def recipe_batch(batch: EpisodeBatch, task, config: AlgoConfig) -> TensorDict:
     valid = batch.valid[0]
     last = batch.ends[0][valid]
     terminated = batch.terminated[0][valid]
-    td = TensorDict({
-        "observation": batch.states[0][valid], "action": batch.actions[0][valid], "explored": ~batch.greedy[0][valid],
-        "next": {"observation": batch.next_states[0][valid], "reward": batch.success[0][valid].to(torch.float64).unsqueeze(-1),
-                 "done": last.unsqueeze(-1), "terminated": terminated.unsqueeze(-1),
-                 "truncated": (last & ~terminated).unsqueeze(-1)},
-    }, batch_size=[int(valid.sum())])
+    td = TensorDict(
+        {
+            "observation": batch.states[0][valid],
+            "action": batch.actions[0][valid],
+            "explored": ~batch.greedy[0][valid],
+            "next": {
+                "observation": batch.next_states[0][valid],
+                "reward": batch.success[0][valid].to(torch.float64).unsqueeze(-1),
+                "done": last.unsqueeze(-1),
+                "terminated": terminated.unsqueeze(-1),
+                "truncated": (last & ~terminated).unsqueeze(-1),
+            },
+        },
+        batch_size=[int(valid.sum())],
+    )
     return episode_shaping(task, config)(LoopMaskTransform(task.metric)(td))
 
 
@@ -181,8 +230,14 @@ def test_updates_match_the_recipe_value_learner(family, loop_penalty, update, va
     q = start.clone().view(1, 1, CLIFF.n_states, 4)
     batch = sample_episodes(CLIFF, q, torch.tensor([0]), first_episode=0, num_episodes=8, epsilon=0.5)
     episodes = recipe_batch(batch, task, config)
-    ours = TabularConfig(family=family, loop_penalty=loop_penalty, gamma=0.875, lr=0.1, update=update,
-                         **{k: v for k, v in variants.items()})
+    ours = TabularConfig(
+        family=family,
+        loop_penalty=loop_penalty,
+        gamma=0.875,
+        lr=0.1,
+        update=update,
+        **{k: v for k, v in variants.items()},
+    )
     phi = loop_masks(batch, actions=ours.loop_mask_actions)
     reward = shaped_rewards(batch, living_penalty=ours.living_penalty, revisit_penalty=ours.revisit_penalty)
     assert torch.equal(episodes["loop_mask"].squeeze(-1), phi[0][batch.valid[0]])
@@ -195,9 +250,18 @@ def test_updates_match_the_recipe_value_learner(family, loop_penalty, update, va
 
 
 def test_a_seed_runs_the_same_alone_or_in_a_batch():
-    config = TabularConfig(family="ql", loop_penalty=True, loop_mask_actions="greedy", episodes=60, envs_per_update=3,
-                           revisit_penalty=0.05, epsilon_decay_episodes=40)
-    batched = train_seeds(CLIFF, config, [4, 9, 0], exact_success=lambda p: exact_greedy_success(CLIFF, p), curve_every=20)
+    config = TabularConfig(
+        family="ql",
+        loop_penalty=True,
+        loop_mask_actions="greedy",
+        episodes=60,
+        envs_per_update=3,
+        revisit_penalty=0.05,
+        epsilon_decay_episodes=40,
+    )
+    batched = train_seeds(
+        CLIFF, config, [4, 9, 0], exact_success=lambda p: exact_greedy_success(CLIFF, p), curve_every=20
+    )
     alone = train_seeds(CLIFF, config, [9], exact_success=lambda p: exact_greedy_success(CLIFF, p), curve_every=20)
     assert torch.equal(batched.q[1], alone.q[0]) and batched.frames[1] == alone.frames[0]
     assert [c[1][1].item() for c in batched.curve] == [c[1][0].item() for c in alone.curve]
@@ -210,7 +274,9 @@ def test_a_seed_runs_the_same_alone_or_in_a_batch():
 
 
 def test_time_aware_seed_independence_and_frames():
-    config = TabularConfig(family="mc", loop_penalty=True, time_aware=True, update="episode_mean", episodes=30, living_penalty=0.01)
+    config = TabularConfig(
+        family="mc", loop_penalty=True, time_aware=True, update="episode_mean", episodes=30, living_penalty=0.01
+    )
     batched, alone = train_seeds(CLIFF, config, [1, 2]), train_seeds(CLIFF, config, [2])
     assert batched.q.shape == (2, 30, CLIFF.n_states, 4) and torch.equal(batched.q[1], alone.q[0])
     assert bool((batched.frames >= 30).all()) and bool((batched.frames <= 30 * 30).all())
@@ -225,7 +291,9 @@ def test_exact_greedy_success_matches_the_cliff_oracle():
         got = exact_greedy_success(CLIFF, policies)
         for n in range(policies.shape[0]):
             policy = policies[n, 0] if policies.shape[1] == 1 else policies[n]
-            assert got[n].item() == pytest.approx(evaluate_policy(DEFAULT_LAYOUT, policy, p_slip=0.1, max_steps=30).success_rate, abs=1e-12)
+            assert got[n].item() == pytest.approx(
+                evaluate_policy(DEFAULT_LAYOUT, policy, p_slip=0.1, max_steps=30).success_rate, abs=1e-12
+            )
     always_right = torch.full((1, 1, CLIFF.n_states), RIGHT)
     assert exact_greedy_success(CLIFF, always_right).item() == pytest.approx(0.9**4, abs=1e-12)
 
@@ -250,10 +318,17 @@ def test_bad_config_and_seeds_are_refused():
 
 def test_rows_batched_together_give_each_row_its_own_run():
     base = dict(family="ql", episodes=40, envs_per_update=2)
-    configs = [TabularConfig(**base, gamma=0.9), TabularConfig(**base, loop_penalty=True, loop_mask_actions="greedy", epsilon=0.1),
-               TabularConfig(**base, living_penalty=0.01, revisit_penalty=0.02, lr=0.2, epsilon_decay_episodes=30)]
+    configs = [
+        TabularConfig(**base, gamma=0.9),
+        TabularConfig(**base, loop_penalty=True, loop_mask_actions="greedy", epsilon=0.1),
+        TabularConfig(**base, living_penalty=0.01, revisit_penalty=0.02, lr=0.2, epsilon_decay_episodes=30),
+    ]
     together = train_slots(CLIFF, configs, [3, 3, 5])
     for i, (config, seed) in enumerate(zip(configs, [3, 3, 5])):
         assert torch.equal(together.q[i], train_seeds(CLIFF, config, [seed]).q[0])
     with pytest.raises(ValueError, match="update"):
-        train_slots(CLIFF, [configs[0], TabularConfig(family="ql", episodes=40, envs_per_update=2, update="episode_mean")], [0, 1])
+        train_slots(
+            CLIFF,
+            [configs[0], TabularConfig(family="ql", episodes=40, envs_per_update=2, update="episode_mean")],
+            [0, 1],
+        )

@@ -2,9 +2,15 @@
 
 import torch
 
-from torchrl_lp.mdp.finite_mdp import FiniteMDP
 from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
-from torchrl_lp.study.figures import loop_free_success, plot_loop_rates, plot_route_values, route_analysis, write_q_heatmaps
+from torchrl_lp.mdp.finite_mdp import FiniteMDP
+from torchrl_lp.study.figures import (
+    loop_free_success,
+    plot_loop_rates,
+    plot_route_values,
+    route_analysis,
+    write_q_heatmaps,
+)
 
 
 def brute_force_loop_free_success(mdp, action_probs, state, visited, steps_left):
@@ -21,7 +27,9 @@ def brute_force_loop_free_success(mdp, action_probs, state, visited, steps_left)
             if mdp.goal[following]:
                 total += p
             else:
-                total += p * brute_force_loop_free_success(mdp, action_probs, following, visited | {following}, steps_left - 1)
+                total += p * brute_force_loop_free_success(
+                    mdp, action_probs, following, visited | {following}, steps_left - 1
+                )
     return total
 
 
@@ -42,7 +50,9 @@ def test_route_analysis_and_figures(tmp_path):
     # Without exploration a loop-free route keeps its greedy success; exploration costs the long route more.
     assert abs(risky["loop_free_success"][0.0] - 0.9**4) < 1e-12 and abs(safe["loop_free_success"][0.0] - 1.0) < 1e-12
     assert safe["loop_free_success"][0.3] < risky["loop_free_success"][0.3] < risky["exploring_success"][0.3]
-    paths = [plot_route_values(analysis, {0.3: {"short, risky": (0.3, 0.2, 0.4)}}, tmp_path / "routes.png"),
-             plot_loop_rates({"QL-LP": [(0.1, 0.2, 0.7), (0.3, 0.3, 0.65)]}, tmp_path / "loops.png"),
-             *write_q_heatmaps(DEFAULT_LAYOUT, {"a": torch.rand(30, 4), "b": torch.rand(30, 30, 4)}, tmp_path, mdp=mdp)]
+    paths = [
+        plot_route_values(analysis, {0.3: {"short, risky": (0.3, 0.2, 0.4)}}, tmp_path / "routes.png"),
+        plot_loop_rates({"QL-LP": [(0.1, 0.2, 0.7), (0.3, 0.3, 0.65)]}, tmp_path / "loops.png"),
+        *write_q_heatmaps(DEFAULT_LAYOUT, {"a": torch.rand(30, 4), "b": torch.rand(30, 30, 4)}, tmp_path, mdp=mdp),
+    ]
     assert all(p.is_file() and p.stat().st_size > 1000 for p in paths)

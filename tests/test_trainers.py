@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import pytest
 import torch
+from conftest import brute_force_loop_mask
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
@@ -24,7 +25,6 @@ from torchrl.objectives import HardUpdate
 from torchrl.objectives.value import GAE
 from torchrl.trainers.algorithms import DQNTrainer, PPOTrainer
 
-from conftest import brute_force_loop_mask
 from torchrl_lp.analysis import evaluate_policy, greedy_policy
 from torchrl_lp.envs import SlipCliffEnv
 from torchrl_lp.models import PPOMLPNet, QTable, make_ppo_actor_critic, make_q_value_actor
@@ -78,17 +78,27 @@ def test_dqn_trainer_trains_ql_lp_with_loop_mask_on_replay_buffer():
     explore = EGreedyModule(env.action_spec_unbatched, eps_init=1.0, eps_end=0.3, annealing_num_steps=total_frames // 2)
     # Batches of 32 steps per env: episodes straddle batches, so the buffer's transform must hold tails back.
     collector = Collector(
-        env, TensorDictSequential(greedy, explore), frames_per_batch=frames_per_batch, total_frames=total_frames,
+        env,
+        TensorDictSequential(greedy, explore),
+        frames_per_batch=frames_per_batch,
+        total_frames=total_frames,
         auto_register_policy_transforms=False,
     )
     loss = DQNLPLoss(greedy, gamma=1.0, loss_function="half_l2", reduction="sum", delay_value=True)
     mask = LoopMaskTransform(ExactMatch("observation"))
     replay_buffer = ReplayBuffer(storage=LazyTensorStorage(2 * total_frames), batch_size=128, transform=mask)
     trainer = DQNTrainer(
-        collector=collector, total_frames=total_frames, frame_skip=1, optim_steps_per_batch=optim_steps_per_batch,
-        loss_module=loss, optimizer=torch.optim.SGD(loss.parameters(), lr=0.03), replay_buffer=replay_buffer,
-        target_net_updater=HardUpdate(loss, value_network_update_interval=20), greedy_module=explore,
-        progress_bar=False, enable_logging=False,
+        collector=collector,
+        total_frames=total_frames,
+        frame_skip=1,
+        optim_steps_per_batch=optim_steps_per_batch,
+        loss_module=loss,
+        optimizer=torch.optim.SGD(loss.parameters(), lr=0.03),
+        replay_buffer=replay_buffer,
+        target_net_updater=HardUpdate(loss, value_network_update_interval=20),
+        greedy_module=explore,
+        progress_bar=False,
+        enable_logging=False,
     )
     sampled = []
 
@@ -161,14 +171,26 @@ def train_ppo(*, seed: int, total_frames: int, hide_loops: bool = False) -> PPOR
     net = PPOMLPNet(in_features=env.layout.n_cells, num_actions=N_ACTIONS)
     actor, critic = make_ppo_actor_critic(net, num_actions=N_ACTIONS, in_key="observation_onehot")
     collector = Collector(
-        env, actor, frames_per_batch=128, trajs_per_batch=32, traj_format="cat", total_frames=total_frames,
+        env,
+        actor,
+        frames_per_batch=128,
+        trajs_per_batch=32,
+        traj_format="cat",
+        total_frames=total_frames,
         auto_register_policy_transforms=False,
     )
     loss = ClipPPOLPLoss(actor, critic, clip_epsilon=0.1, entropy_coeff=0.0, normalize_advantage=True)
     trainer = PPOTrainer(
-        collector=collector, total_frames=total_frames, frame_skip=1, num_epochs=PPO_EPOCHS,
-        optim_steps_per_batch=PPO_STEPS_PER_EPOCH, loss_module=loss, gae=GAE(gamma=1.0, lmbda=0.95, value_network=critic),
-        optimizer=torch.optim.Adam(loss.parameters(), lr=1e-3), progress_bar=False, enable_logging=False,
+        collector=collector,
+        total_frames=total_frames,
+        frame_skip=1,
+        num_epochs=PPO_EPOCHS,
+        optim_steps_per_batch=PPO_STEPS_PER_EPOCH,
+        loss_module=loss,
+        gae=GAE(gamma=1.0, lmbda=0.95, value_network=critic),
+        optimizer=torch.optim.Adam(loss.parameters(), lr=1e-3),
+        progress_bar=False,
+        enable_logging=False,
     )
     mask = LoopMaskTransform(ExactMatch("observation"))
     # batch_process sees each whole-episode batch once, before the trainer's GAE (pre_epoch) and the loss.

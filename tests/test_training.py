@@ -7,13 +7,20 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import compose_config, run_script_in_process, without_wall_time
 from tensordict import TensorDict
 
-from conftest import compose_config, run_script_in_process, without_wall_time
 from torchrl_lp.training import EpisodeEpsilonGreedy, first_episodes, train
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["train.episodes=40", "train.num_envs=4", "eval.every=2", "eval.final_episodes=50", "eval.final_num_envs=10", "progress=false"]
+SMALL = [
+    "train.episodes=40",
+    "train.num_envs=4",
+    "eval.every=2",
+    "eval.final_episodes=50",
+    "eval.final_num_envs=10",
+    "progress=false",
+]
 
 
 def config(*overrides):
@@ -24,11 +31,25 @@ def config(*overrides):
 def test_every_algorithm_trains_and_writes_its_run_directory(algo, tmp_path):
     results = train(config(f"algo={algo}"), tmp_path)
     saved = json.loads((tmp_path / "results.json").read_text())
-    for key in ("env", "algo", "gamma", "seed", "success_rate", "ci_low", "ci_high", "eval_episodes", "train_episodes",
-                "train_frames", "wall_time_s", "optimal_success_rate"):
+    for key in (
+        "env",
+        "algo",
+        "gamma",
+        "seed",
+        "success_rate",
+        "ci_low",
+        "ci_high",
+        "eval_episodes",
+        "train_episodes",
+        "train_frames",
+        "wall_time_s",
+        "optimal_success_rate",
+    ):
         assert key in saved, key
     assert saved["algo"] == algo and saved["eval_episodes"] == 50 and saved["train_episodes"] == 40
-    assert saved["ci_low"] <= saved["success_rate"] <= saved["ci_high"] and saved["optimal_success_rate"] == pytest.approx(1.0)
+    assert saved["ci_low"] <= saved["success_rate"] <= saved["ci_high"] and saved[
+        "optimal_success_rate"
+    ] == pytest.approx(1.0)
     assert results["train_frames"] == results["history"][-1]["frames"] > 40
     assert all(0.0 <= row["loop_rate"] <= 1.0 for row in saved["history"])
     assert (tmp_path / "config.yaml").is_file() and (tmp_path / "checkpoint.pt").is_file()
@@ -74,7 +95,10 @@ def test_checkpoint_loads_with_weights_only(tmp_path):
         ("eval.exploration=greedy", r"eval.exploration must be one of \['deterministic', 'random'\], got 'greedy'"),
         ("algo.update=nope", r"algo.update must be one of \['sequential', 'episode_mean', 'minibatch'\], got 'nope'"),
         ("algo.family=sac", r"algo.family must be one of \['ql', 'mc', 'ppo'\], got 'sac'"),
-        ("+algo.clip_epsilon=0.2", r"algo.clip_epsilon is not a setting of the ql family \(QLConfig\); its settings: \['loop_penalty'"),
+        (
+            "+algo.clip_epsilon=0.2",
+            r"algo.clip_epsilon is not a setting of the ql family \(QLConfig\); its settings: \['loop_penalty'",
+        ),
     ],
 )
 def test_bad_config_fails_before_training(override, message, tmp_path):
@@ -121,7 +145,10 @@ def test_episode_epsilon_is_drawn_per_episode_and_ties_break_at_random():
     torch.manual_seed(0)
     explore = EpisodeEpsilonGreedy(4, low=0.0, high=0.5)
     values = torch.zeros(2000, 4)
-    td = TensorDict({"action": torch.zeros(2000, dtype=torch.long), "action_value": values, "step_count": torch.zeros(2000, 1)}, [2000])
+    td = TensorDict(
+        {"action": torch.zeros(2000, dtype=torch.long), "action_value": values, "step_count": torch.zeros(2000, 1)},
+        [2000],
+    )
     counts = torch.bincount(explore(td)["action"], minlength=4)
     assert (counts > 400).all(), "a flat Q-table must act uniformly (random tie-breaking)"
     first_epsilon = explore.epsilon.clone()

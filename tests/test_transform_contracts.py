@@ -8,13 +8,13 @@ from fractions import Fraction
 
 import pytest
 import torch
+from conftest import brute_force_loop_mask
 from tensordict import TensorDict
+from test_loop_mask_transform import _steps
 from torchrl.data import Bounded, Composite, LazyTensorStorage, ReplayBuffer, Unbounded
 from torchrl.envs import Compose, GymEnv, PermuteTransform, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from conftest import brute_force_loop_mask
-from test_loop_mask_transform import _steps
 from torchrl_lp.envs import SlipCliffEnv
 from torchrl_lp.transforms import (
     BinarySuccessReward,
@@ -36,7 +36,6 @@ from torchrl_lp.transforms.functional import loop_mask, loop_mask_pairwise
 from torchrl_lp.transforms.shaping import revisited_steps
 from torchrl_lp.transforms.similarity import revisit_keys
 from torchrl_lp.transforms.time_aware import remaining_steps
-
 
 # ------------------------------------------------------------------------------------------------------- GridCell
 
@@ -128,7 +127,9 @@ def test_binary_success_reward_spec_is_float32_in_0_1_on_the_old_device():
 def test_metric_loop_mask_of_one_step_and_of_an_empty_batch():
     one = TensorDict({"observation": torch.tensor([3])}, [1])
     assert metric_loop_mask(ExactMatch("observation"), one, torch.tensor([True])).tolist() == [True]
-    empty = metric_loop_mask(ExactMatch("observation"), TensorDict({"observation": torch.zeros(0)}, [0]), torch.zeros(0, dtype=torch.bool))
+    empty = metric_loop_mask(
+        ExactMatch("observation"), TensorDict({"observation": torch.zeros(0)}, [0]), torch.zeros(0, dtype=torch.bool)
+    )
     assert empty.shape == (0,) and empty.dtype == torch.bool
 
 
@@ -138,7 +139,9 @@ def test_chunk_size_reaches_the_pairwise_path(chunk_size, monkeypatch):
 
     seen = []
     real = module.loop_mask_pairwise
-    monkeypatch.setattr(module, "loop_mask_pairwise", lambda *a, chunk_size: seen.append(chunk_size) or real(*a, chunk_size=chunk_size))
+    monkeypatch.setattr(
+        module, "loop_mask_pairwise", lambda *a, chunk_size: seen.append(chunk_size) or real(*a, chunk_size=chunk_size)
+    )
     obs = torch.tensor([[0.0], [1.0], [0.05], [3.0], [1.02]])
     done = torch.tensor([False, False, False, False, True])
     rows = TensorDict({"observation": obs, ("next", "done"): done.unsqueeze(-1)}, [5])
@@ -151,8 +154,10 @@ def test_rows_error_lists_the_unfinished_rows_and_names_both_keys():
     done = torch.ones(12, 2, 1, dtype=torch.bool)
     done[:, -1] = False  # twelve unfinished rows: the message lists the first ten
     rows = TensorDict({"observation": torch.zeros(12, 2), ("next", "done"): done}, [12, 2])
-    message = re.escape("rows [0, 1, 2, 3, 4, 5, 6, 7, 8, 9] end with an unfinished episode (('next', 'done') is False") + \
-        r".*no trajectory ids \('collector', 'traj_ids'\)"
+    message = (
+        re.escape("rows [0, 1, 2, 3, 4, 5, 6, 7, 8, 9] end with an unfinished episode (('next', 'done') is False")
+        + r".*no trajectory ids \('collector', 'traj_ids'\)"
+    )
     with pytest.raises(ValueError, match=message):
         LoopMaskTransform(ExactMatch("observation"))(rows)
 
@@ -163,11 +168,16 @@ def test_rows_error_lists_the_unfinished_rows_and_names_both_keys():
 def test_pairwise_errors_name_the_shapes_and_values():
     done = torch.tensor([False, True])
     same = lambda a, b: torch.cdist(a, b) <= 0.1  # noqa: E731
-    with pytest.raises(ValueError, match=re.escape("states' leading dims must have the shape of done (2,), got (3, 1).")):
+    with pytest.raises(
+        ValueError, match=re.escape("states' leading dims must have the shape of done (2,), got (3, 1).")
+    ):
         loop_mask_pairwise(torch.zeros(3, 1), done, same)
     with pytest.raises(ValueError, match=re.escape("chunk_size must be a positive integer, got 0.")):
         loop_mask_pairwise(torch.zeros(2, 1), done, same, chunk_size=0)
-    with pytest.raises(ValueError, match=re.escape("must return a bool tensor of shape (1, 2, 1), got (1, 2, 1) with dtype torch.float32")):
+    with pytest.raises(
+        ValueError,
+        match=re.escape("must return a bool tensor of shape (1, 2, 1), got (1, 2, 1) with dtype torch.float32"),
+    ):
         loop_mask_pairwise(torch.zeros(2, 1), done, lambda a, b: torch.cdist(a, b))
 
 
@@ -223,7 +233,9 @@ def test_loop_mask_state_dict_round_trip_without_pending_and_missing_keys():
     t(TensorDict({"obs": torch.tensor([1, 2, 1]), ("next", "done"): torch.tensor([[False], [False], [True]])}, [3]))
     restored = LoopMaskTransform(ExactMatch("obs"))
     restored.load_state_dict(t.state_dict())
-    assert restored.pending_transitions == 0 and restored.processed_transitions == 3 and restored.masked_transitions == 1
+    assert (
+        restored.pending_transitions == 0 and restored.processed_transitions == 3 and restored.masked_transitions == 1
+    )
     with pytest.raises(RuntimeError, match=r"Missing key\(s\) in state_dict: .*ended_ids"):
         LoopMaskTransform(ExactMatch("obs")).load_state_dict({})
 
@@ -238,15 +250,20 @@ def test_outputs_follow_their_inputs_device_not_the_default_device():
     no_steps = torch.zeros(2, 0, dtype=torch.int64), torch.zeros(2, 0, dtype=torch.bool)
     grid, empty = GridCell("position", 1.0), TensorDict({"position": torch.zeros(0, 2)}, [0])
     reward_specs = [Composite(reward=Bounded(-5.0, 5.0, shape=(1,), dtype=torch.float64)) for _ in range(2)]
-    image = Composite(pixels=Bounded(0, 255, shape=(4, 4, 3), dtype=torch.uint8), vector=Unbounded(shape=(2,)),
-                      observation=SlipCliffEnv().observation_spec["observation"])
+    image = Composite(
+        pixels=Bounded(0, 255, shape=(4, 4, 3), dtype=torch.uint8),
+        vector=Unbounded(shape=(2,)),
+        observation=SlipCliffEnv().observation_spec["observation"],
+    )
     feature = RemainingStepsFeature(max_steps=30, in_keys=["pixels", "vector"])
     with torch.device("meta"):
         tensors = [grid.keys(empty), revisit_keys(keys, done), revisited_steps(keys, done), revisited_steps(*no_steps)]
-        specs = [BinarySuccessReward().transform_reward_spec(reward_specs[0])["reward"],
-                 LivingPenalty(cost=0.1).transform_reward_spec(reward_specs[1])["reward"],
-                 *feature.transform_observation_spec(image.clone()).values(),
-                 TimeIndexedState(max_steps=30).transform_observation_spec(image.clone())["observation_time"]]
+        specs = [
+            BinarySuccessReward().transform_reward_spec(reward_specs[0])["reward"],
+            LivingPenalty(cost=0.1).transform_reward_spec(reward_specs[1])["reward"],
+            *feature.transform_observation_spec(image.clone()).values(),
+            TimeIndexedState(max_steps=30).transform_observation_spec(image.clone())["observation_time"],
+        ]
     assert [t.device.type for t in tensors] == ["cpu"] * 4
     assert [spec.device.type for spec in specs] == ["cpu"] * 6
 
@@ -265,15 +282,29 @@ def test_binary_success_reward_spec_is_float32_like_its_reward_under_a_float64_d
 
 def test_loop_mask_messages_name_the_batch_keys_and_shapes():
     t = LoopMaskTransform(ExactMatch("observation"))
-    with pytest.raises(ValueError, match=re.escape(
-            "LoopMaskTransform: 'batch' must have shape [N] or [B, T] (the batch shape, optionally with a trailing 1), got [] (a single step).")):
+    with pytest.raises(
+        ValueError,
+        match=re.escape(
+            "LoopMaskTransform: 'batch' must have shape [N] or [B, T] (the batch shape, optionally with a trailing 1), got [] (a single step)."
+        ),
+    ):
         t(TensorDict({"observation": torch.tensor(1), ("next", "done"): torch.tensor([True])}, []))
     with pytest.raises(KeyError) as missing:
         t(TensorDict({"observation": torch.zeros(2), ("next", "reward"): torch.zeros(2, 1)}, [2]))
-    assert missing.value.args[0] == "LoopMaskTransform: the batch has no done entry ('next', 'done') (its keys: [\"('next', 'reward')\", 'next', 'observation'])."
-    with pytest.raises(ValueError, match=re.escape("('next', 'done') must have shape [3] (the batch shape, optionally with a trailing 1), got [3, 2].")):
+    assert (
+        missing.value.args[0]
+        == "LoopMaskTransform: the batch has no done entry ('next', 'done') (its keys: [\"('next', 'reward')\", 'next', 'observation'])."
+    )
+    with pytest.raises(
+        ValueError,
+        match=re.escape(
+            "('next', 'done') must have shape [3] (the batch shape, optionally with a trailing 1), got [3, 2]."
+        ),
+    ):
         t(TensorDict({"observation": torch.zeros(3), ("next", "done"): torch.ones(3, 2, dtype=torch.bool)}, [3]))
-    with pytest.raises(TypeError, match=re.escape("LoopMaskTransform: metric must be a KeyedMetric or a PairwiseMetric, got object.")):
+    with pytest.raises(
+        TypeError, match=re.escape("LoopMaskTransform: metric must be a KeyedMetric or a PairwiseMetric, got object.")
+    ):
         metric_loop_mask(object(), TensorDict({"observation": torch.zeros(2)}, [2]), torch.tensor([False, True]))
 
 
@@ -287,33 +318,62 @@ def test_trajectory_messages_list_ten_ids_and_name_the_keys():
     ten = "[0, 1, 2, 3, 4, 5, 6, 7, 8, 9]"
     with pytest.raises(ValueError, match=re.escape(f"trajectories {ten} have not ended in this batch")):
         LoopMaskTransform(ExactMatch("observation"), strict=True)(_open_trajectories(11))
-    with pytest.raises(RuntimeError, match=re.escape(
+    with pytest.raises(
+        RuntimeError,
+        match=re.escape(
             f"11 transitions of unfinished trajectories {ten} are held back, more than max_pending_transitions=10. "
-            "Their envs never signal 'end'")):
+            "Their envs never signal 'end'"
+        ),
+    ):
         LoopMaskTransform(ExactMatch("observation"), done_key="end", max_pending_transitions=10)(
-            _open_trajectories(11).rename_key_(("next", "done"), "end"))
+            _open_trajectories(11).rename_key_(("next", "done"), "end")
+        )
     t = LoopMaskTransform(ExactMatch("observation"), traj_key="episode")
     ended = _open_trajectories(11, "episode")
     ended["next", "done"][:] = True
     t(ended.clone())
-    with pytest.raises(ValueError, match=re.escape(f"trajectory id(s) {ten} continue after their episode ended (a trajectory id "
-                                                   "that goes back to an earlier episode). Every episode needs its own id under 'episode'.")):
+    with pytest.raises(
+        ValueError,
+        match=re.escape(
+            f"trajectory id(s) {ten} continue after their episode ended (a trajectory id "
+            "that goes back to an earlier episode). Every episode needs its own id under 'episode'."
+        ),
+    ):
         t(ended)
     # Within one batch: an id whose episode ends before its last step (ids 3 .. 13 end twice, id 0 once).
     ids = [0, *range(3, 14), *range(3, 14)]
-    twice = TensorDict({"observation": torch.zeros(len(ids)), ("next", "done"): torch.ones(len(ids), 1, dtype=torch.bool),
-                        "episode": torch.tensor(ids)}, [len(ids)])
-    with pytest.raises(ValueError, match=re.escape("trajectory id(s) [3, 4, 5, 6, 7, 8, 9, 10, 11, 12] continue after their episode "
-                                                   "ended (a trajectory id that goes back to an earlier episode). Every episode needs "
-                                                   "its own id under 'episode'.")):
+    twice = TensorDict(
+        {
+            "observation": torch.zeros(len(ids)),
+            ("next", "done"): torch.ones(len(ids), 1, dtype=torch.bool),
+            "episode": torch.tensor(ids),
+        },
+        [len(ids)],
+    )
+    with pytest.raises(
+        ValueError,
+        match=re.escape(
+            "trajectory id(s) [3, 4, 5, 6, 7, 8, 9, 10, 11, 12] continue after their episode "
+            "ended (a trajectory id that goes back to an earlier episode). Every episode needs "
+            "its own id under 'episode'."
+        ),
+    ):
         LoopMaskTransform(ExactMatch("observation"), traj_key="episode")(twice)
 
 
 def test_the_default_pending_bound_is_a_million_transitions():
     n = 1_000_001
-    endless = TensorDict({"observation": torch.zeros(n, dtype=torch.int64), ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
-                          ("collector", "traj_ids"): torch.zeros(n, dtype=torch.int64)}, [n])
-    with pytest.raises(RuntimeError, match="1000001 transitions of unfinished trajectories .* max_pending_transitions=1000000"):
+    endless = TensorDict(
+        {
+            "observation": torch.zeros(n, dtype=torch.int64),
+            ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+            ("collector", "traj_ids"): torch.zeros(n, dtype=torch.int64),
+        },
+        [n],
+    )
+    with pytest.raises(
+        RuntimeError, match="1000001 transitions of unfinished trajectories .* max_pending_transitions=1000000"
+    ):
         LoopMaskTransform(ExactMatch("observation"))(endless)
 
 
@@ -375,7 +435,12 @@ def test_padding_is_not_counted_in_the_loop_rate_and_a_batch_of_padding_only_is_
     padding = padded.exclude("loop_mask")
     padding["collector", "mask"] = torch.zeros(6, dtype=torch.bool)
     out = t(padding)
-    assert out.shape == (6,) and not out["loop_mask"].any() and t.processed_transitions == 4 and math.isnan(t.last_loop_rate)
+    assert (
+        out.shape == (6,)
+        and not out["loop_mask"].any()
+        and t.processed_transitions == 4
+        and math.isnan(t.last_loop_rate)
+    )
 
 
 def test_trajectory_ids_beyond_float32_precision_and_of_any_integer_dtype():
@@ -404,7 +469,10 @@ def test_a_nested_mask_key_passes_through_the_replay_buffer():
     masked["lp", "phi"] = torch.ones(2, 1, dtype=torch.bool)
     rb.extend(masked)
     assert len(rb) == 6 and t.pending_transitions == 0 and t.processed_transitions == 4
-    with pytest.raises(KeyError, match=re.escape("the replay buffer sampled data without ('lp', 'phi'). Masks are attached on extend()")):
+    with pytest.raises(
+        KeyError,
+        match=re.escape("the replay buffer sampled data without ('lp', 'phi'). Masks are attached on extend()"),
+    ):
         t(masked.exclude(("lp", "phi")))
 
 
@@ -425,12 +493,17 @@ def test_metric_messages_name_the_metric_key_and_shapes():
     td = TensorDict({"obs": torch.zeros(3), ("next", "done"): torch.zeros(3, 1, dtype=torch.bool)}, [3])
     with pytest.raises(KeyError) as missing:
         GridCell("position", 1.0).keys(td)
-    assert missing.value.args[0] == "GridCell reads the key 'position', which the tensordict does not hold (it has [\"('next', 'done')\", 'obs'])."
+    assert (
+        missing.value.args[0]
+        == "GridCell reads the key 'position', which the tensordict does not hold (it has [\"('next', 'done')\", 'obs'])."
+    )
     with pytest.raises(TypeError, match=re.escape("GreedyLoops wraps a KeyedMetric, got EpsilonBall.")):
         GreedyLoops(EpsilonBall("obs", 0.1))
     cell = KeyFunction(lambda row, column: row * 10 + column, in_keys=["row", "column"])
-    assert repr(GreedyLoops(cell, explored_key="random")) == \
-        "GreedyLoops(metric=KeyFunction(in_keys=['row', 'column']), explored_key='random')"
+    assert (
+        repr(GreedyLoops(cell, explored_key="random"))
+        == "GreedyLoops(metric=KeyFunction(in_keys=['row', 'column']), explored_key='random')"
+    )
 
 
 def test_exact_match_keys_of_small_integer_scalars_are_int64():
@@ -443,10 +516,16 @@ def test_grid_cells_of_float32_positions_are_exact():
     round e.g. 0.7f / 0.1 up to 7 and put 0.69999999 in cell 7."""
     positions = torch.rand(400, 2, generator=torch.Generator().manual_seed(0)) * 3 - 1
     positions[0] = torch.tensor([0.7, 0.3])
-    for metric in (GridCell("position", 0.1), GridCell("position", [0.1, 0.3], origin=[0.0, -0.2])):  # one size, one per dim
+    for metric in (
+        GridCell("position", 0.1),
+        GridCell("position", [0.1, 0.3], origin=[0.0, -0.2]),
+    ):  # one size, one per dim
         cells = metric.cells(TensorDict({"position": positions}, [400]))
         sizes, origin = metric.cell_size.expand(2).tolist(), metric.origin.expand(2).tolist()
-        expected = [[math.floor((Fraction(x) - Fraction(origin[d])) / Fraction(sizes[d])) for d, x in enumerate(row)] for row in positions.tolist()]
+        expected = [
+            [math.floor((Fraction(x) - Fraction(origin[d])) / Fraction(sizes[d])) for d, x in enumerate(row)]
+            for row in positions.tolist()
+        ]
         assert cells.tolist() == expected and cells[0, 0] == 6
 
 
@@ -458,7 +537,13 @@ def test_grid_cell_keys_of_a_batch_of_rows_equal_those_of_the_flat_steps():
 
 
 def test_grid_cell_revisits_cells_are_grid_cells_of_the_same_origin():
-    td = TensorDict({"position": torch.tensor([[0.05], [0.25], [0.95], [1.4]]), ("next", "done"): torch.zeros(4, 1, dtype=torch.bool)}, [4])
+    td = TensorDict(
+        {
+            "position": torch.tensor([[0.05], [0.25], [0.95], [1.4]]),
+            ("next", "done"): torch.zeros(4, 1, dtype=torch.bool),
+        },
+        [4],
+    )
     for origin in (0.0, 0.5):
         expected = GridCell("position", 0.3, origin=origin).cells(td)
         assert torch.equal(GridCellRevisits("position", 0.3, origin=origin).cells(td), expected)
@@ -468,8 +553,14 @@ def test_grid_cell_revisits_cells_are_grid_cells_of_the_same_origin():
 def test_greedy_loops_read_the_explored_flag_after_all_of_the_metric_keys():
     """With a metric of two in_keys the explored flag is the third entry read, not the second."""
     cell = KeyFunction(lambda row, column: row * 10 + column, in_keys=["row", "column"])
-    td = TensorDict({"row": torch.tensor([0, 0, 0, 1, 0]), "column": torch.tensor([1, 2, 1, 1, 1]),
-                     "explored": torch.tensor([False, False, False, True, False])}, [5])
+    td = TensorDict(
+        {
+            "row": torch.tensor([0, 0, 0, 1, 0]),
+            "column": torch.tensor([1, 2, 1, 1, 1]),
+            "explored": torch.tensor([False, False, False, True, False]),
+        },
+        [5],
+    )
     done = torch.tensor([False, False, False, False, True])
     # cell 1 at steps 0, 2, 4; the stretch 2 -> 4 took an exploratory action (step 3): only the loop 0 -> 2 counts
     assert loop_mask(GreedyLoops(cell).keys(td), done).tolist() == [True, False, True, True, True]
@@ -515,13 +606,25 @@ def test_living_penalty_forward_on_collected_transitions():
 
 
 def test_reward_cost_spec_keeps_the_reward_dtype_and_shape():
-    spec = LivingPenalty(cost=0.1).transform_reward_spec(Composite(reward=Bounded(0.0, 1.0, shape=(3, 1), dtype=torch.float64)))
-    assert isinstance(spec["reward"], Unbounded) and spec["reward"].dtype == torch.float64 and spec["reward"].shape == (3, 1)
+    spec = LivingPenalty(cost=0.1).transform_reward_spec(
+        Composite(reward=Bounded(0.0, 1.0, shape=(3, 1), dtype=torch.float64))
+    )
+    assert (
+        isinstance(spec["reward"], Unbounded)
+        and spec["reward"].dtype == torch.float64
+        and spec["reward"].shape == (3, 1)
+    )
 
 
 def test_revisit_penalty_keeps_a_low_precision_reward_dtype_and_refuses_envs_and_pairwise_metrics():
-    td = TensorDict({"observation": torch.tensor([0, 1, 0, 2]), ("next", "reward"): torch.ones(4, 1, dtype=torch.bfloat16),
-                     ("next", "done"): torch.tensor([[False], [False], [False], [True]])}, [4])
+    td = TensorDict(
+        {
+            "observation": torch.tensor([0, 1, 0, 2]),
+            ("next", "reward"): torch.ones(4, 1, dtype=torch.bfloat16),
+            ("next", "done"): torch.tensor([[False], [False], [False], [True]]),
+        },
+        [4],
+    )
     reward = RevisitPenalty(ExactMatch("observation"), cost=0.5)(td)["next", "reward"]
     assert reward.dtype == torch.bfloat16 and reward.squeeze(-1).tolist() == [1.0, 0.5, 1.0, 1.0]
     with pytest.raises(TypeError, match=re.escape("RevisitPenalty needs a KeyedMetric (state keys), got EpsilonBall.")):
@@ -535,7 +638,9 @@ def test_revisit_penalty_keeps_a_low_precision_reward_dtype_and_refuses_envs_and
 
 
 def test_remaining_steps_range_error_and_dtype():
-    with pytest.raises(ValueError, match=re.escape("remaining_steps: step_count must lie in [0, 30], got values from -1 to 5.")):
+    with pytest.raises(
+        ValueError, match=re.escape("remaining_steps: step_count must lie in [0, 30], got values from -1 to 5.")
+    ):
         remaining_steps(torch.tensor([[-1], [5]]), 30)
     with pytest.raises(ValueError, match=re.escape("got values from 0 to 31.")):
         remaining_steps(torch.tensor([[0], [31]]), 30)
@@ -545,17 +650,24 @@ def test_remaining_steps_range_error_and_dtype():
 
 def test_time_transforms_need_a_positive_integer_limit_and_a_step_counter():
     for bad in (True, 2.5, 0):
-        with pytest.raises(ValueError, match=re.escape(f"TimeIndexedState: max_steps must be a positive integer, got {bad!r}.")):
+        with pytest.raises(
+            ValueError, match=re.escape(f"TimeIndexedState: max_steps must be a positive integer, got {bad!r}.")
+        ):
             TimeIndexedState(max_steps=bad)
     assert RemainingStepsFeature(max_steps=1, in_keys=["x"]).max_steps == 1
     env = TransformedEnv(GymEnv("FrozenLake-v1"), TimeIndexedState(max_steps=30))  # a real env without a step counter
-    with pytest.raises(KeyError, match=re.escape("TimeIndexedState: the env emits no 'step_count'; add a StepCounter transform to the env")):
+    with pytest.raises(
+        KeyError,
+        match=re.escape("TimeIndexedState: the env emits no 'step_count'; add a StepCounter transform to the env"),
+    ):
         env.reset()
 
 
 def test_time_indexed_state_of_uint8_cells_and_its_spec():
     t = TimeIndexedState(max_steps=30)
-    td = TensorDict({"observation": torch.tensor([18, 29], dtype=torch.uint8), "step_count": torch.tensor([[0], [30]])}, [2])
+    td = TensorDict(
+        {"observation": torch.tensor([18, 29], dtype=torch.uint8), "step_count": torch.tensor([[0], [30]])}, [2]
+    )
     assert t._call(td)["observation_time"].tolist() == [18 * 31 + 30, 29 * 31]  # no uint8 wrap-around
     env = TransformedEnv(SlipCliffEnv(), t)
     assert env.observation_spec["observation_time"].space.n == 30 * 31
@@ -563,8 +675,10 @@ def test_time_indexed_state_of_uint8_cells_and_its_spec():
 
 def test_remaining_steps_channel_of_uint8_images_on_the_cliff_env():
     channels_first = PermuteTransform((-1, -3, -2), in_keys=["pixels"])  # [H, W, C] -> [C, H, W]
-    env = TransformedEnv(SlipCliffEnv(batch_size=[2], seed=0, render_mode="rgb_array"),
-                         Compose(channels_first, RemainingStepsFeature(max_steps=30, in_keys=["pixels"], dim=-3)))
+    env = TransformedEnv(
+        SlipCliffEnv(batch_size=[2], seed=0, render_mode="rgb_array"),
+        Compose(channels_first, RemainingStepsFeature(max_steps=30, in_keys=["pixels"], dim=-3)),
+    )
     check_env_specs(env)
     rollout = env.rollout(5, break_when_any_done=False)
     assert rollout["pixels"].shape == (2, 5, 4, 80, 96) and env.observation_spec["pixels"].dtype == torch.uint8
@@ -574,10 +688,18 @@ def test_remaining_steps_channel_of_uint8_images_on_the_cliff_env():
 
 def test_remaining_steps_feature_keeps_the_observation_dtype_and_spec():
     t = RemainingStepsFeature(max_steps=4, in_keys=["x", "y"])
-    td = TensorDict({"x": torch.zeros(2, 3, dtype=torch.float16), "y": torch.zeros(2, 1), "step_count": torch.tensor([[0], [3]])}, [2])
+    td = TensorDict(
+        {"x": torch.zeros(2, 3, dtype=torch.float16), "y": torch.zeros(2, 1), "step_count": torch.tensor([[0], [3]])},
+        [2],
+    )
     out = t._call(td)
     assert out["x"].dtype == torch.float16 and out["x"][:, -1].tolist() == [1.0, 0.25]
-    specs = t.transform_observation_spec(Composite(x=Bounded(0.0, 0.5, shape=(2, 3), dtype=torch.float16),
-                                                   y=Unbounded(shape=(2, 1), dtype=torch.float64)))
-    assert specs["x"].dtype == torch.float16 and specs["x"].shape == (2, 4) and specs["x"].space.high.max().item() == 1.0
+    specs = t.transform_observation_spec(
+        Composite(
+            x=Bounded(0.0, 0.5, shape=(2, 3), dtype=torch.float16), y=Unbounded(shape=(2, 1), dtype=torch.float64)
+        )
+    )
+    assert (
+        specs["x"].dtype == torch.float16 and specs["x"].shape == (2, 4) and specs["x"].space.high.max().item() == 1.0
+    )
     assert isinstance(specs["y"], Unbounded) and specs["y"].dtype == torch.float64 and specs["y"].shape == (2, 2)

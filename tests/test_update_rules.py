@@ -19,7 +19,9 @@ from torchrl_lp.transforms import ExactMatch
 def learner(family, update, *, loop_penalty=False, lr=0.5, gamma=1.0, start=None):
     task = make_task("cliff", metric=ExactMatch("observation"))
     env = task.make_env(1, 0)
-    value_learner = ValueLearner(task, env, make_algo_config(family, loop_penalty=loop_penalty, gamma=gamma, lr=lr, update=update))
+    value_learner = ValueLearner(
+        task, env, make_algo_config(family, loop_penalty=loop_penalty, gamma=gamma, lr=lr, update=update)
+    )
     if start is not None:
         table = next(m for m in value_learner.greedy.modules() if isinstance(m, QTable)).table
         with torch.no_grad():
@@ -30,17 +32,33 @@ def learner(family, update, *, loop_penalty=False, lr=0.5, gamma=1.0, start=None
 def episodes(states, actions, next_states, rewards, dones, loop_mask=None):
     n = len(states)
     done = torch.tensor(dones).unsqueeze(-1)
-    return TensorDict({
-        "observation": torch.tensor(states), "action": torch.tensor(actions),
-        "loop_mask": torch.ones(n, 1, dtype=torch.bool) if loop_mask is None else torch.tensor(loop_mask).unsqueeze(-1),
-        "next": {"observation": torch.tensor(next_states), "reward": torch.tensor(rewards).unsqueeze(-1), "done": done,
-                 "terminated": done.clone(), "truncated": torch.zeros_like(done)},
-    }, [n])
+    return TensorDict(
+        {
+            "observation": torch.tensor(states),
+            "action": torch.tensor(actions),
+            "loop_mask": torch.ones(n, 1, dtype=torch.bool)
+            if loop_mask is None
+            else torch.tensor(loop_mask).unsqueeze(-1),
+            "next": {
+                "observation": torch.tensor(next_states),
+                "reward": torch.tensor(rewards).unsqueeze(-1),
+                "done": done,
+                "terminated": done.clone(),
+                "truncated": torch.zeros_like(done),
+            },
+        },
+        [n],
+    )
 
 
 # The episode 0 -right-> 1 -left-> 0 -right-> 1 -down-> goal (reward 1), from a table that is 0 but Q[1, down] = 0.4.
-EPISODE = dict(states=[0, 1, 0, 1], actions=[1, 3, 1, 2], next_states=[1, 0, 1, 2], rewards=[0.0, 0.0, 0.0, 1.0],
-               dones=[False, False, False, True])
+EPISODE = dict(
+    states=[0, 1, 0, 1],
+    actions=[1, 3, 1, 2],
+    next_states=[1, 0, 1, 2],
+    rewards=[0.0, 0.0, 0.0, 1.0],
+    dones=[False, False, False, True],
+)
 LOOPS = [True, False, False, True]  # s_0 = s_2 puts t = 1 inside a loop, s_1 = s_3 puts t = 2 inside one
 
 
@@ -82,8 +100,17 @@ def test_update_rules_give_the_hand_computed_table(family, update, loop_penalty)
 def reference(table, batch, *, family, update, lr, gamma):
     """The two rules in plain Python, one transition at a time (an independent transcription)."""
     q = table.clone().double()
-    rows = [(int(batch["observation"][t]), int(batch["action"][t]), int(batch["next", "observation"][t]), float(batch["next", "reward"][t]),
-             bool(batch["next", "done"][t]), float(batch["loop_mask"][t])) for t in range(batch.shape[0])]
+    rows = [
+        (
+            int(batch["observation"][t]),
+            int(batch["action"][t]),
+            int(batch["next", "observation"][t]),
+            float(batch["next", "reward"][t]),
+            bool(batch["next", "done"][t]),
+            float(batch["loop_mask"][t]),
+        )
+        for t in range(batch.shape[0])
+    ]
     episodes_of, current = [], []
     for row in rows:
         current.append(row)
@@ -130,7 +157,9 @@ def test_update_rules_match_a_plain_python_reference_on_random_walks(family, upd
 
 
 def test_unknown_update_rule_is_named():
-    with pytest.raises(ValueError, match=r"algo.update must be one of \['sequential', 'episode_mean', 'minibatch'\], got 'per_episode'"):
+    with pytest.raises(
+        ValueError, match=r"algo.update must be one of \['sequential', 'episode_mean', 'minibatch'\], got 'per_episode'"
+    ):
         learner("ql", "per_episode")
 
 
@@ -165,7 +194,9 @@ def test_episode_mean_rule_moves_each_pair_once_by_its_mean_error():
 def test_unknown_tabular_rule_is_named():
     from torchrl_lp.objectives.functional import update_steps
 
-    with pytest.raises(ValueError, match=r"Unknown tabular update rule 'minibatch'; choose one of \['sequential', 'episode_mean'\]"):
+    with pytest.raises(
+        ValueError, match=r"Unknown tabular update rule 'minibatch'; choose one of \['sequential', 'episode_mean'\]"
+    ):
         update_steps("minibatch", 3)
 
 

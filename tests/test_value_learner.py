@@ -2,9 +2,9 @@
 by its mean error over the episode (Algorithm 1's episode-mean update), against a brute-force reference."""
 
 import torch
+from test_training import config
 from torchrl.collectors import Collector
 
-from test_training import config
 from torchrl_lp.models import QTable
 from torchrl_lp.training import first_episodes, make_learner
 from torchrl_lp.training.loop import algo_config, build_task
@@ -20,8 +20,14 @@ def test_tabular_update_moves_each_pair_once_by_its_mean_error():
     with torch.no_grad():
         table.copy_(torch.rand(table.shape, generator=torch.Generator().manual_seed(0)))
     torch.manual_seed(5)
-    collector = Collector(env, learner.policy, frames_per_batch=task.max_steps, total_frames=-1, reset_at_each_iter=True,
-                          auto_register_policy_transforms=False)
+    collector = Collector(
+        env,
+        learner.policy,
+        frames_per_batch=task.max_steps,
+        total_frames=-1,
+        reset_at_each_iter=True,
+        auto_register_policy_transforms=False,
+    )
     episode = LoopMaskTransform(task.metric)(first_episodes(next(iter(collector))))
     collector.shutdown()
     before = table.detach().clone()

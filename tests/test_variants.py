@@ -6,7 +6,9 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import compose_config, run_script_in_process
 from tensordict import TensorDict
+from test_training import SMALL
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
@@ -15,13 +17,17 @@ from torchrl_lp.envs import SlipCliffEnv
 from torchrl_lp.training import QLConfig, train
 from torchrl_lp.training.loop import algo_config, build_task
 from torchrl_lp.training.variants import episode_shaping
-from torchrl_lp.transforms import (ExactMatch, GreedyLoops, GridCellRevisits, LivingPenalty, RemainingStepsFeature, RevisitPenalty,
-                                   TimeIndexedState)
+from torchrl_lp.transforms import (
+    ExactMatch,
+    GreedyLoops,
+    GridCellRevisits,
+    LivingPenalty,
+    RemainingStepsFeature,
+    RevisitPenalty,
+    TimeIndexedState,
+)
 from torchrl_lp.transforms.functional import loop_mask
 from torchrl_lp.transforms.shaping import revisit_penalty
-
-from test_training import SMALL
-from conftest import compose_config, run_script_in_process
 
 
 def random_episodes(generator, n_states=4, lengths=(6, 9, 5)):
@@ -50,15 +56,20 @@ def test_revisit_metric_masks_exactly_the_returns_after_leaving(seed):
     keys, done = random_episodes(torch.Generator().manual_seed(seed), n_states=3)
     keys = keys.repeat_interleave(2)  # stays of two or more steps in one cell, as turning in place makes
     done = torch.stack([torch.zeros_like(done), done], 1).reshape(-1)
-    td = TensorDict({"position": keys.double().unsqueeze(-1) + 0.5, ("next", "done"): done.unsqueeze(-1)}, [keys.numel()])
+    td = TensorDict(
+        {"position": keys.double().unsqueeze(-1) + 0.5, ("next", "done"): done.unsqueeze(-1)}, [keys.numel()]
+    )
     got = loop_mask(GridCellRevisits("position", cell_size=1.0).keys(td), done)
     expected = []
     for ep in episodes_of(keys, done):
         left = lambda i, j, ep=ep: ep[i] == ep[j] and any(ep[k] != ep[i] for k in range(i + 1, j))  # noqa: E731
         expected += brute_mask(ep, left)
     assert got.tolist() == expected
-    assert not loop_mask(GridCellRevisits("position", cell_size=1.0).keys(td[:2]), torch.tensor([False, True])).logical_not().any(), \
-        "two steps in one cell (a turn in place) are no loop"
+    assert (
+        not loop_mask(GridCellRevisits("position", cell_size=1.0).keys(td[:2]), torch.tensor([False, True]))
+        .logical_not()
+        .any()
+    ), "two steps in one cell (a turn in place) are no loop"
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -83,7 +94,10 @@ def test_revisit_penalty_charges_each_transition_into_a_visited_state(seed):
     for ep in episodes_of(keys, done):
         expected += [0.25 * (t + 1 < len(ep) and ep[t + 1] in ep[: t + 1]) for t in range(len(ep))]
     torch.testing.assert_close(revisit_penalty(keys, done, 0.25), torch.tensor(expected))
-    td = TensorDict({"observation": keys, ("next", "reward"): torch.ones(keys.numel(), 1), ("next", "done"): done.unsqueeze(-1)}, [keys.numel()])
+    td = TensorDict(
+        {"observation": keys, ("next", "reward"): torch.ones(keys.numel(), 1), ("next", "done"): done.unsqueeze(-1)},
+        [keys.numel()],
+    )
     shaped = RevisitPenalty(ExactMatch("observation"), cost=0.25)(td.clone())["next", "reward"].squeeze(-1)
     torch.testing.assert_close(shaped, 1 - torch.tensor(expected))
     with pytest.raises(ValueError, match=r"RevisitPenalty: cost must be a finite number >= 0, got -1"):
@@ -100,8 +114,9 @@ def test_living_penalty_online_and_offline():
 
 
 def test_time_transforms_on_the_cliff_env():
-    env = TransformedEnv(SlipCliffEnv(batch_size=[4], seed=1),
-                         TimeIndexedState(max_steps=30)).append_transform(RemainingStepsFeature(max_steps=30, in_keys=["observation_onehot"]))
+    env = TransformedEnv(SlipCliffEnv(batch_size=[4], seed=1), TimeIndexedState(max_steps=30)).append_transform(
+        RemainingStepsFeature(max_steps=30, in_keys=["observation_onehot"])
+    )
     check_env_specs(env)
     rollout = env.rollout(40, break_when_any_done=False)
     for td in (rollout, rollout["next"]):
@@ -138,13 +153,25 @@ def test_time_aware_runs_read_the_steps_left(algo, tmp_path):
 
 
 def test_shaping_and_greedy_loops_and_epsilon_decay_train(tmp_path):
-    cfg = config("algo=ql_lp", "algo.living_penalty=0.01", "algo.revisit_penalty=0.05", "algo.loop_mask_actions=greedy",
-                 "algo.epsilon_decay_episodes=20")
+    cfg = config(
+        "algo=ql_lp",
+        "algo.living_penalty=0.01",
+        "algo.revisit_penalty=0.05",
+        "algo.loop_mask_actions=greedy",
+        "algo.epsilon_decay_episodes=20",
+    )
     task = build_task(cfg)
     assert isinstance(task.metric, GreedyLoops)
     shaping = episode_shaping(task, algo_config(cfg))
-    episode = TensorDict({"observation": torch.tensor([0, 1, 0]), "explored": torch.tensor([False, False, False]),
-                          ("next", "reward"): torch.tensor([[0.0], [0.0], [1.0]]), ("next", "done"): torch.tensor([[False], [False], [True]])}, [3])
+    episode = TensorDict(
+        {
+            "observation": torch.tensor([0, 1, 0]),
+            "explored": torch.tensor([False, False, False]),
+            ("next", "reward"): torch.tensor([[0.0], [0.0], [1.0]]),
+            ("next", "done"): torch.tensor([[False], [False], [True]]),
+        },
+        [3],
+    )
     torch.testing.assert_close(shaping(episode)["next", "reward"].squeeze(-1), torch.tensor([-0.01, -0.06, 0.99]))
     results = train(cfg, tmp_path)
     assert results["train_episodes"] == 40
@@ -155,8 +182,9 @@ def test_shaping_and_greedy_loops_and_epsilon_decay_train(tmp_path):
 
 
 def test_epsilon_decays_linearly_to_zero_over_the_episodes_learnt_from():
-    from torchrl_lp.training.algorithms import ValueLearner
     from test_update_rules import EPISODE, episodes
+
+    from torchrl_lp.training.algorithms import ValueLearner
 
     task = build_task(config("algo=ql"))
     value_learner = ValueLearner(task, task.make_env(1, 0), QLConfig(update="episode_mean", epsilon_decay_episodes=4))
@@ -175,7 +203,11 @@ def test_doom_loop_metric_script_runs_the_scripted_routes(tmp_path):
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "doom_loop_metric.py"
     result = run_script_in_process(script, "--episodes", "1", "--controllers", "short_route", "detour", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
-    lines = {line.split()[0]: line.split() for line in result.stdout.splitlines() if line.startswith(("short_route", "detour"))}
+    lines = {
+        line.split()[0]: line.split()
+        for line in result.stdout.splitlines()
+        if line.startswith(("short_route", "detour"))
+    }
     # The scripted routes never come back to a cell: the new metric masks nothing of them, the old one their turns.
     for route in ("short_route", "detour"):
         old, new = (float(v.rstrip("%")) for v in lines[route][2:4])

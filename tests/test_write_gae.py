@@ -52,16 +52,26 @@ def _batch(terminated_ends: list[bool], *, cut: bool) -> TensorDict:
         done += [False, False]
         terminated += [False, False]
     column = lambda values, dtype=torch.float32: torch.tensor(values, dtype=dtype).unsqueeze(-1)  # noqa: E731
-    return TensorDict({"x": column(x), ("next", "x"): column(next_x), ("next", "reward"): column(reward),
-                       ("next", "done"): column(done, torch.bool), ("next", "terminated"): column(terminated, torch.bool)},
-                      [len(x)])
+    return TensorDict(
+        {
+            "x": column(x),
+            ("next", "x"): column(next_x),
+            ("next", "reward"): column(reward),
+            ("next", "done"): column(done, torch.bool),
+            ("next", "terminated"): column(terminated, torch.bool),
+        },
+        [len(x)],
+    )
 
 
-@pytest.mark.parametrize("terminated_ends,cut,bootstrapped", [
-    ([True, True, True], False, False),  # every episode terminated: no next state needs the critic
-    ([True, False, True], False, True),  # one truncation bootstraps
-    ([True, True], True, True),  # the batch's cut episode bootstraps
-])
+@pytest.mark.parametrize(
+    "terminated_ends,cut,bootstrapped",
+    [
+        ([True, True, True], False, False),  # every episode terminated: no next state needs the critic
+        ([True, False, True], False, True),  # one truncation bootstraps
+        ([True, True], True, True),  # the batch's cut episode bootstraps
+    ],
+)
 def test_write_gae_equals_torchrl_gae_and_skips_unused_next_values(terminated_ends, cut, bootstrapped):
     batch = _batch(terminated_ends, cut=cut)
     reference = batch.clone()
@@ -71,8 +81,11 @@ def test_write_gae_equals_torchrl_gae_and_skips_unused_next_values(terminated_en
     GAE(gamma=1.0, lmbda=0.95, value_network=_linear_critic())(reference)
     for key in ("advantage", "value_target"):
         assert torch.equal(batch[key], reference[key]), key
-    ends = [next_x for next_x, done in zip(batch["next", "x"].reshape(-1).tolist(),
-                                           batch["next", "done"].reshape(-1).tolist()) if done]
+    ends = [
+        next_x
+        for next_x, done in zip(batch["next", "x"].reshape(-1).tolist(), batch["next", "done"].reshape(-1).tolist())
+        if done
+    ]
     if cut:
         ends.append(batch["next", "x"][-1].item())
     states = batch["x"].reshape(-1).tolist()

@@ -18,11 +18,11 @@ import torch
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
+from torch.distributions import Categorical as CategoricalDistribution
 from torchrl.data import Categorical, OneHot
 from torchrl.modules import MLP, ActorValueOperator, ProbabilisticActor, QValueActor, ValueOperator
-from torchrl.modules.tensordict_module import SafeProbabilisticTensorDictSequential
 from torchrl.modules.distributions import OneHotCategorical
-from torch.distributions import Categorical as CategoricalDistribution
+from torchrl.modules.tensordict_module import SafeProbabilisticTensorDictSequential
 
 IMAGE_SHAPE_ERR = "{name} expects images [*batch, {channels}, H, W], got shape {shape}."
 ACTION_SPACE_ERR = "action_space must be 'categorical' or 'one_hot', got {action_space!r}."
@@ -90,8 +90,9 @@ class _ChannelsLastMaxPool2x2(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, images: torch.Tensor) -> torch.Tensor:
-        pooled, indices = torch.ops.aten.max_pool2d_with_indices(images.contiguous(memory_format=torch.channels_last),
-                                                                 [2, 2], [2, 2])
+        pooled, indices = torch.ops.aten.max_pool2d_with_indices(
+            images.contiguous(memory_format=torch.channels_last), [2, 2], [2, 2]
+        )
         indices = indices.contiguous()  # the same index of each window's first maximum, in each channel's plane
         ctx.save_for_backward(images, indices)
         return pooled.contiguous()
@@ -99,8 +100,9 @@ class _ChannelsLastMaxPool2x2(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
         images, indices = ctx.saved_tensors
-        return torch.ops.aten.max_pool2d_with_indices_backward(grad.contiguous(), images, [2, 2], [2, 2], [0, 0], [1, 1],
-                                                               False, indices)
+        return torch.ops.aten.max_pool2d_with_indices_backward(
+            grad.contiguous(), images, [2, 2], [2, 2], [0, 0], [1, 1], False, indices
+        )
 
 
 class MaxPool2x2(nn.MaxPool2d):
@@ -262,8 +264,9 @@ class PPOMLPNet(nn.Module):
 
     def __init__(self, *, in_features: int, num_actions: int, hidden: Sequence[int] = (64, 64)) -> None:
         super().__init__()
-        self.mlp = MLP(in_features=in_features, out_features=hidden[-1], num_cells=list(hidden[:-1]),
-                       activate_last_layer=True)
+        self.mlp = MLP(
+            in_features=in_features, out_features=hidden[-1], num_cells=list(hidden[:-1]), activate_last_layer=True
+        )
         self.policy_head = nn.Sequential(nn.Linear(hidden[-1], 150), nn.ReLU(), nn.Linear(150, num_actions))
         self.value_head = nn.Sequential(nn.Linear(hidden[-1], 150), nn.ReLU(), nn.Linear(150, 1))
 

@@ -14,7 +14,6 @@ from . import functional
 from .loop_mask import LoopMaskTransform, metric_loop_mask
 from .reward import BinarySuccessReward
 from .shaping import LivingPenalty, RevisitPenalty
-from .time_aware import RemainingStepsFeature, TimeIndexedState
 from .similarity import (
     EmbeddingBall,
     EpsilonBall,
@@ -27,6 +26,7 @@ from .similarity import (
     PairwiseMetric,
     SimilarityMetric,
 )
+from .time_aware import RemainingStepsFeature, TimeIndexedState
 
 __all__ = [
     "functional",

@@ -96,7 +96,9 @@ def loop_mask(state_keys: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
     """
     _check_done(done)
     if state_keys.shape != done.shape:
-        raise ValueError(SHAPE_MISMATCH_ERR.format(name="state_keys", done_shape=tuple(done.shape), shape=tuple(state_keys.shape)))
+        raise ValueError(
+            SHAPE_MISMATCH_ERR.format(name="state_keys", done_shape=tuple(done.shape), shape=tuple(state_keys.shape))
+        )
     if state_keys.dtype.is_floating_point or state_keys.dtype.is_complex or state_keys.dtype == torch.bool:
         raise TypeError(KEY_DTYPE_ERR.format(dtype=state_keys.dtype))
     n = done.numel()
@@ -155,7 +157,11 @@ def loop_mask_pairwise(
     """
     _check_done(done)
     if states.shape[: done.ndim] != done.shape:
-        raise ValueError(SHAPE_MISMATCH_ERR.format(name="states' leading dims", done_shape=tuple(done.shape), shape=tuple(states.shape)))
+        raise ValueError(
+            SHAPE_MISMATCH_ERR.format(
+                name="states' leading dims", done_shape=tuple(done.shape), shape=tuple(states.shape)
+            )
+        )
     if not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(CHUNK_ERR.format(chunk_size=chunk_size))
     if done.numel() == 0:

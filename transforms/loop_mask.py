@@ -24,14 +24,18 @@ def metric_states(metric: SimilarityMetric, tensordict: TensorDictBase) -> torch
     raise TypeError(LoopMaskTransform.METRIC_TYPE_ERR.format(metric=type(metric).__name__))
 
 
-def mask_from_states(metric: SimilarityMetric, states: torch.Tensor, done: torch.Tensor, *, chunk_size: int) -> torch.Tensor:
+def mask_from_states(
+    metric: SimilarityMetric, states: torch.Tensor, done: torch.Tensor, *, chunk_size: int
+) -> torch.Tensor:
     """The loop mask of steps whose :func:`metric_states` are ``states`` (episodes delimited by ``done``)."""
     if isinstance(metric, KeyedMetric):
         return loop_mask(states, done)
     return loop_mask_pairwise(states, done, metric.similar, chunk_size=chunk_size)
 
 
-def metric_loop_mask(metric: SimilarityMetric, tensordict: TensorDictBase, done: torch.Tensor, *, chunk_size: int = 256) -> torch.Tensor:
+def metric_loop_mask(
+    metric: SimilarityMetric, tensordict: TensorDictBase, done: torch.Tensor, *, chunk_size: int = 256
+) -> torch.Tensor:
     """The loop mask of steps ``tensordict`` (shape ``[*B, T]``, episodes delimited by ``done``) under ``metric``.
 
     Examples:
@@ -180,7 +184,11 @@ class LoopMaskTransform(Transform):
             raise TypeError(self.METRIC_TYPE_ERR.format(metric=type(metric).__name__))
         if dtype != torch.bool and not dtype.is_floating_point:
             raise TypeError(self.DTYPE_ERR.format(dtype=dtype))
-        if isinstance(max_pending_transitions, bool) or not isinstance(max_pending_transitions, int) or max_pending_transitions < 1:
+        if (
+            isinstance(max_pending_transitions, bool)
+            or not isinstance(max_pending_transitions, int)
+            or max_pending_transitions < 1
+        ):
             raise ValueError(self.PENDING_LIMIT_VALUE_ERR.format(value=max_pending_transitions))
         super().__init__(in_keys=[], out_keys=[])
         self.metric = metric
@@ -306,11 +314,19 @@ class LoopMaskTransform(Transform):
             for key, value in self._held.flatten_keys(".").items():
                 destination[prefix + self._PENDING + key] = value.clone()
 
-    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs) -> None:
-        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs)
+    def _load_from_state_dict(
+        self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
+    ) -> None:
+        super()._load_from_state_dict(
+            state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
+        )
         mine = {*(prefix + name for name in self._STATE)}
-        pending = {key[len(prefix + self._PENDING):]: key for key in state_dict if key.startswith(prefix + self._PENDING)}
-        unexpected_keys[:] = [key for key in unexpected_keys if key not in mine and not key.startswith(prefix + self._PENDING)]
+        pending = {
+            key[len(prefix + self._PENDING) :]: key for key in state_dict if key.startswith(prefix + self._PENDING)
+        }
+        unexpected_keys[:] = [
+            key for key in unexpected_keys if key not in mine and not key.startswith(prefix + self._PENDING)
+        ]
         absent = sorted(mine - set(state_dict))
         if absent:
             missing_keys.extend(absent)
@@ -330,7 +346,9 @@ class LoopMaskTransform(Transform):
         if self.done_key not in keys:
             raise KeyError(self.MISSING_KEY_ERR.format(what="done", key=self.done_key, keys=sorted(map(str, keys))))
         if tensordict.ndim == 0:
-            raise ValueError(self.DONE_SHAPE_ERR.format(key="batch", expected="[N] or [B, T]", shape="[] (a single step)"))
+            raise ValueError(
+                self.DONE_SHAPE_ERR.format(key="batch", expected="[N] or [B, T]", shape="[] (a single step)")
+            )
         if tensordict.batch_size.numel() == 0:
             return self._write(tensordict, torch.ones(tensordict.shape, dtype=torch.bool))
         if self.traj_key not in keys:
@@ -342,10 +360,14 @@ class LoopMaskTransform(Transform):
         if done.shape == (*tensordict.shape, 1):
             done = done.squeeze(-1)
         if done.shape != tensordict.shape:
-            raise ValueError(self.DONE_SHAPE_ERR.format(key=self.done_key, expected=[*tensordict.shape], shape=list(done.shape)))
+            raise ValueError(
+                self.DONE_SHAPE_ERR.format(key=self.done_key, expected=[*tensordict.shape], shape=list(done.shape))
+            )
         return done.bool()
 
-    def _write(self, tensordict: TensorDictBase, phi: torch.Tensor, counted: torch.Tensor | None = None) -> TensorDictBase:
+    def _write(
+        self, tensordict: TensorDictBase, phi: torch.Tensor, counted: torch.Tensor | None = None
+    ) -> TensorDictBase:
         """Sets phi (shape ``tensordict.shape``) and updates the loop-rate counters over the ``counted`` steps."""
         counted_phi = phi if counted is None else phi[counted]
         emitted = counted_phi.numel()
@@ -361,7 +383,9 @@ class LoopMaskTransform(Transform):
         done = self._done(tensordict)
         if done.numel() and not done[..., -1].all():
             rows = (~done[..., -1]).reshape(-1).nonzero().squeeze(-1).tolist()
-            raise ValueError(self.INCOMPLETE_NO_TRAJ_ERR.format(rows=rows[:10], done_key=self.done_key, traj_key=self.traj_key))
+            raise ValueError(
+                self.INCOMPLETE_NO_TRAJ_ERR.format(rows=rows[:10], done_key=self.done_key, traj_key=self.traj_key)
+            )
         return self._write(tensordict, metric_loop_mask(self.metric, tensordict, done, chunk_size=self.chunk_size))
 
     def _attach_trajectories(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -385,13 +409,19 @@ class LoopMaskTransform(Transform):
         trajs = stream.get(self.traj_key).reshape(-1).to(torch.int64)
         reused = self._ended_before(trajs)
         if reused.any():
-            raise ValueError(self.TRAJ_REUSED_ERR.format(trajs=trajs[reused].unique()[:10].tolist(), traj_key=self.traj_key))
+            raise ValueError(
+                self.TRAJ_REUSED_ERR.format(trajs=trajs[reused].unique()[:10].tolist(), traj_key=self.traj_key)
+            )
         order = torch.sort(trajs, stable=True).indices  # groups each trajectory, time order kept within it
         trajs, done = trajs[order], self._done(stream)[order]
         last_of_traj = torch.ones_like(done)
         last_of_traj[:-1] = trajs[1:] != trajs[:-1]
         if (done & ~last_of_traj).any():
-            raise ValueError(self.TRAJ_REUSED_ERR.format(trajs=trajs[done & ~last_of_traj].unique()[:10].tolist(), traj_key=self.traj_key))
+            raise ValueError(
+                self.TRAJ_REUSED_ERR.format(
+                    trajs=trajs[done & ~last_of_traj].unique()[:10].tolist(), traj_key=self.traj_key
+                )
+            )
         traj_group = torch.cumsum(torch.cat([torch.zeros(1, dtype=torch.int64), last_of_traj[:-1].long()]), 0)
         ended = done[last_of_traj][traj_group]
         if self.strict and not ended.all():
@@ -400,8 +430,14 @@ class LoopMaskTransform(Transform):
         states = metric_states(self.metric, stream)  # one call over every step, so keys agree across episodes
         phi = mask_from_states(self.metric, states[emitted_index], done[ended], chunk_size=self.chunk_size)
         if held_index.numel() > self.max_pending_transitions:
-            raise RuntimeError(self.PENDING_LIMIT_ERR.format(pending=held_index.numel(), trajs=trajs[~ended].unique()[:10].tolist(),
-                                                             limit=self.max_pending_transitions, done_key=self.done_key))
+            raise RuntimeError(
+                self.PENDING_LIMIT_ERR.format(
+                    pending=held_index.numel(),
+                    trajs=trajs[~ended].unique()[:10].tolist(),
+                    limit=self.max_pending_transitions,
+                    done_key=self.done_key,
+                )
+            )
         self._record_ended(trajs[ended & last_of_traj], trajs)
         self._held = stream[held_index] if held_index.numel() else None
         if prepended or held_index.numel():
@@ -411,7 +447,9 @@ class LoopMaskTransform(Transform):
         full_phi[source_index[emitted_index]] = phi
         if padding_mask is None:  # rows cut by frames_per_batch: flat, like the batches that hold tails back
             return self._write(tensordict.reshape(-1), full_phi)  # a flat batch: itself
-        return self._write(tensordict, full_phi.reshape(tensordict.shape), padding_mask.reshape(tensordict.shape).bool())
+        return self._write(
+            tensordict, full_phi.reshape(tensordict.shape), padding_mask.reshape(tensordict.shape).bool()
+        )
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(metric={self.metric!r}, out_key={self.out_key!r}, strict={self.strict})"

@@ -30,7 +30,9 @@ class BinarySuccessReward(Transform):
         True
     """
 
-    MISSING_ERR = "BinarySuccessReward: the env emits no {key!r} entry; it needs a bool success flag in its observation spec."
+    MISSING_ERR = (
+        "BinarySuccessReward: the env emits no {key!r} entry; it needs a bool success flag in its observation spec."
+    )
     SHAPE_ERR = "BinarySuccessReward: {success_key!r} has shape {success_shape}, the reward {reward_key!r} has shape {reward_shape}."
 
     def __init__(self, *, success_key: NestedKey = "success", reward_key: NestedKey = "reward"):
@@ -43,14 +45,21 @@ class BinarySuccessReward(Transform):
             raise KeyError(self.MISSING_ERR.format(key=self.success_key))
         if reward_shape is not None and success.shape != reward_shape:
             raise ValueError(
-                self.SHAPE_ERR.format(success_key=self.success_key, success_shape=tuple(success.shape), reward_key=self.reward_key, reward_shape=tuple(reward_shape))
+                self.SHAPE_ERR.format(
+                    success_key=self.success_key,
+                    success_shape=tuple(success.shape),
+                    reward_key=self.reward_key,
+                    reward_shape=tuple(reward_shape),
+                )
             )
         return success.to(torch.float32)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         reward = next_tensordict.get(self.reward_key, None)
         success = next_tensordict.get(self.success_key, None)
-        return next_tensordict.set(self.reward_key, self._reward_from(success, None if reward is None else reward.shape))
+        return next_tensordict.set(
+            self.reward_key, self._reward_from(success, None if reward is None else reward.shape)
+        )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Offline use on collected transitions: ``("next", reward) = ("next", success)``."""
@@ -59,7 +68,9 @@ class BinarySuccessReward(Transform):
 
     def transform_reward_spec(self, reward_spec: Composite) -> Composite:
         old = reward_spec[self.reward_key]
-        reward_spec[self.reward_key] = Bounded(low=0.0, high=1.0, shape=old.shape, dtype=torch.float32, device=old.device)
+        reward_spec[self.reward_key] = Bounded(
+            low=0.0, high=1.0, shape=old.shape, dtype=torch.float32, device=old.device
+        )
         return reward_spec
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:

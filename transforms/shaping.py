@@ -41,7 +41,9 @@ def revisited_steps(state_keys: torch.Tensor, done: torch.Tensor) -> torch.Tenso
         return torch.zeros(state_keys.shape, dtype=torch.bool, device=state_keys.device)
     groups = _unique_row_keys(torch.stack([episode_ids(done).reshape(-1), flat], dim=1))
     steps = torch.arange(flat.numel(), device=flat.device)
-    first = torch.full((int(groups.max()) + 1,), flat.numel(), device=flat.device).scatter_reduce(0, groups, steps, "amin")
+    first = torch.full((int(groups.max()) + 1,), flat.numel(), device=flat.device).scatter_reduce(
+        0, groups, steps, "amin"
+    )
     return (steps != first[groups]).reshape(state_keys.shape)
 
 
@@ -134,7 +136,14 @@ class RevisitPenalty(_RewardCost):
     METRIC_ERR = "RevisitPenalty needs a KeyedMetric (state keys), got {metric}."
     ENV_ERR = "RevisitPenalty needs whole episodes: apply it to collected data (forward), not inside an env."
 
-    def __init__(self, metric: KeyedMetric, *, cost: float, reward_key: NestedKey = "reward", done_key: NestedKey = ("next", "done")):
+    def __init__(
+        self,
+        metric: KeyedMetric,
+        *,
+        cost: float,
+        reward_key: NestedKey = "reward",
+        done_key: NestedKey = ("next", "done"),
+    ):
         if not isinstance(metric, KeyedMetric):
             raise TypeError(self.METRIC_ERR.format(metric=type(metric).__name__))
         super().__init__(type(self).__name__, cost, reward_key)

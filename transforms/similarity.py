@@ -74,7 +74,11 @@ class SimilarityMetric(abc.ABC):
         for key in self.in_keys:
             value = tensordict.get(key, None)
             if value is None:
-                raise KeyError(self.MISSING_KEY_ERR.format(metric=type(self).__name__, key=key, keys=sorted(map(str, tensordict.keys(True, True)))))
+                raise KeyError(
+                    self.MISSING_KEY_ERR.format(
+                        metric=type(self).__name__, key=key, keys=sorted(map(str, tensordict.keys(True, True)))
+                    )
+                )
             values.append(value)  # a TensorDict's entries always lead with its batch dims
         return values
 
@@ -164,7 +168,9 @@ class GridCell(KeyedMetric):
     """
 
     CELL_SIZE_ERR = "GridCell: cell_size must be finite and > 0, got {cell_size}."
-    NONFINITE_ERR = "GridCell: entry {key!r} holds NaN or inf positions (first at flat index {index}); cells are undefined."
+    NONFINITE_ERR = (
+        "GridCell: entry {key!r} holds NaN or inf positions (first at flat index {index}); cells are undefined."
+    )
 
     def __init__(self, key: NestedKey, cell_size: float | Sequence[float], *, origin: float | Sequence[float] = 0.0):
         super().__init__([key])
@@ -184,11 +190,15 @@ class GridCell(KeyedMetric):
         if not finite.all():
             index = int((~finite).reshape(-1).nonzero()[0])
             raise ValueError(self.NONFINITE_ERR.format(key=self.in_keys[0], index=index))
-        return torch.floor((position - self.origin.to(position.device)) / self.cell_size.to(position.device)).to(torch.int64)
+        return torch.floor((position - self.origin.to(position.device)) / self.cell_size.to(position.device)).to(
+            torch.int64
+        )
 
     def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
         cells = self.cells(tensordict)
-        cells = cells.reshape(tensordict.batch_size.numel(), cells.shape[-1])  # explicit D: -1 is ambiguous on an empty batch
+        cells = cells.reshape(
+            tensordict.batch_size.numel(), cells.shape[-1]
+        )  # explicit D: -1 is ambiguous on an empty batch
         return _unique_row_keys(cells).reshape(tensordict.shape)
 
 
@@ -248,8 +258,14 @@ class GridCellRevisits(GridCell):
         True
     """
 
-    def __init__(self, key: NestedKey, cell_size: float | Sequence[float], *, origin: float | Sequence[float] = 0.0,
-                 done_key: NestedKey = ("next", "done")):
+    def __init__(
+        self,
+        key: NestedKey,
+        cell_size: float | Sequence[float],
+        *,
+        origin: float | Sequence[float] = 0.0,
+        done_key: NestedKey = ("next", "done"),
+    ):
         super().__init__(key, cell_size, origin=origin)
         self.in_keys.append(as_nested_key(done_key))
 
@@ -374,7 +390,9 @@ class KeyFunction(KeyedMetric):
     def keys(self, tensordict: TensorDictBase) -> torch.Tensor:
         keys = self.fn(*self._read(tensordict))
         if keys.shape != tensordict.shape or keys.dtype.is_floating_point or keys.dtype == torch.bool:
-            raise ValueError(self.KEYS_ERR.format(expected=tuple(tensordict.shape), shape=tuple(keys.shape), dtype=keys.dtype))
+            raise ValueError(
+                self.KEYS_ERR.format(expected=tuple(tensordict.shape), shape=tuple(keys.shape), dtype=keys.dtype)
+            )
         return keys.to(torch.int64)
 
 
@@ -402,12 +420,22 @@ class EmbeddingBall(_BallMetric):
 
     EMBEDDING_ERR = "EmbeddingBall: the embedding must return a tensor of shape [{n}, D], got {shape}."
 
-    def __init__(self, embedding: Callable[..., torch.Tensor] | nn.Module, *, in_keys: Sequence[NestedKey], eps: float, p: float = 2.0):
+    def __init__(
+        self,
+        embedding: Callable[..., torch.Tensor] | nn.Module,
+        *,
+        in_keys: Sequence[NestedKey],
+        eps: float,
+        p: float = 2.0,
+    ):
         super().__init__(in_keys, eps, p)
         self.embedding = embedding
 
     def states(self, tensordict: TensorDictBase) -> torch.Tensor:
-        flat = [value.reshape(tensordict.batch_size.numel(), *value.shape[tensordict.ndim :]) for value in self._read(tensordict)]
+        flat = [
+            value.reshape(tensordict.batch_size.numel(), *value.shape[tensordict.ndim :])
+            for value in self._read(tensordict)
+        ]
         with torch.no_grad():
             embedded = self.embedding(*flat)
         if embedded.ndim != 2 or embedded.shape[0] != tensordict.batch_size.numel():

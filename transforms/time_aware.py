@@ -40,7 +40,11 @@ def remaining_steps(step_count: torch.Tensor, max_steps: int) -> torch.Tensor:
         tensor([30,  1])
     """
     if step_count.numel() and (step_count.min() < 0 or step_count.max() > max_steps):
-        raise ValueError(RANGE_ERR.format(name="remaining_steps", max_steps=max_steps, low=int(step_count.min()), high=int(step_count.max())))
+        raise ValueError(
+            RANGE_ERR.format(
+                name="remaining_steps", max_steps=max_steps, low=int(step_count.min()), high=int(step_count.max())
+            )
+        )
     return max_steps - step_count.to(torch.int64)
 
 
@@ -83,8 +87,14 @@ class TimeIndexedState(_TimeTransform):
         930
     """
 
-    def __init__(self, *, max_steps: int, in_key: NestedKey = "observation", out_key: NestedKey = "observation_time",
-                 step_count_key: NestedKey = "step_count"):
+    def __init__(
+        self,
+        *,
+        max_steps: int,
+        in_key: NestedKey = "observation",
+        out_key: NestedKey = "observation_time",
+        step_count_key: NestedKey = "step_count",
+    ):
         super().__init__(max_steps, step_count_key, [as_nested_key(in_key)], [as_nested_key(out_key)])
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -94,8 +104,9 @@ class TimeIndexedState(_TimeTransform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         state = observation_spec[self.in_keys[0]]
-        observation_spec[self.out_keys[0]] = Categorical(state.space.n * (self.max_steps + 1), shape=state.shape, dtype=torch.int64,
-                                                         device=state.device)
+        observation_spec[self.out_keys[0]] = Categorical(
+            state.space.n * (self.max_steps + 1), shape=state.shape, dtype=torch.int64, device=state.device
+        )
         return observation_spec
 
 
@@ -119,7 +130,9 @@ class RemainingStepsFeature(_TimeTransform):
         (torch.Size([2, 31]), torch.Size([2, 31]))
     """
 
-    def __init__(self, *, max_steps: int, in_keys: Sequence[NestedKey], dim: int = -1, step_count_key: NestedKey = "step_count"):
+    def __init__(
+        self, *, max_steps: int, in_keys: Sequence[NestedKey], dim: int = -1, step_count_key: NestedKey = "step_count"
+    ):
         keys = [as_nested_key(key) for key in in_keys]
         super().__init__(max_steps, step_count_key, keys, keys)
         self.dim = dim
@@ -144,7 +157,9 @@ class RemainingStepsFeature(_TimeTransform):
             shape[self.dim] += 1
             if isinstance(old, Bounded):
                 low, high = old.space.low.min(), old.space.high.max()
-                observation_spec[key] = Bounded(low=low.item(), high=max(high.item(), 1.0), shape=shape, dtype=old.dtype, device=old.device)
+                observation_spec[key] = Bounded(
+                    low=low.item(), high=max(high.item(), 1.0), shape=shape, dtype=old.dtype, device=old.device
+                )
             else:
                 observation_spec[key] = Unbounded(shape=shape, dtype=old.dtype, device=old.device)
         return observation_spec

@@ -16,7 +16,6 @@ Every function takes a :class:`FiniteMDP`, or a cliff layout with its ``p_slip``
 the env's ``observation`` (on the cliff: ``[n_cells, 4]``, the row-major cell index).
 """
 
-from torchrl_lp.mdp import FiniteMDP, as_finite_mdp
 from torchrl_lp.analysis.oracle import (
     DiscountedSolution,
     OptimalSuccess,
@@ -43,6 +42,7 @@ from torchrl_lp.analysis.uniformity import (
     policy_transition_matrix,
     value_plateaus,
 )
+from torchrl_lp.mdp import FiniteMDP, as_finite_mdp
 
 __all__ = [
     "DiscountedSolution",

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_lp.mdp.finite_mdp import GAMMA_ERR, FiniteMDP, ModelLike, as_finite_mdp
 from torchrl_lp.mdp.cliff_layout import N_ACTIONS, CliffLayout
+from torchrl_lp.mdp.finite_mdp import GAMMA_ERR, FiniteMDP, ModelLike, as_finite_mdp
 
 __all__ = [
     "DiscountedSolution",
@@ -116,7 +116,9 @@ class DiscountedSolution:
     policy: torch.Tensor
 
 
-def greedy_policy(q_values: torch.Tensor, *, atol: float = 0.0, action_mask: torch.Tensor | None = None) -> torch.Tensor:
+def greedy_policy(
+    q_values: torch.Tensor, *, atol: float = 0.0, action_mask: torch.Tensor | None = None
+) -> torch.Tensor:
     """The greedy deterministic policy of a Q-table: the lowest allowed action index whose value is within ``atol`` of
     the best allowed one.
 
@@ -206,9 +208,11 @@ def policy_distribution(
     time_dependent = policy.ndim == stationary_ndim + 1 and max_steps is not None
     expected = ((max_steps,) if time_dependent else ()) + (n_cells,) + (() if stationary_ndim == 1 else (n_actions,))
     if policy.dtype == torch.bool or policy.is_complex() or tuple(policy.shape) != expected:
-        raise ValueError(POLICY_SHAPE_ERR.format(
+        raise ValueError(
+            POLICY_SHAPE_ERR.format(
                 n_cells=n_cells, max_steps=max_steps, n_actions=n_actions, dtype=policy.dtype, shape=tuple(policy.shape)
-            ))
+            )
+        )
     if not policy.is_floating_point():
         _check_actions(policy, n_actions)
         return torch.nn.functional.one_hot(policy.long(), n_actions).to(torch.float64)
@@ -247,7 +251,9 @@ def _terminal_values(mdp: FiniteMDP, batch: tuple[int, ...] = ()) -> torch.Tenso
     return mdp.goal.to(torch.float64).expand(mdp.max_steps + 1, *batch, -1).clone()
 
 
-def optimal_success_rate(model: ModelLike, *, p_slip: float | None = None, max_steps: int | None = None) -> OptimalSuccess:
+def optimal_success_rate(
+    model: ModelLike, *, p_slip: float | None = None, max_steps: int | None = None
+) -> OptimalSuccess:
     """The highest success probability from the start within ``max_steps`` actions, by dynamic programming over
     (state, steps left), with an optimal time-dependent policy.
 
@@ -299,8 +305,9 @@ def _chain(mdp: FiniteMDP, policy: torch.Tensor) -> tuple[torch.Tensor, torch.Te
     return torch.where(terminal, states.unsqueeze(-1), next_states), torch.where(terminal, stay, probs)
 
 
-def _policy_values(mdp: FiniteMDP, chain_at: Callable[[int], tuple[torch.Tensor, torch.Tensor]],
-                   batch: tuple[int, ...] = ()) -> torch.Tensor:
+def _policy_values(
+    mdp: FiniteMDP, chain_at: Callable[[int], tuple[torch.Tensor, torch.Tensor]], batch: tuple[int, ...] = ()
+) -> torch.Tensor:
     """The success probability ``[max_steps + 1, *batch, n_states]`` of following, after ``t`` actions, the chain
     ``chain_at(t)`` (:func:`_chain` of the policy of time ``t``, ``[*batch, S, K']``), by backward induction: the one
     policy evaluation behind :func:`evaluate_policy` and :func:`evaluate_policies`."""
@@ -365,6 +372,7 @@ def evaluate_policy(
 
         def chain_at(t: int) -> tuple[torch.Tensor, torch.Tensor]:
             return (next_states[t], probs[t]) if time_dependent else (next_states, probs)
+
     values = _policy_values(mdp, chain_at)
     return PolicyEvaluation(success_rate=_from_start(mdp, values), values=values)
 
@@ -399,11 +407,19 @@ def evaluate_policies(
     """
     mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
     policies = torch.as_tensor(policies)
-    if (policies.is_floating_point() or policies.is_complex() or policies.dtype == torch.bool or policies.ndim != 3
-            or policies.shape[1] not in (1, mdp.max_steps) or policies.shape[2] != mdp.n_states):
-        raise ValueError(POLICIES_SHAPE_ERR.format(
+    if (
+        policies.is_floating_point()
+        or policies.is_complex()
+        or policies.dtype == torch.bool
+        or policies.ndim != 3
+        or policies.shape[1] not in (1, mdp.max_steps)
+        or policies.shape[2] != mdp.n_states
+    ):
+        raise ValueError(
+            POLICIES_SHAPE_ERR.format(
                 n_states=mdp.n_states, max_steps=mdp.max_steps, dtype=policies.dtype, shape=tuple(policies.shape)
-            ))
+            )
+        )
     _check_actions(policies, mdp.n_actions)
     policies = policies.long()
     _check_allowed(~mdp.action_mask[torch.arange(mdp.n_states), policies] & ~mdp.terminal)
@@ -452,9 +468,9 @@ def greedy_table_policy(
     timed_rows = mdp.n_states * (mdp.max_steps + 1)
     shape = tuple(q_values.shape) if isinstance(q_values, torch.Tensor) else type(q_values).__name__
     if shape not in ((mdp.n_states, mdp.n_actions), (timed_rows, mdp.n_actions)):
-        raise ValueError(Q_TABLE_TIMED_ERR.format(
-                n_cells=mdp.n_states, n_actions=mdp.n_actions, timed_rows=timed_rows, shape=shape
-            ))
+        raise ValueError(
+            Q_TABLE_TIMED_ERR.format(n_cells=mdp.n_states, n_actions=mdp.n_actions, timed_rows=timed_rows, shape=shape)
+        )
     if shape[0] == timed_rows:
         by_steps_left = q_values.reshape(mdp.n_states, mdp.max_steps + 1, -1)
         steps_left = torch.arange(mdp.max_steps, 0, -1)  # after t actions, max_steps - t are left
@@ -522,7 +538,9 @@ def discounted_optimal_policy(
     disallowed = ~mdp.action_mask & live
     values = torch.zeros(mdp.n_states, dtype=torch.float64)
     for _ in range(max_iter):
-        q_values = torch.where(live, mdp.backup(reward + gamma * continues * values), 0.0).masked_fill_(disallowed, -torch.inf)
+        q_values = torch.where(live, mdp.backup(reward + gamma * continues * values), 0.0).masked_fill_(
+            disallowed, -torch.inf
+        )
         new_values = q_values.max(dim=-1).values
         change = (new_values - values).abs().max().item()
         values = new_values

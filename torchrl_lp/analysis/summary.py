@@ -6,9 +6,14 @@ from typing import Any
 
 import torch
 
-from torchrl_lp.mdp.finite_mdp import ModelLike, as_finite_mdp
-from torchrl_lp.analysis.oracle import discounted_greedy_success, evaluate_policy, greedy_table_policy, optimal_success_rate
+from torchrl_lp.analysis.oracle import (
+    discounted_greedy_success,
+    evaluate_policy,
+    greedy_table_policy,
+    optimal_success_rate,
+)
 from torchrl_lp.analysis.uniformity import greedy_loop_cells, value_plateaus
+from torchrl_lp.mdp.finite_mdp import ModelLike, as_finite_mdp
 
 __all__ = ["exact_references", "q_table_summary"]
 

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_lp.mdp.finite_mdp import FiniteMDP, ModelLike, as_finite_mdp
 from torchrl_lp.analysis.oracle import _check_q_table, greedy_policy, policy_distribution
 from torchrl_lp.mdp.cliff_layout import parse_layout
+from torchrl_lp.mdp.finite_mdp import FiniteMDP, ModelLike, as_finite_mdp
 
 __all__ = [
     "ValuePlateaus",

@@ -96,7 +96,9 @@ def check_device(device: torch.device | str, *, owner: str, allow_auto: bool = F
     if parsed.type not in ("cpu", "cuda") or (parsed.type == "cpu" and parsed.index is not None):
         raise ValueError(DEVICE_ERR.format(owner=owner, choices=choices, device=device))
     if parsed.type == "cuda" and (parsed.index or 0) >= torch.cuda.device_count():  # no CUDA at all: 0 devices
-        raise ValueError(MISSING_DEVICE_ERR.format(owner=owner, device=device, count=torch.cuda.device_count(), fallback=fallback))
+        raise ValueError(
+            MISSING_DEVICE_ERR.format(owner=owner, device=device, count=torch.cuda.device_count(), fallback=fallback)
+        )
     return parsed
 
 
@@ -165,8 +167,8 @@ class BatchedEngineEnv(EnvBase):
     SEED_ERR = "{env}: seed must be a non-negative int or None, got {seed!r}."
     ACTION_SHAPE_ERR = "{env}: 'action' must have shape {expected}, got {shape}."
     STEP_DONE_ERR = (
-        "{env}: slot(s) {slots} finished their episode and were not reset; reset them (\"_reset\") or leave them out "
-        "of the step (\"_step\")."
+        '{env}: slot(s) {slots} finished their episode and were not reset; reset them ("_reset") or leave them out '
+        'of the step ("_step").'
     )
     SLOT_FAILED_ERR = (
         "{env}: the engine of slot {slot} failed during {phase} ({error}); close() this env and build a new one."
@@ -206,8 +208,10 @@ class BatchedEngineEnv(EnvBase):
         first = self.engines[0]
         self._keys = list(first.observation_space.spaces)
         self._categorical = isinstance(first.action_space, gym.spaces.Discrete)
-        self._last = {key: np.zeros((self.num_envs, *space.shape), space.dtype)
-                      for key, space in first.observation_space.spaces.items()}
+        self._last = {
+            key: np.zeros((self.num_envs, *space.shape), space.dtype)
+            for key, space in first.observation_space.spaces.items()
+        }
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
         self._make_specs(first)
         self.set_seed(seed)
@@ -227,13 +231,18 @@ class BatchedEngineEnv(EnvBase):
         if self._categorical:
             self.action_spec = Categorical(int(space.n), shape=batch, dtype=torch.long, device=dev)
         else:
-            self.action_spec = Bounded(torch.as_tensor(space.low).expand(*batch, *space.shape).clone(),
-                                       torch.as_tensor(space.high).expand(*batch, *space.shape).clone(),
-                                       shape=(*batch, *space.shape), dtype=torch.float32, device=dev)
+            self.action_spec = Bounded(
+                torch.as_tensor(space.low).expand(*batch, *space.shape).clone(),
+                torch.as_tensor(space.high).expand(*batch, *space.shape).clone(),
+                shape=(*batch, *space.shape),
+                dtype=torch.float32,
+                device=dev,
+            )
         self.reward_spec = Unbounded(shape=(*batch, 1), dtype=torch.float32, device=dev)
         flag = Binary(n=1, shape=(*batch, 1), dtype=torch.bool, device=dev)
-        self.done_spec = Composite(done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=batch,
-                                   device=dev)
+        self.done_spec = Composite(
+            done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=batch, device=dev
+        )
 
     # ------------------------------------------------------------------ engine calls
     def _run(self, phase: str, slots: list[int], call: Callable[[int], Any]) -> list[Any]:
@@ -280,7 +289,9 @@ class BatchedEngineEnv(EnvBase):
         action = tensordict.get("action")
         expected = self.action_spec.shape
         if action.shape != expected:
-            raise ValueError(self.ACTION_SHAPE_ERR.format(env=self, expected=tuple(expected), shape=tuple(action.shape)))
+            raise ValueError(
+                self.ACTION_SHAPE_ERR.format(env=self, expected=tuple(expected), shape=tuple(action.shape))
+            )
         partial = tensordict.get("_step", None)
         active = np.ones(self.num_envs, bool) if partial is None else partial.reshape(-1).cpu().numpy()
         slots = np.flatnonzero(active)
@@ -300,8 +311,12 @@ class BatchedEngineEnv(EnvBase):
         done = terminated | truncated
         self._needs_reset |= done[:, 0]
         out = self._observations()
-        out.update(reward=torch.from_numpy(reward), terminated=torch.from_numpy(terminated),
-                   truncated=torch.from_numpy(truncated), done=torch.from_numpy(done))
+        out.update(
+            reward=torch.from_numpy(reward),
+            terminated=torch.from_numpy(terminated),
+            truncated=torch.from_numpy(truncated),
+            done=torch.from_numpy(done),
+        )
         return self._output(out)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

@@ -78,7 +78,13 @@ class SlipCliffEnv(EnvBase):
     ACTION_RANGE_ERR = "SlipCliffEnv 'action' must be in {{0, 1, 2, 3}} (up, right, down, left); got {actions}."
     CELL_PIXELS = 16
     # RGB per cell type: free, slip (~), cliff (C), goal (G), wall (#); the start is drawn as free ground.
-    COLORS = {"free": (235, 235, 225), "slip": (150, 200, 240), "cliff": (90, 40, 40), "goal": (80, 190, 90), "wall": (90, 90, 90)}
+    COLORS = {
+        "free": (235, 235, 225),
+        "slip": (150, 200, 240),
+        "cliff": (90, 40, 40),
+        "goal": (80, 190, 90),
+        "wall": (90, 90, 90),
+    }
     AGENT_COLOR = (230, 120, 20)
     metadata = {"render_modes": ["rgb_array"]}
 
@@ -141,7 +147,9 @@ class SlipCliffEnv(EnvBase):
             device=dev,
         )
         if self._frames is not None:
-            self.observation_spec["pixels"] = Bounded(0, 255, shape=(*shape, *self._frames.shape[1:]), dtype=torch.uint8, device=dev)
+            self.observation_spec["pixels"] = Bounded(
+                0, 255, shape=(*shape, *self._frames.shape[1:]), dtype=torch.uint8, device=dev
+            )
         self.action_spec = Categorical(N_ACTIONS, shape=shape, dtype=torch.long, device=dev)
         self.reward_spec = Bounded(0.0, 1.0, shape=(*shape, 1), dtype=torch.float32, device=dev)
         self.done_spec = Composite(
@@ -151,7 +159,12 @@ class SlipCliffEnv(EnvBase):
     def _draw_frames(self) -> torch.Tensor:
         """uint8 ``[n_cells, H, W, 3]``: the map, with the agent drawn in each cell in turn."""
         grid, size = self.layout, self.CELL_PIXELS
-        kinds = [("goal", grid.goal_mask), ("cliff", grid.cliff_mask), ("slip", grid.slip_mask), ("wall", grid.wall_mask)]
+        kinds = [
+            ("goal", grid.goal_mask),
+            ("cliff", grid.cliff_mask),
+            ("slip", grid.slip_mask),
+            ("wall", grid.wall_mask),
+        ]
         colors = torch.tensor(self.COLORS["free"], dtype=torch.uint8).repeat(grid.n_cells, 1)
         for kind, mask in kinds:
             colors[mask] = torch.tensor(self.COLORS[kind], dtype=torch.uint8)
@@ -160,7 +173,9 @@ class SlipCliffEnv(EnvBase):
         frames = board.reshape(1, grid.n_rows * size, grid.n_cols * size, 3).repeat(grid.n_cells, 1, 1, 1)
         inset = slice(size // 4, size - size // 4)
         for cell, (row, col) in enumerate(grid.positions.tolist()):
-            frames[cell, row * size : (row + 1) * size, col * size : (col + 1) * size][inset, inset] = torch.tensor(self.AGENT_COLOR, dtype=torch.uint8)
+            frames[cell, row * size : (row + 1) * size, col * size : (col + 1) * size][inset, inset] = torch.tensor(
+                self.AGENT_COLOR, dtype=torch.uint8
+            )
         return frames.to(self.device)
 
     def _observe(self, cell: torch.Tensor, success: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -175,13 +190,17 @@ class SlipCliffEnv(EnvBase):
             "step_count": self._step_count.unsqueeze(-1),
         }
         if self._frames is not None:
-            observed["pixels"] = self._frames.index_select(0, flat_cell).reshape(*self.batch_size, *self._frames.shape[1:])
+            observed["pixels"] = self._frames.index_select(0, flat_cell).reshape(
+                *self.batch_size, *self._frames.shape[1:]
+            )
         return observed
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
         if action.dtype.is_floating_point or action.dtype == torch.bool or action.shape != self.batch_size:
-            raise ValueError(self.ACTION_DTYPE_ERR.format(shape=tuple(self.batch_size), dtype=action.dtype, got=tuple(action.shape)))
+            raise ValueError(
+                self.ACTION_DTYPE_ERR.format(shape=tuple(self.batch_size), dtype=action.dtype, got=tuple(action.shape))
+            )
         # Valid actions 0..3 have no bit above the lowest two (negatives have them all): one op instead of two compares.
         if (action & ~(N_ACTIONS - 1)).any():
             invalid = (action < 0) | (action >= N_ACTIONS)

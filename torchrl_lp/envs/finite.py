@@ -116,15 +116,24 @@ class FiniteMDPEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
         n_actions = self.mdp.n_actions
-        if action.dtype.is_floating_point or action.dtype == torch.bool or action.shape != self.batch_size or (
-            (action < 0) | (action >= n_actions)
-        ).any():
+        if (
+            action.dtype.is_floating_point
+            or action.dtype == torch.bool
+            or action.shape != self.batch_size
+            or ((action < 0) | (action >= n_actions)).any()
+        ):
             values = action.unique().tolist()
-            raise ValueError(self.ACTION_ERR.format(shape=tuple(self.batch_size), n_actions=n_actions, dtype=action.dtype, values=values))
+            raise ValueError(
+                self.ACTION_ERR.format(
+                    shape=tuple(self.batch_size), n_actions=n_actions, dtype=action.dtype, values=values
+                )
+            )
         pair = self._state * n_actions + action
         if not self._all_allowed and not self._allowed_flat.take(pair).all():
             refused = ~self._allowed_flat.take(pair)
-            raise ValueError(self.MASK_ERR.format(actions=action[refused].tolist(), states=self._state[refused].tolist()))
+            raise ValueError(
+                self.MASK_ERR.format(actions=action[refused].tolist(), states=self._state[refused].tolist())
+            )
         outcome = self._draw(self._cdf_flat[pair])
         state = self._next_flat[pair].gather(-1, outcome.unsqueeze(-1)).squeeze(-1)
         self._state = state
@@ -133,7 +142,9 @@ class FiniteMDPEnv(EnvBase):
         terminated = self.mdp.terminal.take(state).unsqueeze(-1)
         truncated = (self._step_count >= self.max_steps).unsqueeze(-1) & ~terminated
         out = self._observe(state, success)
-        out.update(reward=success.to(torch.float32), terminated=terminated, truncated=truncated, done=terminated | truncated)
+        out.update(
+            reward=success.to(torch.float32), terminated=terminated, truncated=truncated, done=terminated | truncated
+        )
         return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:

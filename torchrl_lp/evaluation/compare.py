@@ -28,6 +28,8 @@ def compare_table(runs: list[dict[str, Any]]) -> str:
     lines = [header, "-" * len(header)]
     for run in runs:
         risky = "-" if run["risky_success_fraction"] is None else f"{run['risky_success_fraction']:.2f}"
-        lines.append(f"{run_label(run):<28} {run['success_rate']:>8.3f} [{run['ci_low']:.3f}, {run['ci_high']:.3f}] {run['eval_episodes']:>8} "
-                     f"{risky:>13} {run['mean_episode_length']:>11.1f} {run['train_episodes']:>14} {run['train_frames']:>8} {run['wall_time_s']:>7.0f}")
+        lines.append(
+            f"{run_label(run):<28} {run['success_rate']:>8.3f} [{run['ci_low']:.3f}, {run['ci_high']:.3f}] {run['eval_episodes']:>8} "
+            f"{risky:>13} {run['mean_episode_length']:>11.1f} {run['train_episodes']:>14} {run['train_frames']:>8} {run['wall_time_s']:>7.0f}"
+        )
     return "\n".join(lines)

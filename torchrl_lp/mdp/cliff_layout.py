@@ -54,7 +54,9 @@ _CELL_CHARS = frozenset("SGC~.#")
 
 TYPE_ERR = "layout must be a multi-line string, a sequence of row strings or a CliffLayout, got {type_name}."
 EMPTY_ERR = "layout has no rows."
-RAGGED_ERR = "layout rows must all have the same length: row 0 has {n_cols} characters, row {row} has {length} ({text!r})."
+RAGGED_ERR = (
+    "layout rows must all have the same length: row 0 has {n_cols} characters, row {row} has {length} ({text!r})."
+)
 CHAR_ERR = "layout has unknown character {char!r} at (row {row}, col {col}); allowed: 'S' 'G' 'C' '~' '.' '#'."
 START_ERR = "layout must have exactly one start 'S', found {count}."
 GOAL_ERR = "layout must have at least one goal 'G', found none."

@@ -39,7 +39,9 @@ TABLE_KEYS_ERR = (
     "transitions must list the states 0..{last_state} and, for each, the same actions 0..{last_action}; state {state} "
     "has actions {actions}."
 )
-STATES_ERR = "{name} must be a bool [{n_states}] mask or a sequence of state indices in [0, {n_states}), got {states!r}."
+STATES_ERR = (
+    "{name} must be a bool [{n_states}] mask or a sequence of state indices in [0, {n_states}), got {states!r}."
+)
 START_ARG_ERR = "start must be a state index in [0, {n_states}) or a float [{n_states}] distribution, got {start!r}."
 MIXED_ENTRY_ERR = (
     "state {state} is entered both by transitions that end the episode and by ones that do not (e.g. from state "
@@ -164,14 +166,20 @@ class FiniteMDP:
         out_of_range = (self.next_states < 0) | (self.next_states >= n_states)
         if out_of_range.any():
             where = _first(out_of_range)
-            raise ValueError(self.NEXT_RANGE_ERR.format(n_states=n_states, next_state=self.next_states[where].item(), where=where))
+            raise ValueError(
+                self.NEXT_RANGE_ERR.format(n_states=n_states, next_state=self.next_states[where].item(), where=where)
+            )
         if (self.probs < 0).any():
             where = _first(self.probs < 0)
             raise ValueError(self.NEGATIVE_ERR.format(prob=self.probs[where].item(), where=where))
         row_error = (self.probs.sum(-1) - 1.0).abs()
         if (row_error > _PROB_ATOL).any():
             state, action = _first(row_error > _PROB_ATOL)
-            raise ValueError(self.ROW_SUM_ERR.format(atol=_PROB_ATOL, state=state, action=action, total=self.probs[state, action].sum().item()))
+            raise ValueError(
+                self.ROW_SUM_ERR.format(
+                    atol=_PROB_ATOL, state=state, action=action, total=self.probs[state, action].sum().item()
+                )
+            )
         own_state = torch.arange(n_states).view(-1, 1, 1)
         bad_padding = (self.probs == 0) & (self.next_states != own_state)
         if bad_padding.any():
@@ -181,9 +189,13 @@ class FiniteMDP:
         if both.any():
             raise ValueError(self.GOAL_FAILURE_ERR.format(states=both.nonzero().flatten().tolist()))
         if (self.start < 0).any() or abs(self.start.sum().item() - 1.0) > _PROB_ATOL:
-            raise ValueError(self.START_ERR.format(atol=_PROB_ATOL, total=self.start.sum().item(), minimum=self.start.min().item()))
+            raise ValueError(
+                self.START_ERR.format(atol=_PROB_ATOL, total=self.start.sum().item(), minimum=self.start.min().item())
+            )
         if (self.start[self.terminal] > 0).any():
-            raise ValueError(self.START_TERMINAL_ERR.format(states=(self.terminal & (self.start > 0)).nonzero().flatten().tolist()))
+            raise ValueError(
+                self.START_TERMINAL_ERR.format(states=(self.terminal & (self.start > 0)).nonzero().flatten().tolist())
+            )
         stuck = ~self.terminal & ~self.action_mask.any(-1)
         if stuck.any():
             raise ValueError(self.NO_ACTION_ERR.format(states=stuck.nonzero().flatten().tolist()))
@@ -285,7 +297,9 @@ class FiniteMDP:
     @classmethod
     def from_table(
         cls,
-        transitions: torch.Tensor | tuple[torch.Tensor, torch.Tensor] | Mapping[int, Mapping[int, Sequence[Sequence[Any]]]],
+        transitions: torch.Tensor
+        | tuple[torch.Tensor, torch.Tensor]
+        | Mapping[int, Mapping[int, Sequence[Sequence[Any]]]],
         *,
         goal: torch.Tensor | Sequence[int],
         start: int | torch.Tensor,
@@ -389,13 +403,21 @@ class FiniteMDP:
             table, start, n_actions, goal_override, termination_is_success=name in TERMINATION_IS_SUCCESS
         )
         if not goal.any():
-            raise ValueError(cls.GYM_NO_SUCCESS_ERR.format(env=name, or_termination=", or any termination" if name in TERMINATION_IS_SUCCESS else ""))
+            raise ValueError(
+                cls.GYM_NO_SUCCESS_ERR.format(
+                    env=name, or_termination=", or any termination" if name in TERMINATION_IS_SUCCESS else ""
+                )
+            )
         rows = {s: (table[s] if live[s] else {a: [(1.0, s)] for a in range(n_actions)}) for s in range(n_states)}
         return cls.from_table(rows, goal=goal, failure=failure, start=start, max_steps=max_steps)
 
 
 def _classify_gymnasium(
-    table: Mapping, start: torch.Tensor, n_actions: int, goal_override: torch.Tensor | None, termination_is_success: bool
+    table: Mapping,
+    start: torch.Tensor,
+    n_actions: int,
+    goal_override: torch.Tensor | None,
+    termination_is_success: bool,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Goal, failure and live (non-terminal, reachable) masks of a gymnasium ``P``, by a search from the start that
     stops at terminating transitions."""
@@ -441,14 +463,29 @@ def _classify_gymnasium(
 def _sparse_table(transitions: Any) -> tuple[torch.Tensor, torch.Tensor]:
     """``(next_states, probs)`` ``[S, A, K]`` from a dense ``[S, A, S]`` tensor, a sparse pair or a gymnasium-style
     mapping."""
-    if isinstance(transitions, tuple) and len(transitions) == 2 and all(isinstance(t, torch.Tensor) for t in transitions):
+    if (
+        isinstance(transitions, tuple)
+        and len(transitions) == 2
+        and all(isinstance(t, torch.Tensor) for t in transitions)
+    ):
         next_states, probs = transitions
-        if next_states.dtype != torch.int64 or not probs.is_floating_point() or next_states.shape != probs.shape or next_states.ndim != 3:
-            raise ValueError(TRANSITIONS_ERR.format(got=f"a pair of {next_states.dtype} {list(next_states.shape)} and {probs.dtype} {list(probs.shape)} tensors"))
+        if (
+            next_states.dtype != torch.int64
+            or not probs.is_floating_point()
+            or next_states.shape != probs.shape
+            or next_states.ndim != 3
+        ):
+            raise ValueError(
+                TRANSITIONS_ERR.format(
+                    got=f"a pair of {next_states.dtype} {list(next_states.shape)} and {probs.dtype} {list(probs.shape)} tensors"
+                )
+            )
         probs = probs.to(torch.float64)
     elif isinstance(transitions, torch.Tensor):
         if not transitions.is_floating_point() or transitions.ndim != 3 or transitions.shape[0] != transitions.shape[2]:
-            raise ValueError(TRANSITIONS_ERR.format(got=f"a {transitions.dtype} tensor of shape {list(transitions.shape)}"))
+            raise ValueError(
+                TRANSITIONS_ERR.format(got=f"a {transitions.dtype} tensor of shape {list(transitions.shape)}")
+            )
         dense = transitions.to(torch.float64)
         n_outcomes = max(int((dense > 0).sum(-1).max()), 1)
         probs, next_states = dense.topk(n_outcomes, dim=-1)
@@ -459,8 +496,14 @@ def _sparse_table(transitions: Any) -> tuple[torch.Tensor, torch.Tensor]:
             raise ValueError(TRANSITIONS_ERR.format(got="an empty table"))
         n_actions = len(rows[0])
         for state, row in enumerate(rows):
-            if not isinstance(row, (Mapping, Sequence)) or sorted(row.keys() if isinstance(row, Mapping) else range(len(row))) != list(range(n_actions)):
-                raise ValueError(TABLE_KEYS_ERR.format(last_state=n_states - 1, last_action=n_actions - 1, state=state, actions=list(row)))
+            if not isinstance(row, (Mapping, Sequence)) or sorted(
+                row.keys() if isinstance(row, Mapping) else range(len(row))
+            ) != list(range(n_actions)):
+                raise ValueError(
+                    TABLE_KEYS_ERR.format(
+                        last_state=n_states - 1, last_action=n_actions - 1, state=state, actions=list(row)
+                    )
+                )
         outcomes = [[list(rows[s][a]) for a in range(n_actions)] for s in range(n_states)]
         for state, row in enumerate(outcomes):
             for action, entries in enumerate(row):

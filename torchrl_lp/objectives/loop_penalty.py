@@ -153,7 +153,9 @@ class QValueLPLoss(LoopPenaltyLossMixin, DQNLoss):
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
 
-    def __init__(self, value_network, *, loop_penalty: bool = True, gamma: float = 1.0, loss_function: str = "l2", **kwargs):
+    def __init__(
+        self, value_network, *, loop_penalty: bool = True, gamma: float = 1.0, loss_function: str = "l2", **kwargs
+    ):
         base_loss_function, self._loss_factor = split_loss_function(loss_function)
         super().__init__(value_network, loop_penalty=loop_penalty, loss_function=base_loss_function, **kwargs)
         self.make_value_estimator(gamma=gamma)

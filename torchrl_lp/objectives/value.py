@@ -40,7 +40,9 @@ INCOMPLETE_EPISODE_ERR = (
     "(at the end of the time dimension or where {traj_ids!r} changes). Collect whole episodes "
     "(Collector(..., trajs_per_batch=...)) or store the returns once per finished episode."
 )
-REWARD_SHAPE_ERR = "Monte-Carlo returns need reward and done of shape [*batch, T, 1] or [N, 1], got {reward} and {done}."
+REWARD_SHAPE_ERR = (
+    "Monte-Carlo returns need reward and done of shape [*batch, T, 1] or [N, 1], got {reward} and {done}."
+)
 
 
 def monte_carlo_returns(
@@ -247,5 +249,3 @@ class MonteCarloReturnEstimator(LoopPenaltyEstimatorMixin, ValueEstimatorBase):
         tensordict.set(self.return_key, self.returns(tensordict))
         tensordict.set(self.tensor_keys.value_target, self.value_estimate(tensordict))
         return tensordict
-
-

@@ -26,10 +26,16 @@ def history_points(history: list[dict[str, float]], key: str) -> list[tuple[int,
     return [(row["episodes"], row[key]) for row in history if key in row]
 
 
-def plot_learning_curve(history: list[dict[str, float]], path: Path, *, title: str, optimum: float | None = None) -> Path:
+def plot_learning_curve(
+    history: list[dict[str, float]], path: Path, *, title: str, optimum: float | None = None
+) -> Path:
     """Evaluated success rate (and the exact greedy success where known) against training episodes."""
     figure, axes = plt.subplots(figsize=(6, 3.5))
-    for key, label in (("eval_success", "evaluated (greedy)"), ("exact_success", "exact (greedy policy)"), ("train_success", "training episodes")):
+    for key, label in (
+        ("eval_success", "evaluated (greedy)"),
+        ("exact_success", "exact (greedy policy)"),
+        ("train_success", "training episodes"),
+    ):
         points = history_points(history, key)
         if points:
             x, y = zip(*points)

@@ -27,13 +27,31 @@ def plot_map(geometry: MapGeometry, path: str | Path) -> None:
     """Top-down sketch: sectors, the risk area (the monster's corridor), the monster, the start and both routes."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for rect, style in geometry.sectors:
-        ax.add_patch(Rectangle((rect.x0, rect.y0), rect.x1 - rect.x0, rect.y1 - rect.y0, facecolor=_FILL[style],
-                               edgecolor="black", linewidth=1))
+        ax.add_patch(
+            Rectangle(
+                (rect.x0, rect.y0),
+                rect.x1 - rect.x0,
+                rect.y1 - rect.y0,
+                facecolor=_FILL[style],
+                edgecolor="black",
+                linewidth=1,
+            )
+        )
     risk = geometry.risk_area
-    ax.add_patch(Rectangle((risk.x0, risk.y0), risk.x1 - risk.x0, risk.y1 - risk.y0, facecolor="red", alpha=0.25,
-                           label="risk_area (monster's corridor)"))
-    for route, colour, label in ((geometry.short_route, "tab:red", "short route"),
-                                 (geometry.long_route, "tab:green", "long route")):
+    ax.add_patch(
+        Rectangle(
+            (risk.x0, risk.y0),
+            risk.x1 - risk.x0,
+            risk.y1 - risk.y0,
+            facecolor="red",
+            alpha=0.25,
+            label="risk_area (monster's corridor)",
+        )
+    )
+    for route, colour, label in (
+        (geometry.short_route, "tab:red", "short route"),
+        (geometry.long_route, "tab:green", "long route"),
+    ):
         xs, ys = zip(*route)
         ax.plot(xs, ys, "--", color=colour, label=label)
     ax.plot(*geometry.monster, "kv", markersize=10, label="monster")

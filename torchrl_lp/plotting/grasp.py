@@ -48,8 +48,12 @@ def observation_figure(path: str | Path) -> Path:
     finally:
         env.close()
         side.close()
-    figure, axes = plt.subplots(1, len(frames) + 1, figsize=(3.0 * len(frames) + 4.0, 3.2),
-                                gridspec_kw={"width_ratios": [1] * len(frames) + [1.33]})
+    figure, axes = plt.subplots(
+        1,
+        len(frames) + 1,
+        figsize=(3.0 * len(frames) + 4.0, 3.2),
+        gridspec_kw={"width_ratios": [1] * len(frames) + [1.33]},
+    )
     for axis, (caption, image) in zip(axes, frames):
         axis.imshow(image, interpolation="nearest")
         axis.set_title(caption, fontsize=9)

@@ -115,11 +115,27 @@ def plot_value_heatmap(
         )
         if show_q_values:
             for action, (dx, dy) in enumerate(_Q_OFFSETS):
-                axes.text(col + dx, row + dy, f"{q_values[cell, action]:.2f}", ha="center", va="center",
-                          fontsize=6, color="white", zorder=5)
+                axes.text(
+                    col + dx,
+                    row + dy,
+                    f"{q_values[cell, action]:.2f}",
+                    ha="center",
+                    va="center",
+                    fontsize=6,
+                    color="white",
+                    zorder=5,
+                )
         else:
-            axes.text(col, row + 0.36, f"{values[row, col]:.3f}", ha="center", va="center", fontsize=7,
-                      color="white", zorder=5)
+            axes.text(
+                col,
+                row + 0.36,
+                f"{values[row, col]:.3f}",
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="white",
+                zorder=5,
+            )
     return _save(figure, path)
 
 
@@ -165,7 +181,11 @@ def plot_trajectories(
             or ((cells < 0) | (cells >= grid.n_cells)).any()
         ):
             shape = tuple(cells.shape) if isinstance(cells, torch.Tensor) else type(cells).__name__
-            raise ValueError(TRAJECTORY_ERR.format(index=index, n_cells=grid.n_cells, dtype=getattr(cells, "dtype", None), shape=shape))
+            raise ValueError(
+                TRAJECTORY_ERR.format(
+                    index=index, n_cells=grid.n_cells, dtype=getattr(cells, "dtype", None), shape=shape
+                )
+            )
     figure, axes = _new_axes(grid, title)
     _draw_cells(axes, grid)
     axes.grid(True, color="#dddddd", zorder=0)

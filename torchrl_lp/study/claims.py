@@ -30,7 +30,9 @@ class Claim:
 
 def _cliff(family: str, gamma: float, episodes: int, *, loop_penalty: bool = False, greedy_loops: bool = False) -> str:
     """The engine's cliff row at epsilon 0.3 and ``episodes`` training episodes."""
-    return row_name(Row(family, loop_penalty=loop_penalty, gamma=gamma, greedy_loops=greedy_loops, epsilon=0.3, episodes=episodes))
+    return row_name(
+        Row(family, loop_penalty=loop_penalty, gamma=gamma, greedy_loops=greedy_loops, epsilon=0.3, episodes=episodes)
+    )
 
 
 def _cliff_claims(episodes: int) -> tuple[Claim, ...]:
@@ -38,9 +40,18 @@ def _cliff_claims(episodes: int) -> tuple[Claim, ...]:
     ql_lp = _cliff("ql", 1.0, episodes, loop_penalty=True)
     return (
         Claim("cliff", "At gamma 1, LP cures looping: QL-LP beats QL" + at, ql_lp, (_cliff("ql", 1.0, episodes),)),
-        Claim("cliff", "LP beats discounting: QL-LP beats QL at gamma < 1" + at, ql_lp,
-              tuple(_cliff("ql", g, episodes) for g in (0.6, 0.9, 0.99, 0.999))),
-        Claim("cliff", "MC-LP beats MC at gamma 1" + at, _cliff("mc", 1.0, episodes, loop_penalty=True), (_cliff("mc", 1.0, episodes),)),
+        Claim(
+            "cliff",
+            "LP beats discounting: QL-LP beats QL at gamma < 1" + at,
+            ql_lp,
+            tuple(_cliff("ql", g, episodes) for g in (0.6, 0.9, 0.99, 0.999)),
+        ),
+        Claim(
+            "cliff",
+            "MC-LP beats MC at gamma 1" + at,
+            _cliff("mc", 1.0, episodes, loop_penalty=True),
+            (_cliff("mc", 1.0, episodes),),
+        ),
         Claim("cliff", "QL-LP reaches the optimal success rate" + at, ql_lp),
     )
 
@@ -49,17 +60,28 @@ CLAIMS = (
     *_cliff_claims(1000),
     *_cliff_claims(10000),
     # This project's variant (torchrl_lp.training.variants): the mask only on loops made of greedy actions.
-    Claim("cliff", "QL-LP on greedy loops only reaches the optimal success rate (10000 episodes)",
-          _cliff("ql", 1.0, 10000, loop_penalty=True, greedy_loops=True)),
+    Claim(
+        "cliff",
+        "QL-LP on greedy loops only reaches the optimal success rate (10000 episodes)",
+        _cliff("ql", 1.0, 10000, loop_penalty=True, greedy_loops=True),
+    ),
     Claim("doom", "MC-LP beats MC at gamma 1", "mc_lp_gamma1.0", ("mc_gamma1.0",)),
     Claim("doom", "MC-LP beats discounted MC", "mc_lp_gamma1.0", ("mc_gamma0.9",)),
     # This project's metric and the finite-horizon baseline (the study's rows; not claims of the paper).
-    Claim("doom", "MC-LP with a revisit metric (turning in place is no loop) beats MC at gamma 1", "mc_lp_cellrevisits_gamma1.0",
-          ("mc_gamma1.0",)),
+    Claim(
+        "doom",
+        "MC-LP with a revisit metric (turning in place is no loop) beats MC at gamma 1",
+        "mc_lp_cellrevisits_gamma1.0",
+        ("mc_gamma1.0",),
+    ),
     Claim("doom", "Time-aware MC at gamma 1 beats MC at gamma 1", "mc_time_gamma1.0", ("mc_gamma1.0",)),
     Claim("grasp", "PPO-LP (Eq. 11) beats PPO at gamma 1", "ppo_lp_eq11_gamma1.0", ("ppo_gamma1.0",)),
     Claim("grasp", "PPO-LP (Eq. 11) beats discounted PPO", "ppo_lp_eq11_gamma1.0", ("ppo_gamma0.7",)),
-    Claim("grasp", "PPO-LP with the masked critic (this project's extension) beats PPO at gamma 1 and discounted PPO",
-          "ppo_lp_maskedcritic_gamma1.0", ("ppo_gamma1.0", "ppo_gamma0.7")),
+    Claim(
+        "grasp",
+        "PPO-LP with the masked critic (this project's extension) beats PPO at gamma 1 and discounted PPO",
+        "ppo_lp_maskedcritic_gamma1.0",
+        ("ppo_gamma1.0", "ppo_gamma0.7"),
+    ),
     Claim("grasp", "Time-aware PPO at gamma 1 beats PPO at gamma 1", "ppo_time_gamma1.0", ("ppo_gamma1.0",)),
 )

@@ -17,17 +17,23 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from torchrl_lp.analysis import exact_references
 from torchrl_lp.evaluation import mean_interval, wilson_interval
-from torchrl_lp.tabular.engine import STRUCTURAL_FIELDS, TabularConfig, evaluate_sampled, exact_greedy_success, train_slots
 from torchrl_lp.study.published import SEED_FILE, load_row, write_published
 from torchrl_lp.study.rows import Row, row_name, tabular_config
+from torchrl_lp.tabular.engine import (
+    STRUCTURAL_FIELDS,
+    TabularConfig,
+    evaluate_sampled,
+    exact_greedy_success,
+    train_slots,
+)
 
 __all__ = ["cliff_references", "compact_json", "format_summary", "run_rows", "summarise"]
 
-HISTORY_POINTS = 50  # the learning curve (exact greedy success) is logged at most this many times, at least every 50 episodes
+HISTORY_POINTS = (
+    50  # the learning curve (exact greedy success) is logged at most this many times, at least every 50 episodes
+)
 Q_DECIMALS = 6  # stored Q-tables are rounded (the exact success is computed before, from the full table)
 
 
@@ -42,16 +48,30 @@ def cliff_references(layout, *, p_slip: float, max_steps: int, gamma: float) -> 
         >>> refs["p_slip"], refs["max_steps"], refs["optimal_success_rate"], round(refs["discounted_optimal_success"], 4)
         (0.1, 30, 1.0, 0.9373)
     """
-    return {"layout": layout, "p_slip": float(p_slip), "max_steps": int(max_steps),
-            **exact_references(layout, gamma=gamma, p_slip=p_slip, max_steps=max_steps)}
+    return {
+        "layout": layout,
+        "p_slip": float(p_slip),
+        "max_steps": int(max_steps),
+        **exact_references(layout, gamma=gamma, p_slip=p_slip, max_steps=max_steps),
+    }
 
 
 def _batch_key(config: TabularConfig) -> tuple:
-    return tuple(getattr(config, name) for name in STRUCTURAL_FIELDS) + ((config.gamma,) if config.family == "mc" else ())
+    return tuple(getattr(config, name) for name in STRUCTURAL_FIELDS) + (
+        (config.gamma,) if config.family == "mc" else ()
+    )
 
 
-def run_rows(mdp, rows: Iterable[Row], seeds: Sequence[int], out_dir: str | Path, *, references: dict[float, dict[str, Any]] | None = None,
-             eval_episodes: int = 1000, progress=None) -> list[Path]:
+def run_rows(
+    mdp,
+    rows: Iterable[Row],
+    seeds: Sequence[int],
+    out_dir: str | Path,
+    *,
+    references: dict[float, dict[str, Any]] | None = None,
+    eval_episodes: int = 1000,
+    progress=None,
+) -> list[Path]:
     """Trains and evaluates every (row, seed) whose file is missing and writes ``<out_dir>/<row>/seed<k>.json``; rows
     that share the program's shape (:data:`~torchrl_lp.tabular.engine.STRUCTURAL_FIELDS`) run in one batch. Returns
     the files written.
@@ -78,7 +98,11 @@ def run_rows(mdp, rows: Iterable[Row], seeds: Sequence[int], out_dir: str | Path
     for slots in pending.values():
         slot_configs, slot_seeds = [c for _, c, _ in slots], [s for _, _, s in slots]
         names = {name for name, _, _ in slots}
-        bar = progress(slot_configs[0].episodes, f"{len(names)} rows x {len(slot_seeds) // len(names)} seeds") if progress is not None else None
+        bar = (
+            progress(slot_configs[0].episodes, f"{len(names)} rows x {len(slot_seeds) // len(names)} seeds")
+            if progress is not None
+            else None
+        )
         started = time.perf_counter()
         exact = lambda policy: exact_greedy_success(mdp, policy)  # noqa: E731
         curve_every = max(50, slot_configs[0].episodes // HISTORY_POINTS)
@@ -92,20 +116,36 @@ def run_rows(mdp, rows: Iterable[Row], seeds: Sequence[int], out_dir: str | Path
             successes = int(sampled.successes[i])
             low, high = wilson_interval(successes, eval_episodes)
             results = {
-                "env": "cliff", "algo": config.family + ("_lp" if config.loop_penalty else ""), "gamma": float(config.gamma),
-                "seed": int(seed), "success_rate": successes / eval_episodes, "ci_low": low, "ci_high": high,
-                "eval_episodes": eval_episodes, "eval_exploration": "deterministic",
-                "mean_episode_length": float(sampled.total_length[i]) / eval_episodes, "risky_success_fraction": None,
-                "train_episodes": config.episodes, "train_frames": int(result.frames[i]), "wall_time_s": wall,
-                "history": [{"episodes": episodes, "exact_success": float(values[i])} for episodes, values in result.curve],
+                "env": "cliff",
+                "algo": config.family + ("_lp" if config.loop_penalty else ""),
+                "gamma": float(config.gamma),
+                "seed": int(seed),
+                "success_rate": successes / eval_episodes,
+                "ci_low": low,
+                "ci_high": high,
+                "eval_episodes": eval_episodes,
+                "eval_exploration": "deterministic",
+                "mean_episode_length": float(sampled.total_length[i]) / eval_episodes,
+                "risky_success_fraction": None,
+                "train_episodes": config.episodes,
+                "train_frames": int(result.frames[i]),
+                "wall_time_s": wall,
+                "history": [
+                    {"episodes": episodes, "exact_success": float(values[i])} for episodes, values in result.curve
+                ],
                 **(references or {}).get(float(config.gamma), {}),
                 "exact_greedy_success": float(final[i]),
-                "row": name, "engine": "torchrl_lp.tabular", "config": dataclasses.asdict(config),
-                "train_success": float(result.train_successes[i]) / config.episodes, "loop_rate": float(result.loop_rate[i]),
+                "row": name,
+                "engine": "torchrl_lp.tabular",
+                "config": dataclasses.asdict(config),
+                "train_success": float(result.train_successes[i]) / config.episodes,
+                "loop_rate": float(result.loop_rate[i]),
                 "greedy_policy": None if config.time_aware else result.policy[i, 0].tolist(),
                 "q_table": None if config.time_aware else result.q[i, 0].tolist(),
             }
-            written.append(write_published(Path(out_dir) / name / SEED_FILE.format(seed=seed), results, dumps=compact_json))
+            written.append(
+                write_published(Path(out_dir) / name / SEED_FILE.format(seed=seed), results, dumps=compact_json)
+            )
     return written
 
 
@@ -145,13 +185,20 @@ def summarise(out_dir: str | Path, rows: Iterable[str] | None = None) -> list[di
             continue
         exact = [r["exact_greedy_success"] for r in runs]
         low, high = mean_interval(exact)
-        summary.append({
-            "row": name, "seeds": len(runs), "exact_mean": sum(exact) / len(exact), "exact_low": low, "exact_high": high,
-            "worst": min(exact), "at_least_0.99": sum(v >= 0.99 for v in exact),
-            "sampled_mean": sum(r["success_rate"] for r in runs) / len(runs),
-            "loop_rate": sum(r["loop_rate"] for r in runs) / len(runs),
-            "frames": sum(r["train_frames"] for r in runs) / len(runs),
-        })
+        summary.append(
+            {
+                "row": name,
+                "seeds": len(runs),
+                "exact_mean": sum(exact) / len(exact),
+                "exact_low": low,
+                "exact_high": high,
+                "worst": min(exact),
+                "at_least_0.99": sum(v >= 0.99 for v in exact),
+                "sampled_mean": sum(r["success_rate"] for r in runs) / len(runs),
+                "loop_rate": sum(r["loop_rate"] for r in runs) / len(runs),
+                "frames": sum(r["train_frames"] for r in runs) / len(runs),
+            }
+        )
     return summary
 
 
@@ -165,9 +212,13 @@ def format_summary(summary: list[dict[str, Any]]) -> str:
         | --- | --- | --- | --- | --- | --- | --- | --- |
         | ql_gamma0.9_eps0.3_ep1000 | 2 | 0.800 [0.700, 0.900] | 0.656 | 1 | 0.790 | 0.30 | 9000 |
     """
-    lines = ["| row | seeds | exact greedy success (95 % CI) | worst seed | seeds >= 0.99 | sampled | loop rate | frames/run |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "| row | seeds | exact greedy success (95 % CI) | worst seed | seeds >= 0.99 | sampled | loop rate | frames/run |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for r in summary:
-        lines.append(f"| {r['row']} | {r['seeds']} | {r['exact_mean']:.3f} [{r['exact_low']:.3f}, {r['exact_high']:.3f}] | {r['worst']:.3f} | "
-                     f"{r['at_least_0.99']} | {r['sampled_mean']:.3f} | {r['loop_rate']:.2f} | {r['frames']:.0f} |")
+        lines.append(
+            f"| {r['row']} | {r['seeds']} | {r['exact_mean']:.3f} [{r['exact_low']:.3f}, {r['exact_high']:.3f}] | {r['worst']:.3f} | "
+            f"{r['at_least_0.99']} | {r['sampled_mean']:.3f} | {r['loop_rate']:.2f} | {r['frames']:.0f} |"
+        )
     return "\n".join(lines)

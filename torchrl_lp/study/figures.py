@@ -32,13 +32,24 @@ from torchrl_lp.study.published import load_row
 from torchrl_lp.study.rows import Row, row_name
 from torchrl_lp.tabular.engine import TabularConfig, train_seeds
 
-__all__ = ["ROUTES", "loop_free_success", "plot_loop_rates", "plot_route_values", "plot_row_bands", "route_analysis",
-           "time_slice_at_distance", "write_q_heatmaps", "write_study_figures"]
+__all__ = [
+    "ROUTES",
+    "loop_free_success",
+    "plot_loop_rates",
+    "plot_route_values",
+    "plot_row_bands",
+    "route_analysis",
+    "time_slice_at_distance",
+    "write_q_heatmaps",
+    "write_study_figures",
+]
 
 #: The cliff's two routes, each as the greedy policy that is optimal for the discounted binary return at this gamma.
 ROUTES = {"short, risky": 0.6, "long, safe": 0.99}
 BITMASK_ERR = "loop_free_success tracks visited states in an int64 bitmask: at most 62 states, got {n_states}."
-TOO_MANY_STATES_ERR = "loop_free_success: more than {limit} (state, visited set) pairs at step {step}; the model is too large for it."
+TOO_MANY_STATES_ERR = (
+    "loop_free_success: more than {limit} (state, visited set) pairs at step {step}; the model is too large for it."
+)
 
 
 def loop_free_success(mdp, action_probs: torch.Tensor, *, limit: int = 5_000_000) -> float:
@@ -95,7 +106,10 @@ def route_analysis(layout, mdp, epsilons: Sequence[float], *, p_slip: float) -> 
             "gamma": gamma,
             "first_action": int(policy[start]),
             "greedy_success": evaluate_policy(layout, policy, p_slip=p_slip, max_steps=mdp.max_steps).success_rate,
-            "exploring_success": {eps: evaluate_policy(layout, p, p_slip=p_slip, max_steps=mdp.max_steps).success_rate for eps, p in exploring.items()},
+            "exploring_success": {
+                eps: evaluate_policy(layout, p, p_slip=p_slip, max_steps=mdp.max_steps).success_rate
+                for eps, p in exploring.items()
+            },
             "loop_free_success": {eps: loop_free_success(mdp, p) for eps, p in exploring.items()},
         }
     return out
@@ -115,7 +129,9 @@ def _save(figure: Figure, path: str | Path) -> Path:
     return path
 
 
-def plot_route_values(analysis: dict[str, dict[str, Any]], learned: dict[float, dict[str, tuple[float, float]]], path: str | Path) -> Path:
+def plot_route_values(
+    analysis: dict[str, dict[str, Any]], learned: dict[float, dict[str, tuple[float, float]]], path: str | Path
+) -> Path:
     """The two routes' exact loop-free success under exploration (lines) against epsilon, their exact greedy success
     (dashed), and the learned QL-LP values of their first actions from the start (markers: mean and min-max over seeds).
 
@@ -126,16 +142,45 @@ def plot_route_values(analysis: dict[str, dict[str, Any]], learned: dict[float, 
     figure, (axes,) = _figure(6.4, 4.0)
     for (name, route), color, shift in zip(analysis.items(), ("tab:red", "tab:green"), (-0.004, 0.004)):
         eps = sorted(route["loop_free_success"])
-        axes.plot(eps, [route["loop_free_success"][e] for e in eps], color=color, label=f"{name}: loop-free success, exploring (exact)")
-        axes.plot(eps, [route["exploring_success"][e] for e in eps], color=color, ls=":", lw=1, label=f"{name}: success, exploring (exact)")
-        axes.axhline(route["greedy_success"], color=color, ls="--", lw=0.8, label=f"{name}: greedy success {route['greedy_success']:.3f}")
+        axes.plot(
+            eps,
+            [route["loop_free_success"][e] for e in eps],
+            color=color,
+            label=f"{name}: loop-free success, exploring (exact)",
+        )
+        axes.plot(
+            eps,
+            [route["exploring_success"][e] for e in eps],
+            color=color,
+            ls=":",
+            lw=1,
+            label=f"{name}: success, exploring (exact)",
+        )
+        axes.axhline(
+            route["greedy_success"],
+            color=color,
+            ls="--",
+            lw=0.8,
+            label=f"{name}: greedy success {route['greedy_success']:.3f}",
+        )
         points = [(e, *values[name]) for e, values in sorted(learned.items()) if name in values]
         if points:
             x, mean, low, high = zip(*points)
-            axes.errorbar([e + shift for e in x], mean, yerr=[[m - lo for m, lo in zip(mean, low)], [hi - m for m, hi in zip(mean, high)]], fmt="o",
-                          color=color, capsize=3, label=f"{name}: learned QL-LP Q(S, first action)")
-    axes.set(xlabel="epsilon (exploration)", ylabel="probability / value", ylim=(0, 1.05),
-             title="LP's target vs the routes' loop-free success under exploration")
+            axes.errorbar(
+                [e + shift for e in x],
+                mean,
+                yerr=[[m - lo for m, lo in zip(mean, low)], [hi - m for m, hi in zip(mean, high)]],
+                fmt="o",
+                color=color,
+                capsize=3,
+                label=f"{name}: learned QL-LP Q(S, first action)",
+            )
+    axes.set(
+        xlabel="epsilon (exploration)",
+        ylabel="probability / value",
+        ylim=(0, 1.05),
+        title="LP's target vs the routes' loop-free success under exploration",
+    )
     axes.legend(fontsize=6.5, loc="lower left")
     return _save(figure, path)
 
@@ -153,7 +198,9 @@ def plot_loop_rates(series: dict[str, list[tuple[float, float, float]]], path: s
         loops.plot(x, [p[1] for p in points], marker="o", label=label)
         success.plot(x, [p[2] for p in points], marker="o", label=label)
     loops.set(xlabel="epsilon", ylabel="fraction of training steps inside a loop", title="loop rate", ylim=(0, None))
-    success.set(xlabel="epsilon", ylabel="mean exact greedy success", title="success of the learned policy", ylim=(0, 1.02))
+    success.set(
+        xlabel="epsilon", ylabel="mean exact greedy success", title="success of the learned policy", ylim=(0, 1.02)
+    )
     success.legend(fontsize=7)
     return _save(figure, path)
 
@@ -185,7 +232,11 @@ def write_q_heatmaps(layout, tables: dict[str, torch.Tensor], out_dir: str | Pat
         if table.ndim == 3:
             table = time_slice_at_distance(mdp, table)
             title += " (at t = shortest distance from S)"
-        paths.append(plot_value_heatmap(layout, table.to(torch.float64), Path(out_dir) / f"cliff_q_{name}.png", show_q_values=True, title=title))
+        paths.append(
+            plot_value_heatmap(
+                layout, table.to(torch.float64), Path(out_dir) / f"cliff_q_{name}.png", show_q_values=True, title=title
+            )
+        )
     return paths
 
 
@@ -194,8 +245,16 @@ def _learned_first_action_values(runs: list[dict[str, Any]], start: int, action:
     return sum(values) / len(values), min(values), max(values)
 
 
-def write_study_figures(runs_dir: str | Path, out_dir: str | Path, *, mdp, layout, p_slip: float, episodes: int,
-                        route_epsilons: Sequence[float] = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)) -> tuple[list[Path], str]:
+def write_study_figures(
+    runs_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    mdp,
+    layout,
+    p_slip: float,
+    episodes: int,
+    route_epsilons: Sequence[float] = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5),
+) -> tuple[list[Path], str]:
     """The study's pictures for one training budget, from the per-seed files under ``runs_dir``, and a markdown table of
     the hypothesis test. Writes ``cliff_q_<row>.png`` (QL-LP and time-aware QL, seed 0; the time-aware table is
     re-trained, bit-identical to the study's run), ``cliff_loop_rate_vs_epsilon_ep<episodes>.png`` (when the study has
@@ -216,22 +275,37 @@ def write_study_figures(runs_dir: str | Path, out_dir: str | Path, *, mdp, layou
         tables[row(time_aware_ql, 0.3)] = train_seeds(mdp, TabularConfig(**first["config"]), [first["seed"]]).q[0]
     paths += write_q_heatmaps(layout, tables, out_dir, mdp=mdp)
 
-    families = {"QL-LP": ql_lp, "QL-LP greedy loops": Row("ql", loop_penalty=True, greedy_loops=True),
-                "QL-LP epsilon decay": Row("ql", loop_penalty=True, epsilon_decay=True),
-                "time-aware QL-LP": Row("ql", loop_penalty=True, time_aware=True), "time-aware QL": time_aware_ql}
+    families = {
+        "QL-LP": ql_lp,
+        "QL-LP greedy loops": Row("ql", loop_penalty=True, greedy_loops=True),
+        "QL-LP epsilon decay": Row("ql", loop_penalty=True, epsilon_decay=True),
+        "time-aware QL-LP": Row("ql", loop_penalty=True, time_aware=True),
+        "time-aware QL": time_aware_ql,
+    }
     epsilons = sorted({float(name.split("_eps")[1].split("_")[0]) for name in rows})
     series = {}
     for label, variant in families.items():
-        summary = {s["row"]: s for s in summarise(runs_dir, [row(variant, e) for e in epsilons if row(variant, e) in rows])}
-        series[label] = [(e, summary[name]["loop_rate"], summary[name]["exact_mean"]) for e in epsilons
-                         if (name := row(variant, e)) in summary]
+        summary = {
+            s["row"]: s for s in summarise(runs_dir, [row(variant, e) for e in epsilons if row(variant, e) in rows])
+        }
+        series[label] = [
+            (e, summary[name]["loop_rate"], summary[name]["exact_mean"])
+            for e in epsilons
+            if (name := row(variant, e)) in summary
+        ]
     if any(len(points) > 1 for points in series.values()):
         paths.append(plot_loop_rates(series, out_dir / f"cliff_loop_rate_vs_epsilon_ep{episodes}.png"))
 
     analysis = route_analysis(layout, mdp, sorted({*route_epsilons, *epsilons}), p_slip=p_slip)
     start = int(mdp.start.argmax())
-    learned, table = {}, ["| epsilon | route | loop-free success, exploring (exact) | success, exploring (exact) | learned QL-LP "
-                          "Q(S, first action), mean [min, max] | seeds whose greedy policy takes it |", "| --- | --- | --- | --- | --- | --- |"]
+    learned, table = (
+        {},
+        [
+            "| epsilon | route | loop-free success, exploring (exact) | success, exploring (exact) | learned QL-LP "
+            "Q(S, first action), mean [min, max] | seeds whose greedy policy takes it |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ],
+    )
     for epsilon in epsilons:
         if row(ql_lp, epsilon) not in rows:
             continue
@@ -241,8 +315,10 @@ def write_study_figures(runs_dir: str | Path, out_dir: str | Path, *, mdp, layou
             mean, low, high = _learned_first_action_values(runs, start, route["first_action"])
             learned[epsilon][name] = (mean, low, high)
             takes = sum(r["greedy_policy"][start] == route["first_action"] for r in runs)
-            table.append(f"| {epsilon:g} | {name} | {route['loop_free_success'][epsilon]:.3f} | {route['exploring_success'][epsilon]:.3f} | "
-                         f"{mean:.3f} [{low:.3f}, {high:.3f}] | {takes} of {len(runs)} |")
+            table.append(
+                f"| {epsilon:g} | {name} | {route['loop_free_success'][epsilon]:.3f} | {route['exploring_success'][epsilon]:.3f} | "
+                f"{mean:.3f} [{low:.3f}, {high:.3f}] | {takes} of {len(runs)} |"
+            )
     paths.append(plot_route_values(analysis, learned, out_dir / f"cliff_route_values_ep{episodes}.png"))
     return paths, "\n".join(table)
 
@@ -256,7 +332,7 @@ def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, An
     figure = Figure(figsize=(3.4 * columns, 2.5 * height))
     FigureCanvasAgg(figure)
     panels = figure.subplots(height, columns, sharey=True, squeeze=False)
-    for axes in panels.flat[len(rows):]:
+    for axes in panels.flat[len(rows) :]:
         axes.set_visible(False)
     for axes, row in zip(panels.flat, rows):
         seeds = [r for r in runs if r["env"] == env and r["row"] == row["row"] and r.get("history")]

@@ -16,23 +16,36 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from pathlib import Path
+from typing import Any
 
 from omegaconf import OmegaConf
 
 from torchrl_lp.training.run_dir import CONFIG_FILE, RESULTS_FILE
 
-__all__ = ["PlannedRun", "dense_json", "load_row", "load_runs", "publish_run", "published_path", "run_success", "seed_interval",
-           "thin_history", "write_published"]
+__all__ = [
+    "PlannedRun",
+    "dense_json",
+    "load_row",
+    "load_runs",
+    "publish_run",
+    "published_path",
+    "run_success",
+    "seed_interval",
+    "thin_history",
+    "write_published",
+]
 
 HISTORY_POINTS = 100  # a published run keeps at most this many history rows (evenly spaced, the last included)
 SMALL_TABLE_ROWS = 64  # a published run keeps a Q-table of at most this many states (the cliff's 30 cells)
 SEED_FILE = "seed{seed}.json"
 
-NO_CONFIG_ERR = ("{path} was not written: a published run needs its 'config', or a later sweep cannot tell it from a run "
-                 "of another config.")
+NO_CONFIG_ERR = (
+    "{path} was not written: a published run needs its 'config', or a later sweep cannot tell it from a run "
+    "of another config."
+)
 NO_RUNS_ERR = "No published runs under {root}: run the sweeps first (recipes/reproduce.py without --aggregate-only)."
 
 
@@ -82,7 +95,9 @@ def dense_json(results: dict[str, Any]) -> str:
     return json.dumps(results, separators=(",", ":"))
 
 
-def write_published(path: str | Path, results: dict[str, Any], *, dumps: Callable[[dict[str, Any]], str] = dense_json) -> Path:
+def write_published(
+    path: str | Path, results: dict[str, Any], *, dumps: Callable[[dict[str, Any]], str] = dense_json
+) -> Path:
     """Writes one published run, ``dumps(results)``, to ``path`` atomically: a writer killed midway leaves the previous
     file (or none), never half of one. A run without its ``config`` is refused (:data:`NO_CONFIG_ERR`).
 

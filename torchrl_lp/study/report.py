@@ -31,7 +31,7 @@ MARKERS_ERR = "{path} has no reproduction-status block: put the markers {start} 
 VERDICT_RULE = (
     "A claim \"A beats B\" **holds** when A's 95 % interval across seeds lies entirely above B's, **partly holds** when "
     "A's mean is higher but the intervals overlap, and **does not hold** when A's mean is not higher; a claim against "
-    "several rows takes its worst verdict. \"Reaches the optimum\" holds when every seed is within 0.01 of the exact "
+    'several rows takes its worst verdict. "Reaches the optimum" holds when every seed is within 0.01 of the exact '
     "optimum, partly when the mean is, and does not otherwise. A claim with a row of a single seed (no interval) reads "
     "**too few seeds**."
 )
@@ -61,11 +61,24 @@ def summarise_rows(runs: list[dict[str, Any]], env: str) -> list[dict[str, Any]]
 
         engine = rows[0].get("engine")
         what = spec.what if spec else rows[0].get("what") or (f"`{engine}` (see its row name)" if engine else "")
-        out.append({"row": name, "what": what, "seeds": len(rows), "seed_ids": [r["seed"] for r in rows],
-                    "per_seed": values, "mean": float(np.mean(values)), "low": low, "high": high, "worst": min(values),
-                    "exact": any(r.get("exact_greedy_success") is not None for r in rows),
-                    "optimum": rows[0].get("optimal_success_rate"), "episodes": mean_of("train_episodes"),
-                    "frames": mean_of("train_frames"), "wall_s": mean_of("wall_time_s")})
+        out.append(
+            {
+                "row": name,
+                "what": what,
+                "seeds": len(rows),
+                "seed_ids": [r["seed"] for r in rows],
+                "per_seed": values,
+                "mean": float(np.mean(values)),
+                "low": low,
+                "high": high,
+                "worst": min(values),
+                "exact": any(r.get("exact_greedy_success") is not None for r in rows),
+                "optimum": rows[0].get("optimal_success_rate"),
+                "episodes": mean_of("train_episodes"),
+                "frames": mean_of("train_frames"),
+                "wall_s": mean_of("wall_time_s"),
+            }
+        )
     return out
 
 
@@ -86,14 +99,38 @@ def _figure(name: str, row: dict[str, Any]) -> str:
 
 def rows_table(rows: list[dict[str, Any]]) -> str:
     """A markdown table of :func:`summarise_rows` rows."""
-    header = ["row", "what it runs", "seeds", "success, mean", "95 % interval across seeds", "per seed", "exact optimum",
-              "training episodes", "frames / run", "wall s / run"]
+    header = [
+        "row",
+        "what it runs",
+        "seeds",
+        "success, mean",
+        "95 % interval across seeds",
+        "per seed",
+        "exact optimum",
+        "training episodes",
+        "frames / run",
+        "wall s / run",
+    ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:
-        lines.append("| " + " | ".join([
-            f"`{r['row']}`", r["what"], str(r["seeds"]), _num(r["mean"]) + (" (exact)" if r["exact"] else ""), _interval(r),
-            ", ".join(_num(v) for v in r["per_seed"]), _num(r["optimum"], ".4f", "unknown"), _num(r["episodes"], ",.0f"),
-            _num(r["frames"], ",.0f"), _num(r["wall_s"], ".0f")]) + " |")
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    f"`{r['row']}`",
+                    r["what"],
+                    str(r["seeds"]),
+                    _num(r["mean"]) + (" (exact)" if r["exact"] else ""),
+                    _interval(r),
+                    ", ".join(_num(v) for v in r["per_seed"]),
+                    _num(r["optimum"], ".4f", "unknown"),
+                    _num(r["episodes"], ",.0f"),
+                    _num(r["frames"], ",.0f"),
+                    _num(r["wall_s"], ".0f"),
+                ]
+            )
+            + " |"
+        )
     return "\n".join(lines)
 
 
@@ -130,44 +167,83 @@ def judge_claim(claim: Claim, rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {"verdict": TOO_FEW_SEEDS if too_few else VERDICTS[level], "figures": "; ".join(figures)}
 
 
-HEATMAP_ROWS = ("ql_gamma0.6", "ql_gamma1.0", "ql_lp_gamma1.0")  # the paper's Fig. 9, seed 0 (q_values_<algo>_gamma<gamma>.png)
+HEATMAP_ROWS = (
+    "ql_gamma0.6",
+    "ql_gamma1.0",
+    "ql_lp_gamma1.0",
+)  # the paper's Fig. 9, seed 0 (q_values_<algo>_gamma<gamma>.png)
 
 
-def write_results_markdown(runs: list[dict[str, Any]], path: str | Path, *, machine: str) -> tuple[Path, list[dict[str, Any]]]:
+def write_results_markdown(
+    runs: list[dict[str, Any]], path: str | Path, *, machine: str
+) -> tuple[Path, list[dict[str, Any]]]:
     """``path`` (``docs/results.md``) from published runs alone: per env its rows' table, learning-curve bands and the
     paper's claims judged by :data:`VERDICT_RULE`; the figures go next to it. Returns the path and every claim's verdict."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    lines = ["# Results", "", "Generated by `python recipes/reproduce.py --aggregate-only` from the published runs in `runs/<env>/<row>/seed<k>.json` "
-             f"(do not edit by hand). Machine of the last sweep: {machine}.", "",
-             "Success of a run: the exact success probability of its greedy policy where the env has an exact model (the cliff's "
-             "tabular rows, marked *exact*), else its final greedy evaluation (1000 episodes). The interval is a Student-t 95 % "
-             "interval of the mean over seeds, clipped to [0, 1]. Frames / run: the training transitions learnt from. On the "
-             "cliff, the rows named `<algo>[_<variant>...]_gamma<g>` (`ql_lp_gamma1.0`, `mc_gamma1.0`, ...) run through "
-             "`recipes/train.py` on a few seeds, a check of the recipe path; the study's rows, which pin their exploration and "
-             "budget (`<algo>[_<variant>...]_gamma<g>_eps<epsilon>_ep<episodes>`), run through the seed-batched tabular "
-             "engine (`torchrl_lp.tabular`).", "",
-             "Verdicts: " + VERDICT_RULE, ""]
+    lines = [
+        "# Results",
+        "",
+        "Generated by `python recipes/reproduce.py --aggregate-only` from the published runs in `runs/<env>/<row>/seed<k>.json` "
+        f"(do not edit by hand). Machine of the last sweep: {machine}.",
+        "",
+        "Success of a run: the exact success probability of its greedy policy where the env has an exact model (the cliff's "
+        "tabular rows, marked *exact*), else its final greedy evaluation (1000 episodes). The interval is a Student-t 95 % "
+        "interval of the mean over seeds, clipped to [0, 1]. Frames / run: the training transitions learnt from. On the "
+        "cliff, the rows named `<algo>[_<variant>...]_gamma<g>` (`ql_lp_gamma1.0`, `mc_gamma1.0`, ...) run through "
+        "`recipes/train.py` on a few seeds, a check of the recipe path; the study's rows, which pin their exploration and "
+        "budget (`<algo>[_<variant>...]_gamma<g>_eps<epsilon>_ep<episodes>`), run through the seed-batched tabular "
+        "engine (`torchrl_lp.tabular`).",
+        "",
+        "Verdicts: " + VERDICT_RULE,
+        "",
+    ]
     verdicts = []
     envs = [e for e in ROWS if any(r["env"] == e for r in runs)] + sorted({r["env"] for r in runs} - set(ROWS))
     for env in envs:
         rows = summarise_rows(runs, env)
         figure = plot_row_bands(runs, env, rows, path.parent / f"results_{env}.png")
         best = max(rows, key=lambda r: r["mean"])
-        lines += [f"## {env}", "", rows_table(rows), "",
-                  f"Best row: `{best['row']}`, mean {_num(best['mean'])}, worst seed {_num(best['worst'])} ({best['seeds']} seeds).", "",
-                  f"![{env} learning curves]({figure.name})", "", f"### {env}: the paper's claims", "",
-                  "| claim | verdict | figures |", "|---|---|---|"]
+        lines += [
+            f"## {env}",
+            "",
+            rows_table(rows),
+            "",
+            f"Best row: `{best['row']}`, mean {_num(best['mean'])}, worst seed {_num(best['worst'])} ({best['seeds']} seeds).",
+            "",
+            f"![{env} learning curves]({figure.name})",
+            "",
+            f"### {env}: the paper's claims",
+            "",
+            "| claim | verdict | figures |",
+            "|---|---|---|",
+        ]
         for claim in (c for c in CLAIMS if c.env == env):
             judged = judge_claim(claim, rows)
             verdicts.append({"claim": claim.text, "env": env, **judged})
             lines.append(f"| {claim.text} | {judged['verdict']} | {judged['figures']} |")
         if env == "cliff":
             for name in HEATMAP_ROWS:
-                run = next((r for r in runs if r["env"] == env and r["row"] == name and r["seed"] == 0 and r.get("q_table") and r.get("layout")), None)
+                run = next(
+                    (
+                        r
+                        for r in runs
+                        if r["env"] == env
+                        and r["row"] == name
+                        and r["seed"] == 0
+                        and r.get("q_table")
+                        and r.get("layout")
+                    ),
+                    None,
+                )
                 if run is not None:
-                    heatmap = plot_value_heatmap(run["layout"], torch.tensor(run["q_table"]), path.parent / f"q_values_{run['algo']}_gamma{run['gamma']}.png",
-                                                 show_q_values=True, title=f"{name}, seed 0")
+                    heatmap = plot_value_heatmap(
+                        run["layout"],
+                        torch.tensor(run["q_table"]),
+                        path.parent / f"q_values_{run['algo']}_gamma{run['gamma']}.png",
+                        show_q_values=True,
+                        title=f"{name}, seed 0",
+                    )
                     lines += ["", f"![{name} Q-values, seed 0]({heatmap.name})"]
         lines.append("")
     path.write_text("\n".join(lines))
@@ -177,7 +253,10 @@ def write_results_markdown(runs: list[dict[str, Any]], path: str | Path, *, mach
 def status_table(verdicts: list[dict[str, Any]], link: str) -> str:
     """The README's short "reproduction status" table: claim, env, verdict, figures, link."""
     lines = ["| claim | env | status | figures | details |", "|---|---|---|---|---|"]
-    lines += [f"| {v['claim']} | {v['env']} | {v['verdict']} | {v['figures']} | [{v['env']}]({link}#{v['env']}) |" for v in verdicts]
+    lines += [
+        f"| {v['claim']} | {v['env']} | {v['verdict']} | {v['figures']} | [{v['env']}]({link}#{v['env']}) |"
+        for v in verdicts
+    ]
     return "\n".join(lines)
 
 

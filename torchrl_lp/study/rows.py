@@ -21,16 +21,30 @@ A row runs on one of the study's two paths, which its declaration decides:
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 from omegaconf import OmegaConf
 
 from torchrl_lp.tabular.engine import TabularConfig
 
-__all__ = ["DEFAULT_LR", "ENGINE_ROW_SETS", "ROWS", "ROW_SETS", "Row", "demo_rows", "resolve_rows", "row_config",
-           "row_name", "row_overrides", "search_rows", "study_rows", "tabular_config"]
+__all__ = [
+    "DEFAULT_LR",
+    "ENGINE_ROW_SETS",
+    "ROWS",
+    "ROW_SETS",
+    "Row",
+    "demo_rows",
+    "resolve_rows",
+    "row_config",
+    "row_name",
+    "row_overrides",
+    "search_rows",
+    "study_rows",
+    "tabular_config",
+]
 
 #: The paper's Table 2: QL 0.1, MC 0.01 (the engine's rates when a row pins none).
 DEFAULT_LR = {"ql": 0.1, "mc": 0.01}
@@ -38,8 +52,10 @@ UPDATE_TOKENS = {"sequential": "sequential", "episode_mean": "mean"}
 
 UNKNOWN_ENV_ERR = "No rows for env {env!r}; choose from {choices}."
 UNKNOWN_ROW_ERR = "Unknown row {row!r} for env {env!r}; rows: {rows}; row sets: {sets}."
-RECIPE_ROW_ERR = ("Row {row!r} {why}: it runs through recipes/train.py (row_overrides), not on the seed-batched engine, "
-                  "which needs a tabular family (ql, mc), epsilon and episodes and no env-specific variants.")
+RECIPE_ROW_ERR = (
+    "Row {row!r} {why}: it runs through recipes/train.py (row_overrides), not on the seed-batched engine, "
+    "which needs a tabular family (ql, mc), epsilon and episodes and no env-specific variants."
+)
 
 
 @dataclass(frozen=True)
@@ -135,24 +151,39 @@ def tabular_config(row: Row) -> TabularConfig:
         >>> tabular_config(Row("mc", epsilon_decay=True, epsilon=0.3, episodes=1000)).epsilon_decay_episodes
         1000
     """
-    why = ("has no tabular family" if row.family not in DEFAULT_LR else "pins no epsilon and episodes"
-           if row.epsilon is None or row.episodes is None else "has env-specific variants" if row.variants else None)
+    why = (
+        "has no tabular family"
+        if row.family not in DEFAULT_LR
+        else "pins no epsilon and episodes"
+        if row.epsilon is None or row.episodes is None
+        else "has env-specific variants"
+        if row.variants
+        else None
+    )
     if why is not None:
         raise ValueError(RECIPE_ROW_ERR.format(row=row_name(row), why=why))
-    return TabularConfig(family=row.family, loop_penalty=row.loop_penalty, gamma=row.gamma, epsilon=row.epsilon,
-                         episodes=row.episodes, lr=DEFAULT_LR[row.family] if row.lr is None else row.lr,
-                         time_aware=row.time_aware, living_penalty=row.living_penalty, revisit_penalty=row.revisit_penalty,
-                         epsilon_decay_episodes=row.episodes if row.epsilon_decay else 0,
-                         **({"loop_mask_actions": "greedy"} if row.greedy_loops else {}),
-                         **({} if row.update is None else {"update": row.update}))
+    return TabularConfig(
+        family=row.family,
+        loop_penalty=row.loop_penalty,
+        gamma=row.gamma,
+        epsilon=row.epsilon,
+        episodes=row.episodes,
+        lr=DEFAULT_LR[row.family] if row.lr is None else row.lr,
+        time_aware=row.time_aware,
+        living_penalty=row.living_penalty,
+        revisit_penalty=row.revisit_penalty,
+        epsilon_decay_episodes=row.episodes if row.epsilon_decay else 0,
+        **({"loop_mask_actions": "greedy"} if row.greedy_loops else {}),
+        **({} if row.update is None else {"update": row.update}),
+    )
 
 
 def _recipe_overrides(row: Row) -> list[str]:
     """The hydra overrides of what ``row`` changes from ``recipes/conf``'s defaults (algo and gamma excluded)."""
     overrides = [] if row.update is None else [f"algo.update={row.update}"]
     overrides += ["algo.time_aware=true"] if row.time_aware else []
-    overrides += ["algo.living_penalty={:g}".format(row.living_penalty)] if row.living_penalty else []
-    overrides += ["algo.revisit_penalty={:g}".format(row.revisit_penalty)] if row.revisit_penalty else []
+    overrides += [f"algo.living_penalty={row.living_penalty:g}"] if row.living_penalty else []
+    overrides += [f"algo.revisit_penalty={row.revisit_penalty:g}"] if row.revisit_penalty else []
     overrides += ["algo.loop_mask_actions=greedy"] if row.greedy_loops else []
     overrides += ["algo.epsilon_decay_episodes=${train.episodes}"] if row.epsilon_decay else []
     overrides += [] if row.lr is None else [f"algo.lr={row.lr:g}"]
@@ -175,13 +206,25 @@ ROWS: dict[str, dict[str, Row]] = {
         **_named(
             Row("ql", loop_penalty=True, what="QL-LP, the paper's Eq. 10 (episode-mean update)"),
             Row("ql", update="sequential", what="QL, Algorithm 1's update literally (one step per transition)"),
-            Row("ql", loop_penalty=True, update="sequential", what="QL-LP, Algorithm 1 literally (one step per transition)"),
-            Row("ql", time_aware=True, what="QL at gamma 1 on a table indexed by (cell, steps left) (Pardo et al. 2018)"),
+            Row(
+                "ql",
+                loop_penalty=True,
+                update="sequential",
+                what="QL-LP, Algorithm 1 literally (one step per transition)",
+            ),
+            Row(
+                "ql", time_aware=True, what="QL at gamma 1 on a table indexed by (cell, steps left) (Pardo et al. 2018)"
+            ),
             Row("ql", loop_penalty=True, time_aware=True, what="QL-LP on the (cell, steps left) table"),
             Row("ql", living_penalty=0.01, what="QL at gamma 1, reward - 0.01 per step"),
             Row("ql", revisit_penalty=0.05, what="QL at gamma 1, reward - 0.05 per return to a visited cell"),
             Row("ql", loop_penalty=True, greedy_loops=True, what="QL-LP masking only loops of greedy actions"),
-            Row("ql", loop_penalty=True, epsilon_decay=True, what="QL-LP with epsilon falling linearly 0.3 -> 0 over the run"),
+            Row(
+                "ql",
+                loop_penalty=True,
+                epsilon_decay=True,
+                what="QL-LP with epsilon falling linearly 0.3 -> 0 over the run",
+            ),
             Row("mc", what="Monte-Carlo control, gamma 1"),
             Row("mc", loop_penalty=True, what="MC-LP, the paper's Eq. 9"),
         ),
@@ -190,7 +233,12 @@ ROWS: dict[str, dict[str, Row]] = {
         **_gammas("mc", "MC on pixels", gammas=(0.9, 0.99, 1.0)),
         **_named(
             Row("mc", loop_penalty=True, what="MC-LP, loop metric: the 32-unit cell (turns in place count as loops)"),
-            Row("mc", loop_penalty=True, variants=(NEW_DOOM_METRIC,), what="MC-LP, loop metric: a cell entered again after leaving it"),
+            Row(
+                "mc",
+                loop_penalty=True,
+                variants=(NEW_DOOM_METRIC,),
+                what="MC-LP, loop metric: a cell entered again after leaving it",
+            ),
             Row("mc", time_aware=True, what="MC at gamma 1, the fraction of steps left as a 4th image channel"),
             Row("mc", living_penalty=0.002, what="MC at gamma 1, reward - 0.002 per step"),
         ),
@@ -198,10 +246,18 @@ ROWS: dict[str, dict[str, Row]] = {
     "grasp": {
         **_gammas("ppo", "PPO on pixels", gammas=(0.7, 0.9, 0.99, 1.0)),
         **_named(
-            Row("ppo", loop_penalty=True, variants=(("eq11", "algo.mask_value_target=false"),),
-                what="PPO-LP, the paper's Eq. 11 alone (advantage x phi)"),
-            Row("ppo", loop_penalty=True, variants=(("maskedcritic", "algo.mask_value_target=true"),),
-                what="PPO-LP with the critic's target masked too (this project's extension)"),
+            Row(
+                "ppo",
+                loop_penalty=True,
+                variants=(("eq11", "algo.mask_value_target=false"),),
+                what="PPO-LP, the paper's Eq. 11 alone (advantage x phi)",
+            ),
+            Row(
+                "ppo",
+                loop_penalty=True,
+                variants=(("maskedcritic", "algo.mask_value_target=true"),),
+                what="PPO-LP with the critic's target masked too (this project's extension)",
+            ),
             Row("ppo", time_aware=True, what="PPO at gamma 1, the fraction of steps left as a 4th image channel"),
             Row("ppo", living_penalty=0.01, what="PPO at gamma 1, reward - 0.01 per step"),
         ),
@@ -212,9 +268,22 @@ ROW_SETS: dict[str, dict[str, tuple[str, ...]]] = {
     "cliff": {
         "paper": ("ql_gamma0.6", "ql_gamma0.9", "ql_gamma1.0", "ql_lp_gamma1.0", "mc_gamma1.0", "mc_lp_gamma1.0"),
         "gamma": tuple(f"ql_gamma{g}" for g in (0.6, 0.9, 0.99, 0.999, 1.0)),
-        "study": ("ql_gamma0.6", "ql_gamma0.9", "ql_gamma1.0", "ql_lp_gamma1.0", "ql_sequential_gamma1.0",
-                  "ql_lp_sequential_gamma1.0", "ql_time_gamma1.0", "ql_lp_time_gamma1.0", "ql_living0.01_gamma1.0",
-                  "ql_revisit0.05_gamma1.0", "ql_lp_greedy_gamma1.0", "ql_lp_decay_gamma1.0", "mc_gamma1.0", "mc_lp_gamma1.0"),
+        "study": (
+            "ql_gamma0.6",
+            "ql_gamma0.9",
+            "ql_gamma1.0",
+            "ql_lp_gamma1.0",
+            "ql_sequential_gamma1.0",
+            "ql_lp_sequential_gamma1.0",
+            "ql_time_gamma1.0",
+            "ql_lp_time_gamma1.0",
+            "ql_living0.01_gamma1.0",
+            "ql_revisit0.05_gamma1.0",
+            "ql_lp_greedy_gamma1.0",
+            "ql_lp_decay_gamma1.0",
+            "mc_gamma1.0",
+            "mc_lp_gamma1.0",
+        ),
     },
     "doom": {
         "paper": ("mc_gamma1.0", "mc_gamma0.9", "mc_lp_gamma1.0"),
@@ -224,7 +293,13 @@ ROW_SETS: dict[str, dict[str, tuple[str, ...]]] = {
     "grasp": {
         "paper": ("ppo_gamma0.7", "ppo_gamma1.0", "ppo_lp_eq11_gamma1.0"),
         "gamma": ("ppo_gamma0.7", "ppo_gamma0.9", "ppo_gamma0.99", "ppo_gamma1.0"),
-        "study": ("ppo_gamma0.7", "ppo_gamma1.0", "ppo_lp_eq11_gamma1.0", "ppo_lp_maskedcritic_gamma1.0", "ppo_time_gamma1.0"),
+        "study": (
+            "ppo_gamma0.7",
+            "ppo_gamma1.0",
+            "ppo_lp_eq11_gamma1.0",
+            "ppo_lp_maskedcritic_gamma1.0",
+            "ppo_time_gamma1.0",
+        ),
     },
 }
 # The cliff curves plot the exact greedy success, logged after every update, so its 10-episode Monte-Carlo check runs
@@ -246,7 +321,9 @@ def resolve_rows(env: str, names: Iterable[str]) -> list[str]:
         expanded = ROW_SETS[env].get(name, (name,))
         for row in expanded:
             if row not in ROWS[env]:
-                raise ValueError(UNKNOWN_ROW_ERR.format(row=row, env=env, rows=sorted(ROWS[env]), sets=sorted(ROW_SETS[env])))
+                raise ValueError(
+                    UNKNOWN_ROW_ERR.format(row=row, env=env, rows=sorted(ROWS[env]), sets=sorted(ROW_SETS[env]))
+                )
             if row not in rows:
                 rows.append(row)
     return rows
@@ -255,7 +332,15 @@ def resolve_rows(env: str, names: Iterable[str]) -> list[str]:
 def row_overrides(env: str, row: str, overrides: Iterable[str] = ()) -> list[str]:
     """The hydra overrides of one run of ``row`` (seed excluded): env, algo, gamma, the row's and the user's."""
     spec = ROWS[env][row]
-    return [f"env={env}", f"algo={spec.algo}", f"gamma={spec.gamma}", "progress=false", *ENV_OVERRIDES.get(env, ()), *_recipe_overrides(spec), *overrides]
+    return [
+        f"env={env}",
+        f"algo={spec.algo}",
+        f"gamma={spec.gamma}",
+        "progress=false",
+        *ENV_OVERRIDES.get(env, ()),
+        *_recipe_overrides(spec),
+        *overrides,
+    ]
 
 
 def row_config(config_dir: str | Path, env: str, row: str, seed: int, overrides: Iterable[str] = ()) -> dict[str, Any]:
@@ -274,12 +359,19 @@ def _at(episodes: int, epsilon: float, rows: Iterable[Row]) -> list[Row]:
     return [dataclasses.replace(row, episodes=episodes, epsilon=epsilon) for row in rows]
 
 
-QL_LP_ROWS = (Row("ql", loop_penalty=True), Row("ql", loop_penalty=True, greedy_loops=True),
-              Row("ql", loop_penalty=True, epsilon_decay=True), Row("ql", loop_penalty=True, time_aware=True))
+QL_LP_ROWS = (
+    Row("ql", loop_penalty=True),
+    Row("ql", loop_penalty=True, greedy_loops=True),
+    Row("ql", loop_penalty=True, epsilon_decay=True),
+    Row("ql", loop_penalty=True, time_aware=True),
+)
 
 
-def study_rows(budgets: Sequence[int] = (1000, 10000), sweep_epsilons: Sequence[float] = (0.05, 0.1),
-               best_baseline: Row = Row("ql", time_aware=True)) -> list[Row]:
+def study_rows(
+    budgets: Sequence[int] = (1000, 10000),
+    sweep_epsilons: Sequence[float] = (0.05, 0.1),
+    best_baseline: Row = Row("ql", time_aware=True),
+) -> list[Row]:
     """The rows of issue 12 item 3: at epsilon 0.3 every baseline and LP variant under each budget (both update rules
     for QL-LP, QL gamma 0.9 and MC/MC-LP), then the epsilon sweep for QL-LP, its variants and ``best_baseline``
     (default time-aware QL).
@@ -290,10 +382,19 @@ def study_rows(budgets: Sequence[int] = (1000, 10000), sweep_epsilons: Sequence[
     """
     main = [Row("ql", gamma=g) for g in (1.0, 0.999, 0.99, 0.9, 0.6)]
     main += QL_LP_ROWS
-    main += [Row("ql", time_aware=True), Row("mc"), Row("mc", loop_penalty=True), Row("ql", living_penalty=0.01),
-             Row("ql", revisit_penalty=0.01)]
-    main += [Row("ql", loop_penalty=True, update="episode_mean"), Row("ql", gamma=0.9, update="episode_mean"),
-             Row("mc", update="episode_mean"), Row("mc", loop_penalty=True, update="episode_mean")]
+    main += [
+        Row("ql", time_aware=True),
+        Row("mc"),
+        Row("mc", loop_penalty=True),
+        Row("ql", living_penalty=0.01),
+        Row("ql", revisit_penalty=0.01),
+    ]
+    main += [
+        Row("ql", loop_penalty=True, update="episode_mean"),
+        Row("ql", gamma=0.9, update="episode_mean"),
+        Row("mc", update="episode_mean"),
+        Row("mc", loop_penalty=True, update="episode_mean"),
+    ]
     rows = []
     for episodes in budgets:
         rows += _at(episodes, 0.3, main)
@@ -312,13 +413,22 @@ def demo_rows(episodes: int = 1000) -> list[Row]:
 def search_rows(budgets: Sequence[int] = (1000, 10000)) -> list[Row]:
     """Rows beyond the issue's list, in search of a method at 0.99 on every seed: Monte-Carlo (the best baseline at
     1000 episodes) at the QL rate, time-aware, and with epsilon decaying to 0."""
-    rows = [Row("mc", lr=0.1), Row("mc", loop_penalty=True, lr=0.1), Row("mc", time_aware=True), Row("mc", time_aware=True, lr=0.1),
-            Row("mc", lr=0.1, epsilon_decay=True), Row("mc", loop_penalty=True, lr=0.1, epsilon_decay=True),
-            Row("mc", time_aware=True, lr=0.1, epsilon_decay=True), Row("ql", time_aware=True, epsilon_decay=True)]
+    rows = [
+        Row("mc", lr=0.1),
+        Row("mc", loop_penalty=True, lr=0.1),
+        Row("mc", time_aware=True),
+        Row("mc", time_aware=True, lr=0.1),
+        Row("mc", lr=0.1, epsilon_decay=True),
+        Row("mc", loop_penalty=True, lr=0.1, epsilon_decay=True),
+        Row("mc", time_aware=True, lr=0.1, epsilon_decay=True),
+        Row("ql", time_aware=True, epsilon_decay=True),
+    ]
     return [row for episodes in budgets for row in _at(episodes, 0.3, rows)]
 
 
 #: The engine's row sets (``recipes/study_cliff.py --rows``): ``(budgets, sweep epsilons) -> rows``.
 ENGINE_ROW_SETS: dict[str, Callable[[Sequence[int], Sequence[float]], list[Row]]] = {
-    "study": study_rows, "search": lambda budgets, _epsilons: search_rows(budgets),
-    "demo": lambda budgets, _epsilons: [r for b in budgets for r in demo_rows(b)]}
+    "study": study_rows,
+    "search": lambda budgets, _epsilons: search_rows(budgets),
+    "demo": lambda budgets, _epsilons: [r for b in budgets for r in demo_rows(b)],
+}

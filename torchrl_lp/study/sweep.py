@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from omegaconf import OmegaConf
 
@@ -26,25 +27,45 @@ from torchrl_lp.training.run_dir import CHECKPOINT_FILE, CONFIG_FILE, RESULTS_FI
 __all__ = ["plan_runs", "sweep_commands"]
 
 NOT_COMPARED = ("resume", "overwrite", "progress")  # keys that do not change what a run computes
-PENDING = {"new": [], "resume": ["resume=true"], "restart": ["overwrite=true"]}  # a pending run's state -> its overrides
+PENDING = {
+    "new": [],
+    "resume": ["resume=true"],
+    "restart": ["overwrite=true"],
+}  # a pending run's state -> its overrides
 
-OTHER_CONFIG_ERR = ("{path} holds a run of another config (differing keys: {keys}); a sweep never overwrites a run: "
-                    "pass another --out, or delete that directory to rerun it.")
-UNVERIFIABLE_RUN_ERR = ("{path} holds no 'config', so it cannot be told apart from a run of another config: publish it "
-                        "again from its run directory (--publish-only), or delete it to rerun it.")
+OTHER_CONFIG_ERR = (
+    "{path} holds a run of another config (differing keys: {keys}); a sweep never overwrites a run: "
+    "pass another --out, or delete that directory to rerun it."
+)
+UNVERIFIABLE_RUN_ERR = (
+    "{path} holds no 'config', so it cannot be told apart from a run of another config: publish it "
+    "again from its run directory (--publish-only), or delete it to rerun it."
+)
 
 
 def _differing_keys(saved: Any, wanted: Any, prefix: str = "") -> list[str]:
     """The keys whose values differ. Only keys both configs hold are compared: a key added to the configs since the
     run was made (a new option, off by default) or removed from them does not make a finished run another one."""
     if isinstance(saved, dict) and isinstance(wanted, dict):
-        return [k for key in sorted(set(saved) & set(wanted)) if not (not prefix and key in NOT_COMPARED)
-                for k in _differing_keys(saved[key], wanted[key], f"{prefix}{key}.")]
+        return [
+            k
+            for key in sorted(set(saved) & set(wanted))
+            if not (not prefix and key in NOT_COMPARED)
+            for k in _differing_keys(saved[key], wanted[key], f"{prefix}{key}.")
+        ]
     return [] if saved == wanted else [prefix.rstrip(".")]
 
 
-def plan_runs(env: str, rows: Iterable[str], seeds: Iterable[int], *, out_dir: str | Path, config_dir: str | Path,
-              overrides: Iterable[str] = (), published_root: str | Path | None = None) -> list[PlannedRun]:
+def plan_runs(
+    env: str,
+    rows: Iterable[str],
+    seeds: Iterable[int],
+    *,
+    out_dir: str | Path,
+    config_dir: str | Path,
+    overrides: Iterable[str] = (),
+    published_root: str | Path | None = None,
+) -> list[PlannedRun]:
     """Every (row, seed) run's state: ``finished`` (results.json of the same config), ``published`` (no run directory,
     but a run of the same config under ``published_root``), ``resume`` (a checkpoint of the same config), ``restart``
     (the same config, killed before its first checkpoint: nothing to resume from) or ``new``.
@@ -78,8 +99,15 @@ def _refuse_other_config(path: Path, saved: dict[str, Any], wanted: dict[str, An
         raise ValueError(OTHER_CONFIG_ERR.format(path=path, keys=differing))
 
 
-def sweep_commands(plan: Iterable[PlannedRun], *, jobs: int, out_dir: str | Path, train_script: str | Path, launcher: str = "joblib",
-                   overrides: Iterable[str] = ()) -> list[list[str]]:
+def sweep_commands(
+    plan: Iterable[PlannedRun],
+    *,
+    jobs: int,
+    out_dir: str | Path,
+    train_script: str | Path,
+    launcher: str = "joblib",
+    overrides: Iterable[str] = (),
+) -> list[list[str]]:
     """Hydra multiruns of the pending runs of ``plan``: per row, one over its new seeds, one (``resume=true``) over its
     interrupted ones and one (``overwrite=true``) over those killed before their first checkpoint.
     ``launcher="joblib"`` runs ``jobs`` runs at a time here; another hydra launcher (e.g. ``submitit_slurm``) gets them
@@ -94,13 +122,28 @@ def sweep_commands(plan: Iterable[PlannedRun], *, jobs: int, out_dir: str | Path
         env=doom [] seed=2,3
         env=doom ['overwrite=true'] seed=4
     """
-    launch = ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else [f"hydra/launcher={launcher}"]
+    launch = (
+        ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"]
+        if launcher == "joblib"
+        else [f"hydra/launcher={launcher}"]
+    )
     groups: dict[tuple[str, str, str], list[int]] = {}
     for run in plan:
         if run.state in PENDING:
             groups.setdefault((run.env, run.row, run.state), []).append(run.seed)
     commands = []
     for (env, row, state), seeds in groups.items():
-        commands.append([sys.executable, str(train_script), "-m", *launch, *row_overrides(env, row, overrides), *PENDING[state],
-                         f"hydra.sweep.dir={Path(out_dir) / env / row}", "seed=" + ",".join(map(str, seeds)), "hydra.sweep.subdir=seed${seed}"])
+        commands.append(
+            [
+                sys.executable,
+                str(train_script),
+                "-m",
+                *launch,
+                *row_overrides(env, row, overrides),
+                *PENDING[state],
+                f"hydra.sweep.dir={Path(out_dir) / env / row}",
+                "seed=" + ",".join(map(str, seeds)),
+                "hydra.sweep.subdir=seed${seed}",
+            ]
+        )
     return commands

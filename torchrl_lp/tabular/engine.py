@@ -129,7 +129,12 @@ class TabularConfig:
             ("epsilon", self.epsilon, lambda v: 0.0 <= v <= 1.0, "in [0, 1]"),
             ("living_penalty", self.living_penalty, lambda v: v >= 0.0, ">= 0"),
             ("revisit_penalty", self.revisit_penalty, lambda v: v >= 0.0, ">= 0"),
-            ("epsilon_decay_episodes", self.epsilon_decay_episodes, lambda v: isinstance(v, int) and v >= 0, "an integer >= 0"),
+            (
+                "epsilon_decay_episodes",
+                self.epsilon_decay_episodes,
+                lambda v: isinstance(v, int) and v >= 0,
+                "an integer >= 0",
+            ),
             ("episodes", self.episodes, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
             ("envs_per_update", self.envs_per_update, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
         ]
@@ -210,7 +215,13 @@ class SampledEvaluation:
 
 def _check_seeds(seeds, *, distinct: bool = True) -> torch.Tensor:
     seeds = torch.as_tensor(seeds)
-    if seeds.ndim != 1 or seeds.numel() == 0 or seeds.dtype.is_floating_point or (seeds < 0).any() or (distinct and seeds.unique().numel() != seeds.numel()):
+    if (
+        seeds.ndim != 1
+        or seeds.numel() == 0
+        or seeds.dtype.is_floating_point
+        or (seeds < 0).any()
+        or (distinct and seeds.unique().numel() != seeds.numel())
+    ):
         raise ValueError(SEEDS_ERR.format(seeds=seeds))
     return seeds.to(torch.int64)
 
@@ -244,9 +255,15 @@ class _Slots:
         def column(name: str, dtype=torch.float64) -> torch.Tensor:
             return torch.tensor([getattr(c, name) for c in configs], dtype=dtype)
 
-        return cls(configs=configs, gamma=column("gamma"), lr=column("lr"), loop_penalty=column("loop_penalty", torch.bool),
-                   greedy_loops=torch.tensor([c.loop_mask_actions == "greedy" for c in configs]),
-                   living_penalty=column("living_penalty"), revisit_penalty=column("revisit_penalty"))
+        return cls(
+            configs=configs,
+            gamma=column("gamma"),
+            lr=column("lr"),
+            loop_penalty=column("loop_penalty", torch.bool),
+            greedy_loops=torch.tensor([c.loop_mask_actions == "greedy" for c in configs]),
+            living_penalty=column("living_penalty"),
+            revisit_penalty=column("revisit_penalty"),
+        )
 
     @property
     def first(self) -> TabularConfig:
@@ -303,8 +320,9 @@ def _q_rows(q: torch.Tensor, time_index: int, states: torch.Tensor) -> torch.Ten
     return q[seeds, time_index, states]
 
 
-def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode: int, num_episodes: int,
-                    epsilon: float | torch.Tensor) -> EpisodeBatch:
+def sample_episodes(
+    mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode: int, num_episodes: int, epsilon: float | torch.Tensor
+) -> EpisodeBatch:
     """``num_episodes`` epsilon-greedy episodes per seed, numbered from ``first_episode``, acting on tables ``q``
     (``epsilon``: one value, or one per slot ``[N]``).
 
@@ -313,8 +331,13 @@ def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode:
     """
     n, horizon = seeds.numel(), mdp.max_steps
     time_aware = q.shape[1] > 1
-    counters = (seeds.view(-1, 1, 1, 1), TRAIN, (first_episode + torch.arange(num_episodes)).view(1, -1, 1, 1),
-                torch.arange(horizon + 1).view(1, 1, -1, 1), torch.arange(N_STREAMS).view(1, 1, 1, -1))
+    counters = (
+        seeds.view(-1, 1, 1, 1),
+        TRAIN,
+        (first_episode + torch.arange(num_episodes)).view(1, -1, 1, 1),
+        torch.arange(horizon + 1).view(1, 1, -1, 1),
+        torch.arange(N_STREAMS).view(1, 1, 1, -1),
+    )
     u = uniforms(*counters)  # [N, E, max_steps + 1, streams]
     shape = (n, num_episodes, horizon)
     record = {name: torch.zeros(shape, dtype=torch.int64) for name in ("states", "actions", "next_states")}
@@ -335,7 +358,11 @@ def sample_episodes(mdp, q: torch.Tensor, seeds: torch.Tensor, *, first_episode:
         next_state = _transition(mdp, state, action, u[:, :, t, TRANSITION])
         success = mdp.goal[next_state]
         terminated = success | mdp.failure[next_state]
-        record["states"][:, :, t], record["actions"][:, :, t], record["next_states"][:, :, t] = state, action, next_state
+        record["states"][:, :, t], record["actions"][:, :, t], record["next_states"][:, :, t] = (
+            state,
+            action,
+            next_state,
+        )
         flags["success"][:, :, t] = success & active
         flags["terminated"][:, :, t] = terminated & active
         flags["valid"][:, :, t] = active
@@ -354,12 +381,16 @@ def loop_masks(batch: EpisodeBatch, *, actions: str = "all") -> torch.Tensor:
     action was greedy zeroes the targets inside it.
     """
     if actions not in LOOP_MASK_ACTIONS:
-        raise ValueError(TabularConfig.CHOICE_ERR.format(name="loop_mask_actions", choices=list(LOOP_MASK_ACTIONS), value=actions))
+        raise ValueError(
+            TabularConfig.CHOICE_ERR.format(name="loop_mask_actions", choices=list(LOOP_MASK_ACTIONS), value=actions)
+        )
     ends = batch.ends if actions == "all" else batch.ends | ~batch.greedy
     return loop_mask(batch.states, ends)
 
 
-def shaped_rewards(batch: EpisodeBatch, *, living_penalty: float | torch.Tensor = 0.0, revisit_penalty: float | torch.Tensor = 0.0) -> torch.Tensor:
+def shaped_rewards(
+    batch: EpisodeBatch, *, living_penalty: float | torch.Tensor = 0.0, revisit_penalty: float | torch.Tensor = 0.0
+) -> torch.Tensor:
     """Rewards ``[N, E, T]`` (float64): 1 on entering a goal, minus the living penalty on every step, minus the revisit
     penalty on every transition whose next step's state already occurred in the episode (the recipe path's
     :class:`~torchrl_lp.transforms.RevisitPenalty`); 0 on padding. Each penalty is one value or one per slot ``[N]``."""
@@ -400,8 +431,14 @@ def _mc_targets(gamma: float, batch: EpisodeBatch, reward, phi) -> torch.Tensor:
     return loop_penalised_return(returns, phi)
 
 
-def update_tables(mdp, q: torch.Tensor, configs: TabularConfig | Sequence[TabularConfig], batch: EpisodeBatch, reward: torch.Tensor,
-                  phi: torch.Tensor) -> None:
+def update_tables(
+    mdp,
+    q: torch.Tensor,
+    configs: TabularConfig | Sequence[TabularConfig],
+    batch: EpisodeBatch,
+    reward: torch.Tensor,
+    phi: torch.Tensor,
+) -> None:
     """Learns in place from ``batch``'s episodes, episode ``e = 0, 1, ...`` in turn, by the update rule of ``configs``
     (one config, or one per slot sharing :data:`STRUCTURAL_FIELDS`); ``phi`` is used by the slots with the Loop Penalty.
 
@@ -432,11 +469,16 @@ def update_tables(mdp, q: torch.Tensor, configs: TabularConfig | Sequence[Tabula
 
 
 def _slice(batch: EpisodeBatch, episodes: slice) -> EpisodeBatch:
-    fields = {name: getattr(batch, name)[:, episodes] for name in ("states", "actions", "next_states", "success", "terminated", "valid", "greedy")}
+    fields = {
+        name: getattr(batch, name)[:, episodes]
+        for name in ("states", "actions", "next_states", "success", "terminated", "valid", "greedy")
+    }
     return EpisodeBatch(**fields, max_steps=batch.max_steps)
 
 
-def train_seeds(mdp, config: TabularConfig, seeds, *, exact_success=None, curve_every: int = 0, progress=None) -> TrainResult:
+def train_seeds(
+    mdp, config: TabularConfig, seeds, *, exact_success=None, curve_every: int = 0, progress=None
+) -> TrainResult:
     """Trains one table per seed on ``mdp`` (a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`) by ``config``.
 
     Args:
@@ -459,10 +501,14 @@ def train_seeds(mdp, config: TabularConfig, seeds, *, exact_success=None, curve_
         [1.0, 0.9801, 0.972]
     """
     seeds = _check_seeds(seeds)
-    return train_slots(mdp, [config] * seeds.numel(), seeds, exact_success=exact_success, curve_every=curve_every, progress=progress)
+    return train_slots(
+        mdp, [config] * seeds.numel(), seeds, exact_success=exact_success, curve_every=curve_every, progress=progress
+    )
 
 
-def train_slots(mdp, configs: Sequence[TabularConfig], seeds, *, exact_success=None, curve_every: int = 0, progress=None) -> TrainResult:
+def train_slots(
+    mdp, configs: Sequence[TabularConfig], seeds, *, exact_success=None, curve_every: int = 0, progress=None
+) -> TrainResult:
     """Like :func:`train_seeds` with one (config, seed) per slot: several rows in one batch. The configs must share
     :data:`STRUCTURAL_FIELDS` (and gamma for MC); a (config, seed) pair gives the same result in any batch."""
     seeds = _check_seeds(seeds, distinct=False)
@@ -478,21 +524,38 @@ def train_slots(mdp, configs: Sequence[TabularConfig], seeds, *, exact_success=N
     greedy_loops = slots.greedy_loops.view(-1, 1, 1)
     while done_episodes < config.episodes:
         count = min(config.envs_per_update, config.episodes - done_episodes)
-        batch = sample_episodes(mdp, q, seeds, first_episode=done_episodes, num_episodes=count, epsilon=slots.epsilon_at(done_episodes))
+        batch = sample_episodes(
+            mdp, q, seeds, first_episode=done_episodes, num_episodes=count, epsilon=slots.epsilon_at(done_episodes)
+        )
         full_mask = loop_masks(batch)
-        phi = torch.where(greedy_loops, loop_masks(batch, actions="greedy"), full_mask) if greedy_loops.any() else full_mask
+        phi = (
+            torch.where(greedy_loops, loop_masks(batch, actions="greedy"), full_mask)
+            if greedy_loops.any()
+            else full_mask
+        )
         reward = shaped_rewards(batch, living_penalty=slots.living_penalty, revisit_penalty=slots.revisit_penalty)
         update_tables(mdp, q, slots.configs, batch, reward, phi.to(torch.float64))
         frames += batch.valid.sum((1, 2))
         successes += batch.success.sum((1, 2))
         masked += (batch.valid & ~full_mask).sum((1, 2))
         previous, done_episodes = done_episodes, done_episodes + count
-        if curve_every and exact_success is not None and (done_episodes // curve_every > previous // curve_every or done_episodes == config.episodes):
+        if (
+            curve_every
+            and exact_success is not None
+            and (done_episodes // curve_every > previous // curve_every or done_episodes == config.episodes)
+        ):
             curve.append((done_episodes, exact_success(greedy_tables(mdp, q))))
         if progress is not None:
             progress.update(count)
-    return TrainResult(seeds=seeds, q=q, policy=greedy_tables(mdp, q), frames=frames, train_successes=successes,
-                       loop_rate=masked.to(torch.float64) / frames.clamp(min=1), curve=curve)
+    return TrainResult(
+        seeds=seeds,
+        q=q,
+        policy=greedy_tables(mdp, q),
+        frames=frames,
+        train_successes=successes,
+        loop_rate=masked.to(torch.float64) / frames.clamp(min=1),
+        curve=curve,
+    )
 
 
 def evaluate_sampled(mdp, policy: torch.Tensor, seeds, *, episodes: int = 1000) -> SampledEvaluation:

@@ -40,7 +40,9 @@ class Learner(nn.Module):
         transition alone in time order (``sequential``), every episode in turn (``episode_mean``), or the transitions
         in a random order, ``size`` at a time (``minibatch``; all at once for ``size == 0``)."""
         if update in TABULAR_UPDATE_RULES:  # the pure core's steps of each episode, as the tabular engine takes them
-            lengths = torch.unique_consecutive(episode_ids(episodes.get(("next", "done")).reshape(-1)), return_counts=True)[1]
+            lengths = torch.unique_consecutive(
+                episode_ids(episodes.get(("next", "done")).reshape(-1)), return_counts=True
+            )[1]
             for episode in episodes.split(lengths.tolist(), 0):
                 for steps in update_steps(update, episode.batch_size[0]):
                     yield episode[steps]
@@ -82,14 +84,22 @@ class ValueLearner(Learner):
         self.policy = TensorDictSequential(self.greedy, self.explore)
         # Training episodes learnt from so far: a buffer, so that a resumed run continues the epsilon schedule.
         self.register_buffer("episodes_seen", torch.zeros((), dtype=torch.int64))
-        loss_kwargs = dict(loop_penalty=config.loop_penalty, gamma=config.gamma, loss_function="half_l2" if self.tabular else "l2",
-                           reduction="none" if self.tabular else "mean")
+        loss_kwargs = dict(
+            loop_penalty=config.loop_penalty,
+            gamma=config.gamma,
+            loss_function="half_l2" if self.tabular else "l2",
+            reduction="none" if self.tabular else "mean",
+        )
         if config.family == "mc":
             self.loss = MCLPLoss(self.greedy, **loss_kwargs)
         else:
             self.loss = DQNLPLoss(self.greedy, delay_value=config.target_update_interval > 0, **loss_kwargs)
         target_network = isinstance(config, QLConfig) and config.target_update_interval > 0  # MC has no target network
-        self.target_updater = HardUpdate(self.loss, value_network_update_interval=config.target_update_interval) if target_network else None
+        self.target_updater = (
+            HardUpdate(self.loss, value_network_update_interval=config.target_update_interval)
+            if target_network
+            else None
+        )
         self.is_mc = config.family == "mc"
         self.config = config
         optimizer = torch.optim.SGD if self.tabular else torch.optim.Adam
@@ -185,7 +195,9 @@ class PPOLearner(Learner):
 
 
 @torch.no_grad()
-def write_gae(batch: TensorDictBase, critic, estimator: GAE, *, in_key, value: torch.Tensor | None = None) -> TensorDictBase:
+def write_gae(
+    batch: TensorDictBase, critic, estimator: GAE, *, in_key, value: torch.Tensor | None = None
+) -> TensorDictBase:
     """Writes GAE's ``advantage`` and ``value_target`` into a flat batch of consecutive transitions: whole episodes one
     after the other, the last of which may be cut at the batch's end (one env's rollout).
 

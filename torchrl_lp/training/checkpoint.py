@@ -33,12 +33,14 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 MISSING_ERR = "No checkpoint at {path}: resume=true needs a run directory that holds one (hydra.run.dir=<earlier run>)."
-CORRUPT_ERR = (
-    "Checkpoint {path} cannot be read ({reason}): the file is truncated or corrupted. {remedy}"
+CORRUPT_ERR = "Checkpoint {path} cannot be read ({reason}): the file is truncated or corrupted. {remedy}"
+CORRUPT_REMEDY_PREVIOUS = (
+    "resume=true falls back to the previous checkpoint {previous}; delete {path} to use it by hand."
 )
-CORRUPT_REMEDY_PREVIOUS = "resume=true falls back to the previous checkpoint {previous}; delete {path} to use it by hand."
 CORRUPT_REMEDY_NONE = "There is no previous checkpoint ({previous}): start the run again in a fresh directory."
-FALLBACK_WARNING = "Checkpoint {path} cannot be read ({reason}); resuming from the previous checkpoint {previous} instead."
+FALLBACK_WARNING = (
+    "Checkpoint {path} cannot be read ({reason}); resuming from the previous checkpoint {previous} instead."
+)
 WRITE_ERR = (
     "Could not write checkpoint {path} ({reason}). The last good checkpoint is untouched; free disk space or fix the "
     "permissions of {folder}, then rerun with resume=true."
@@ -69,7 +71,13 @@ def rng_state() -> dict[str, Any]:
     kind, keys, pos, has_gauss, cached = np.random.get_state()
     return {
         "torch": torch.get_rng_state(),
-        "numpy": {"kind": kind, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos), "has_gauss": int(has_gauss), "cached": float(cached)},
+        "numpy": {
+            "kind": kind,
+            "keys": torch.from_numpy(keys.astype(np.int64)),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "cached": float(cached),
+        },
         "python": random.getstate(),
     }
 
@@ -78,7 +86,13 @@ def set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     numpy_state = state["numpy"]
     np.random.set_state(
-        (numpy_state["kind"], numpy_state["keys"].numpy().astype(np.uint32), numpy_state["pos"], numpy_state["has_gauss"], numpy_state["cached"])
+        (
+            numpy_state["kind"],
+            numpy_state["keys"].numpy().astype(np.uint32),
+            numpy_state["pos"],
+            numpy_state["has_gauss"],
+            numpy_state["cached"],
+        )
     )
     version, internal, gauss = state["python"]
     random.setstate((version, tuple(internal), gauss))
@@ -123,7 +137,9 @@ def _read(path: Path, map_location: MapLocation) -> dict[str, Any]:
     except Exception as err:  # truncated zip, bad pickle, wrong magic: torch raises several types
         previous = previous_checkpoint(path)
         remedy = CORRUPT_REMEDY_PREVIOUS if previous.is_file() else CORRUPT_REMEDY_NONE
-        raise CheckpointError(CORRUPT_ERR.format(path=path, reason=_reason(err), remedy=remedy.format(path=path, previous=previous))) from err
+        raise CheckpointError(
+            CORRUPT_ERR.format(path=path, reason=_reason(err), remedy=remedy.format(path=path, previous=previous))
+        ) from err
 
 
 def _reason(err: BaseException) -> str:
@@ -206,7 +222,9 @@ class RunDirLock:
         except BlockingIOError:
             pid, host = self._holder(file)
             file.close()
-            raise RuntimeError(self.LOCKED_ERR.format(path=self.path.parent, pid=pid, host=host, lock=self.path)) from None
+            raise RuntimeError(
+                self.LOCKED_ERR.format(path=self.path.parent, pid=pid, host=host, lock=self.path)
+            ) from None
         pid, host = self._holder(file)
         if pid != "?":
             log.warning(STALE_LOCK_WARNING.format(lock=self.path, pid=pid, host=host))

@@ -22,7 +22,7 @@ from __future__ import annotations
 import gc
 import os
 import traceback
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase
@@ -32,12 +32,23 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from torchrl_lp.training.episodes import first_episodes
 
-__all__ = ["COLLECTORS", "DevicePolicy", "EpisodeCollector", "FirstEpisodes", "WorkerEnvFactory", "WorkerTrajIds", "check_collector", "make_collector"]
+__all__ = [
+    "COLLECTORS",
+    "DevicePolicy",
+    "EpisodeCollector",
+    "FirstEpisodes",
+    "WorkerEnvFactory",
+    "WorkerTrajIds",
+    "check_collector",
+    "make_collector",
+]
 
 COLLECTORS = ("sync", "multisync", "ray")
 UNKNOWN_COLLECTOR_ERR = "Unknown collector {name!r}; choose one of {choices}."
 WORKERS_ERR = "collector {name!r}: collector.num_workers must be a positive integer, got {num_workers!r}."
-UNEVEN_SPLIT_ERR = "collector {name!r}: train.num_envs={num_envs} must be a multiple of collector.num_workers={num_workers}."
+UNEVEN_SPLIT_ERR = (
+    "collector {name!r}: train.num_envs={num_envs} must be a multiple of collector.num_workers={num_workers}."
+)
 RAY_MISSING_ERR = "collector 'ray' needs Ray: pip install 'torchrl-lp[ray]' (or pip install 'ray>=2.60')."
 RAY_CPUS_ERR = "collector 'ray': worker_cpus must be > 0, got {value!r}."
 TRAJ_IDS = ("collector", "traj_ids")
@@ -57,7 +68,11 @@ class DevicePolicy:
     """
 
     def __init__(self, policy, env_device, device):
-        self.policy, self.env_device, self.device = policy, torch.device(env_device or "cpu"), torch.device(device or "cpu")
+        self.policy, self.env_device, self.device = (
+            policy,
+            torch.device(env_device or "cpu"),
+            torch.device(device or "cpu"),
+        )
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         if self.device == self.env_device:
@@ -148,7 +163,11 @@ class EpisodeCollector:
                     break
                 td = step_mdp(td, exclude_action=False)
         if bool(live.any()):
-            raise RuntimeError(self.UNFINISHED_ERR.format(slots=live.reshape(-1).nonzero().squeeze(-1).tolist()[:10], max_steps=self.max_steps))
+            raise RuntimeError(
+                self.UNFINISHED_ERR.format(
+                    slots=live.reshape(-1).nonzero().squeeze(-1).tolist()[:10], max_steps=self.max_steps
+                )
+            )
         stepped = torch.stack(stepped, -1)
         episodes = torch.stack(steps, len(shape))[stepped]
         slots = torch.arange(self.num_envs, device=env.device).reshape(*shape, 1).expand(stepped.shape)[stepped]
@@ -302,10 +321,17 @@ def make_collector(
     check_collector(name, num_envs=num_envs, num_workers=num_workers)
     frames_per_batch = num_envs * max_steps
     if name == "sync":
-        return EpisodeCollector(env if env is not None else make_env(num_envs, seed), policy, max_steps=max_steps,
-                                batches=-(-total_frames // frames_per_batch), device=device)
+        return EpisodeCollector(
+            env if env is not None else make_env(num_envs, seed),
+            policy,
+            max_steps=max_steps,
+            batches=-(-total_frames // frames_per_batch),
+            device=device,
+        )
     common = dict(frames_per_batch=frames_per_batch, total_frames=total_frames, reset_at_each_iter=True)
-    factories = [WorkerEnvFactory(make_env, num_envs=num_envs // num_workers, seed=seed, worker=w) for w in range(num_workers)]
+    factories = [
+        WorkerEnvFactory(make_env, num_envs=num_envs // num_workers, seed=seed, worker=w) for w in range(num_workers)
+    ]
     if name == "multisync":
         try:
             return FirstEpisodes(MultiSyncCollector(factories, policy, **common))
@@ -317,8 +343,8 @@ def make_collector(
             gc.collect()
             raise
     try:
-        from torchrl.collectors.distributed import RayCollector
         import ray  # noqa: F401  (RayCollector imports lazily; fail here, clearly)
+        from torchrl.collectors.distributed import RayCollector
     except ImportError as err:
         raise ImportError(RAY_MISSING_ERR) from err
     if worker_cpus is None:

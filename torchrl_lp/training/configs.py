@@ -18,8 +18,19 @@ from omegaconf import OmegaConf
 
 from torchrl_lp.objectives.functional import LOOP_MASK_ACTIONS, TABULAR_UPDATE_RULES
 
-__all__ = ["AlgoConfig", "ValueConfig", "QLConfig", "MCConfig", "PPOConfig", "FAMILIES", "UPDATE_RULES",
-           "LOOP_MASK_ACTIONS", "algo_name", "make_algo_config", "check_values"]
+__all__ = [
+    "AlgoConfig",
+    "ValueConfig",
+    "QLConfig",
+    "MCConfig",
+    "PPOConfig",
+    "FAMILIES",
+    "UPDATE_RULES",
+    "LOOP_MASK_ACTIONS",
+    "algo_name",
+    "make_algo_config",
+    "check_values",
+]
 
 #: How a value learner turns a batch of whole episodes into SGD steps (``algo.update``):
 #: ``sequential``: Algorithm 1 taken literally, one step per transition in time order (a QL target reads the table as
@@ -198,7 +209,9 @@ def _register_lp_aliases() -> None:
     OmegaConf.register_new_resolver("algo_name", algo_name, replace=True)
     store = ConfigStore.instance()
     for family in FAMILIES:
-        store.store(group="algo", name=family + LP_ALIAS_SUFFIX, node={"defaults": [family, "_self_"], "loop_penalty": True})
+        store.store(
+            group="algo", name=family + LP_ALIAS_SUFFIX, node={"defaults": [family, "_self_"], "loop_penalty": True}
+        )
 
 
 _register_lp_aliases()

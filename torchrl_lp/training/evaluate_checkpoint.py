@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 from omegaconf import OmegaConf
-from torchrl.envs import EnvBase, UnaryTransform
+from torchrl.envs import UnaryTransform
 from torchrl.envs.utils import set_exploration_type
 from torchrl.record import VideoRecorder
 
@@ -30,12 +30,22 @@ __all__ = ["EVALUATION_FILE", "VIDEO_TAG", "as_uint8_frames", "evaluate_run", "r
 VIDEO_TAG = "episodes"
 NOT_A_RUN_ERR = "No config.yaml in {run_dir}: run_dir must be a run directory of recipes/train.py (it holds config.yaml and checkpoint.pt)."
 EXPLORATION_ERR = "exploration must be one of {choices} (or null: the run's eval.exploration), got {value!r}."
-NO_PIXELS_ERR = ("video=true needs a 'pixels' observation, and env {name!r} emits none here (its keys: {keys}); for the "
-                 "grasp env train with env.kwargs.env_kwargs.obs_mode=pixels.")
+NO_PIXELS_ERR = (
+    "video=true needs a 'pixels' observation, and env {name!r} emits none here (its keys: {keys}); for the "
+    "grasp env train with env.kwargs.env_kwargs.obs_mode=pixels."
+)
 
 
-def evaluate_run(run_dir: str | Path, *, episodes: int, num_envs: int, seed: int, exploration: str | None = None,
-                 video_episodes: int = 0, logger: str = "csv") -> dict[str, Any]:
+def evaluate_run(
+    run_dir: str | Path,
+    *,
+    episodes: int,
+    num_envs: int,
+    seed: int,
+    exploration: str | None = None,
+    video_episodes: int = 0,
+    logger: str = "csv",
+) -> dict[str, Any]:
     """Evaluates the checkpoint of the run in ``run_dir`` and writes ``evaluate.json`` there.
 
     Args:
@@ -67,22 +77,41 @@ def evaluate_run(run_dir: str | Path, *, episodes: int, num_envs: int, seed: int
     try:
         learner = make_learner(task, env, algo_config(cfg))
         learner.load_state_dict(checkpoint["learner"])
-        result = evaluate_success(env, learner.greedy, episodes=episodes, max_steps=task.max_steps,
-                                  exploration_type=EVAL_EXPLORATION[exploration])
+        result = evaluate_success(
+            env,
+            learner.greedy,
+            episodes=episodes,
+            max_steps=task.max_steps,
+            exploration_type=EVAL_EXPLORATION[exploration],
+        )
     finally:
         env.close()
     evaluation = {
-        "run_dir": str(run_dir), "env": cfg.env.name, "algo": cfg.algo.name, "gamma": float(cfg.gamma), "seed": int(cfg.seed),
-        "checkpoint_iteration": int(checkpoint["iteration"]), "checkpoint_episodes": int(checkpoint["episodes"]),
-        "episodes": result.episodes, "successes": result.successes, "success_rate": result.success_rate,
-        "ci_low": result.ci_low, "ci_high": result.ci_high, "confidence": result.confidence,
-        "mean_episode_length": result.mean_length, "risky_success_fraction": result.risky_success_fraction,
-        "exploration": exploration, "eval_seed": seed, "video": None,
+        "run_dir": str(run_dir),
+        "env": cfg.env.name,
+        "algo": cfg.algo.name,
+        "gamma": float(cfg.gamma),
+        "seed": int(cfg.seed),
+        "checkpoint_iteration": int(checkpoint["iteration"]),
+        "checkpoint_episodes": int(checkpoint["episodes"]),
+        "episodes": result.episodes,
+        "successes": result.successes,
+        "success_rate": result.success_rate,
+        "ci_low": result.ci_low,
+        "ci_high": result.ci_high,
+        "confidence": result.confidence,
+        "mean_episode_length": result.mean_length,
+        "risky_success_fraction": result.risky_success_fraction,
+        "exploration": exploration,
+        "eval_seed": seed,
+        "video": None,
     }
     if video_episodes > 0:
         experiment = make_logger(logger, run_dir, "evaluate")
         experiment.log_hparams(flat_hparams({"evaluate": {k: v for k, v in evaluation.items() if k != "video"}}))
-        evaluation["video"] = record_video(task, learner, experiment, episodes=video_episodes, seed=seed, exploration=exploration)
+        evaluation["video"] = record_video(
+            task, learner, experiment, episodes=video_episodes, seed=seed, exploration=exploration
+        )
     (run_dir / EVALUATION_FILE).write_text(json.dumps(evaluation, indent=2))
     return evaluation
 
@@ -105,8 +134,12 @@ def record_video(task, learner, logger, *, episodes: int, seed: int, exploration
         keys = env.observation_spec.keys(True)
         if "pixels" not in keys:
             raise KeyError(NO_PIXELS_ERR.format(name=task.name, keys=sorted(map(str, keys))))
-        if env.observation_spec["pixels"].dtype.is_floating_point:  # ToTensorImage's [0, 1] floats: VideoRecorder wants uint8
-            env = env.append_transform(UnaryTransform(in_keys=["pixels"], out_keys=["video_frames"], fn=as_uint8_frames))
+        if env.observation_spec[
+            "pixels"
+        ].dtype.is_floating_point:  # ToTensorImage's [0, 1] floats: VideoRecorder wants uint8
+            env = env.append_transform(
+                UnaryTransform(in_keys=["pixels"], out_keys=["video_frames"], fn=as_uint8_frames)
+            )
             in_key = "video_frames"
         else:
             in_key = "pixels"
@@ -118,5 +151,9 @@ def record_video(task, learner, logger, *, episodes: int, seed: int, exploration
         recorder.dump()
     finally:
         env.close()
-    videos = sorted(Path(logger.log_dir, logger.exp_name, "videos").glob(f"{VIDEO_TAG}_*")) if hasattr(logger, "exp_name") else []
+    videos = (
+        sorted(Path(logger.log_dir, logger.exp_name, "videos").glob(f"{VIDEO_TAG}_*"))
+        if hasattr(logger, "exp_name")
+        else []
+    )
     return str(videos[-1]) if videos else None

@@ -88,7 +88,9 @@ class EpisodeEpsilonGreedy(TensorDictModuleBase):
         if self.epsilon is None or self.epsilon.shape != action.shape or self.epsilon.device != device:
             self.epsilon = torch.empty(action.shape, device=device)
             starts = torch.ones_like(starts)
-        self.epsilon = torch.where(starts, torch.empty(action.shape, device=device).uniform_(self.low, self.high), self.epsilon)
+        self.epsilon = torch.where(
+            starts, torch.empty(action.shape, device=device).uniform_(self.low, self.high), self.epsilon
+        )
         explore = torch.rand(action.shape, device=device) < self.epsilon * self.scale
         random_action = torch.randint(0, self.num_actions, action.shape, device=device)
         tensordict.set(self.explored_key, explore)

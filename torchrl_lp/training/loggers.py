@@ -21,7 +21,9 @@ __all__ = ["LOGGERS", "flat_hparams", "make_logger"]
 
 LOGGERS = ("csv", "tensorboard", "wandb")
 UNKNOWN_ERR = "Unknown logger {name!r}; choose one of {choices}."
-MISSING_ERR = "logger={name} needs the {package!r} package, which is not installed: pip install {package} (or use logger=csv)."
+MISSING_ERR = (
+    "logger={name} needs the {package!r} package, which is not installed: pip install {package} (or use logger=csv)."
+)
 VIDEO_FORMATS = ("pt", "mp4")
 VIDEO_FORMAT_ERR = "video_format must be one of {choices}, got {value!r}."
 PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}

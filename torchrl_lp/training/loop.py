@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from torchrl_lp.envs.batched import check_device
 from torchrl_lp.evaluation import evaluate_success
+from torchrl_lp.plotting.curves import plot_learning_curve
 from torchrl_lp.training.algorithms import Learner, make_learner
 from torchrl_lp.training.checkpoint import (
     RunDirLock,
@@ -35,8 +36,14 @@ from torchrl_lp.training.checkpoint import (
 from torchrl_lp.training.collectors import DevicePolicy, check_collector, make_collector
 from torchrl_lp.training.configs import BAD_VALUE_ERR, AlgoConfig, check_values, make_algo_config
 from torchrl_lp.training.loggers import flat_hparams, make_logger
-from torchrl_lp.plotting.curves import plot_learning_curve
-from torchrl_lp.training.run_dir import CHECKPOINT_FILE, CONFIG_FILE, LEARNING_CURVE_FILE, Q_VALUES_FILE, RESULTS_FILE, claim_run_dir
+from torchrl_lp.training.run_dir import (
+    CHECKPOINT_FILE,
+    CONFIG_FILE,
+    LEARNING_CURVE_FILE,
+    Q_VALUES_FILE,
+    RESULTS_FILE,
+    claim_run_dir,
+)
 from torchrl_lp.training.tasks import Task, make_task
 from torchrl_lp.training.variants import apply_variants, episode_shaping
 from torchrl_lp.transforms import LoopMaskTransform
@@ -57,7 +64,7 @@ EVAL_EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": Ex
 STARTING_WORKER_ERR = (
     "train() was called while this process was starting as a worker process of another: under the 'spawn' and "
     "'forkserver' start methods a worker imports the script's main module, which called train() again. Put the "
-    "script's call to train() under `if __name__ == \"__main__\":`."
+    'script\'s call to train() under `if __name__ == "__main__":`.'
 )
 CONFIG_ERROR_OWNER = "Config error"  # how a bad ``device`` key is named by :func:`check_device`
 
@@ -75,18 +82,34 @@ def resolve_device(name: str) -> torch.device:
 
 def validate_config(cfg: DictConfig) -> None:
     """Rejects bad values before anything is built or trained (the ``algo`` keys: :func:`algo_config`)."""
-    check_values([
-        ("gamma", cfg.gamma, lambda v: 0.0 < v <= 1.0, "in (0, 1]"),
-        ("train.episodes", cfg.train.episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
-        ("train.num_envs", cfg.train.num_envs, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
-        ("eval.episodes", cfg.eval.episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
-        ("eval.final_episodes", cfg.eval.final_episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
-        ("eval.final_num_envs", cfg.eval.final_num_envs, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
-        ("eval.every", cfg.eval.every, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
-        ("checkpoint.every", cfg.checkpoint.every, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
-    ])
+    check_values(
+        [
+            ("gamma", cfg.gamma, lambda v: 0.0 < v <= 1.0, "in (0, 1]"),
+            ("train.episodes", cfg.train.episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+            ("train.num_envs", cfg.train.num_envs, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+            ("eval.episodes", cfg.eval.episodes, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+            (
+                "eval.final_episodes",
+                cfg.eval.final_episodes,
+                lambda v: isinstance(v, int) and v > 0,
+                "a positive integer",
+            ),
+            (
+                "eval.final_num_envs",
+                cfg.eval.final_num_envs,
+                lambda v: isinstance(v, int) and v > 0,
+                "a positive integer",
+            ),
+            ("eval.every", cfg.eval.every, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+            ("checkpoint.every", cfg.checkpoint.every, lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+        ]
+    )
     if cfg.eval.exploration not in EVAL_EXPLORATION:
-        raise ValueError(BAD_VALUE_ERR.format(name="eval.exploration", rule=f"one of {list(EVAL_EXPLORATION)}", value=cfg.eval.exploration))
+        raise ValueError(
+            BAD_VALUE_ERR.format(
+                name="eval.exploration", rule=f"one of {list(EVAL_EXPLORATION)}", value=cfg.eval.exploration
+            )
+        )
     algo_config(cfg)
     # An env with per-algorithm settings declares env.algo_settings: ??? and each env_algo/<env>_<family>.yaml fills it.
     if OmegaConf.is_missing(cfg.env, "algo_settings"):
@@ -124,14 +147,27 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     run_dir = check_writable(run_dir)
     with RunDirLock(run_dir):  # before the claim, so that overwrite=true cannot delete a directory another run is using
         claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite)  # a finished run is never touched by a rerun
-        if cfg.resume and not (run_dir / CHECKPOINT_FILE).is_file() and not previous_checkpoint(run_dir / CHECKPOINT_FILE).is_file():
-            load_checkpoint(run_dir / CHECKPOINT_FILE)  # raises the clear "no checkpoint" error before anything is built
+        if (
+            cfg.resume
+            and not (run_dir / CHECKPOINT_FILE).is_file()
+            and not previous_checkpoint(run_dir / CHECKPOINT_FILE).is_file()
+        ):
+            load_checkpoint(
+                run_dir / CHECKPOINT_FILE
+            )  # raises the clear "no checkpoint" error before anything is built
         try:
             return train_locked(cfg, run_dir)
         except Exception as error:  # an engine that died, a full disk...: say which run stopped and how to go on
-            checkpoint = next((p for p in (run_dir / CHECKPOINT_FILE, previous_checkpoint(run_dir / CHECKPOINT_FILE)) if p.is_file()), None)
+            checkpoint = next(
+                (p for p in (run_dir / CHECKPOINT_FILE, previous_checkpoint(run_dir / CHECKPOINT_FILE)) if p.is_file()),
+                None,
+            )
             found = NO_CHECKPOINT if checkpoint is None else LAST_CHECKPOINT.format(path=checkpoint)
-            error.add_note(STOPPED_NOTE.format(env=cfg.env.name, algo=cfg.algo.name, seed=cfg.seed, run_dir=run_dir, checkpoint=found))
+            error.add_note(
+                STOPPED_NOTE.format(
+                    env=cfg.env.name, algo=cfg.algo.name, seed=cfg.seed, run_dir=run_dir, checkpoint=found
+                )
+            )
             raise
 
 
@@ -145,7 +181,9 @@ def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     device = resolve_device(cfg.device)
     task = build_task(cfg)
     in_process = cfg.collector.name == "sync"
-    env = task.make_env(cfg.train.num_envs if in_process else 1, cfg.seed)  # the sync collector's env; else the specs only
+    env = task.make_env(
+        cfg.train.num_envs if in_process else 1, cfg.seed
+    )  # the sync collector's env; else the specs only
     learner = make_learner(task, env, algo_config(cfg)).to(device)  # in place: the optimiser keeps the same parameters
     if not in_process:
         env.close()  # worker processes build their own envs
@@ -153,13 +191,29 @@ def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     loop_mask = LoopMaskTransform(task.metric)
     shape_rewards = episode_shaping(task, algo_config(cfg))  # living / revisit penalties; the identity by default
     iterations = math.ceil(cfg.train.episodes / cfg.train.num_envs)
-    state = {"iteration": 0, "episodes": 0, "frames": 0, "env_frames": 0, "eval_frames": 0, "wall_time_s": 0.0, "history": []}
+    state = {
+        "iteration": 0,
+        "episodes": 0,
+        "frames": 0,
+        "env_frames": 0,
+        "eval_frames": 0,
+        "wall_time_s": 0.0,
+        "history": [],
+    }
     collector = None
     try:
         collector = make_collector(
-            cfg.collector.name, task.make_env, learner.policy, env=env if in_process else None, num_envs=cfg.train.num_envs,
-            max_steps=task.max_steps, seed=cfg.seed, total_frames=iterations * cfg.train.num_envs * task.max_steps,
-            num_workers=cfg.collector.num_workers, ray_address=cfg.collector.ray_address, worker_cpus=cfg.collector.worker_cpus,
+            cfg.collector.name,
+            task.make_env,
+            learner.policy,
+            env=env if in_process else None,
+            num_envs=cfg.train.num_envs,
+            max_steps=task.max_steps,
+            seed=cfg.seed,
+            total_frames=iterations * cfg.train.num_envs * task.max_steps,
+            num_workers=cfg.collector.num_workers,
+            ray_address=cfg.collector.ray_address,
+            worker_cpus=cfg.collector.worker_cpus,
             device=device,
         )
         if cfg.resume:  # after the collector, whose construction runs the policy once (and so draws random numbers)
@@ -168,15 +222,24 @@ def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
                 collector.update_policy_weights_()
         started = time.perf_counter() - state["wall_time_s"]
         batches = iter(collector)
-        with tqdm(total=iterations, initial=state["iteration"], desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}", disable=not cfg.progress) as progress:
+        with tqdm(
+            total=iterations,
+            initial=state["iteration"],
+            desc=f"{cfg.env.name}/{cfg.algo.name} seed {cfg.seed}",
+            disable=not cfg.progress,
+        ) as progress:
             for iteration in range(state["iteration"], iterations):
                 collector.set_seed(cfg.seed * 100_003 + iteration)  # env randomness is a function of (seed, iteration)
                 episodes = shape_rewards(loop_mask(next(batches)))
                 state["env_frames"] += collector.frames_stepped
                 metrics = learner.update(episodes.to(device))
-                if not in_process:  # worker processes / Ray actors act with a copy; the sync collector shares the policy
+                if (
+                    not in_process
+                ):  # worker processes / Ray actors act with a copy; the sync collector shares the policy
                     collector.update_policy_weights_()
-                row = record_iteration(cfg, task, learner, eval_env, episodes, metrics, loop_mask.last_loop_rate, state, iteration)
+                row = record_iteration(
+                    cfg, task, learner, eval_env, episodes, metrics, loop_mask.last_loop_rate, state, iteration
+                )
                 state["wall_time_s"] = row["wall_time_s"] = time.perf_counter() - started
                 for name, value in row.items():
                     logger.log_scalar(name, value, step=state["episodes"])
@@ -194,12 +257,28 @@ def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     return finish(cfg, task, learner, state, run_dir)
 
 
-def record_iteration(cfg, task: Task, learner: Learner, eval_env, episodes, metrics, loop_rate: float, state: dict[str, Any], iteration: int) -> dict[str, Any]:
+def record_iteration(
+    cfg,
+    task: Task,
+    learner: Learner,
+    eval_env,
+    episodes,
+    metrics,
+    loop_rate: float,
+    state: dict[str, Any],
+    iteration: int,
+) -> dict[str, Any]:
     """Advances the counters and appends this iteration's row (evaluation included, when due) to the history."""
     state["episodes"] += cfg.train.num_envs
     state["frames"] += episodes.batch_size.numel()
-    row = {"iteration": iteration + 1, "episodes": state["episodes"], "frames": state["frames"], "loss": metrics["loss"],
-           "loop_rate": loop_rate, "train_success": float(episodes["next", "success"].float().sum() / cfg.train.num_envs)}
+    row = {
+        "iteration": iteration + 1,
+        "episodes": state["episodes"],
+        "frames": state["frames"],
+        "loss": metrics["loss"],
+        "loop_rate": loop_rate,
+        "train_success": float(episodes["next", "success"].float().sum() / cfg.train.num_envs),
+    }
     if (iteration + 1) % cfg.eval.every == 0:
         eval_env.set_seed(cfg.seed * 100_003 + iteration + 50_000_017)
         row["eval_success"] = evaluate(cfg, task, learner, eval_env, cfg.eval.episodes, state).success_rate
@@ -213,7 +292,13 @@ def evaluate(cfg, task: Task, learner: Learner, env, episodes: int, state: dict[
     """:func:`evaluate_success` of the greedy policy (on the learner's device); adds the engine steps it took to
     ``state["eval_frames"]``."""
     policy = DevicePolicy(learner.greedy, env.device, next(learner.parameters()).device)
-    result = evaluate_success(env, policy, episodes=episodes, max_steps=task.max_steps, exploration_type=EVAL_EXPLORATION[cfg.eval.exploration])
+    result = evaluate_success(
+        env,
+        policy,
+        episodes=episodes,
+        max_steps=task.max_steps,
+        exploration_type=EVAL_EXPLORATION[cfg.eval.exploration],
+    )
     state["eval_frames"] += result.frames
     return result
 
@@ -258,9 +343,17 @@ def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any],
     }
     if task.final_analysis is not None:
         q_table = learner.q_table() if getattr(learner, "tabular", False) else None
-        results.update(task.final_analysis(q_table, gamma=float(cfg.gamma), plot_path=run_dir / Q_VALUES_FILE if cfg.plots else None))
+        results.update(
+            task.final_analysis(
+                q_table, gamma=float(cfg.gamma), plot_path=run_dir / Q_VALUES_FILE if cfg.plots else None
+            )
+        )
     if cfg.plots:
-        plot_learning_curve(state["history"], run_dir / LEARNING_CURVE_FILE, title=f"{cfg.env.name} {cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}",
-                            optimum=task.optimal_success_rate)
+        plot_learning_curve(
+            state["history"],
+            run_dir / LEARNING_CURVE_FILE,
+            title=f"{cfg.env.name} {cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}",
+            optimum=task.optimal_success_rate,
+        )
     (run_dir / RESULTS_FILE).write_text(json.dumps(results, indent=2))
     return results

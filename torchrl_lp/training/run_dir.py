@@ -10,8 +10,17 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-__all__ = ["CHECKPOINT_FILE", "CONFIG_FILE", "EVALUATION_FILE", "LEARNING_CURVE_FILE", "LOCK_FILE", "Q_VALUES_FILE",
-           "RESULTS_FILE", "RUN_MARKERS", "claim_run_dir"]
+__all__ = [
+    "CHECKPOINT_FILE",
+    "CONFIG_FILE",
+    "EVALUATION_FILE",
+    "LEARNING_CURVE_FILE",
+    "LOCK_FILE",
+    "Q_VALUES_FILE",
+    "RESULTS_FILE",
+    "RUN_MARKERS",
+    "claim_run_dir",
+]
 
 # The names of a run directory's files, here and nowhere else.
 CONFIG_FILE = "config.yaml"  # the resolved config, written first
@@ -27,10 +36,10 @@ NOT_EMPTY_ERR = (
     "its run from checkpoint.pt, overwrite=true to delete it and start again, or give this run another directory "
     "(hydra.run.dir=<dir>, or change an override: each override set gets its own directory)."
 )
-BOTH_ERR = "resume=true and overwrite=true contradict each other: resume continues the run in {run_dir}, overwrite deletes it."
-NOT_A_RUN_ERR = (
-    "overwrite=true refuses to delete {run_dir}: it holds none of a run's files ({markers}), so it is not a run directory."
+BOTH_ERR = (
+    "resume=true and overwrite=true contradict each other: resume continues the run in {run_dir}, overwrite deletes it."
 )
+NOT_A_RUN_ERR = "overwrite=true refuses to delete {run_dir}: it holds none of a run's files ({markers}), so it is not a run directory."
 
 
 def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool) -> Path:

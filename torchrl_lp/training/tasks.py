@@ -124,10 +124,12 @@ def _exact_hooks(model, plot: Callable[[torch.Tensor, Any], Any] | None, **model
     return exact_success, final_analysis
 
 
-def cliff_task(*, metric: SimilarityMetric, layout: str | None = None, p_slip: float = 0.1, max_steps: int = 30) -> Task:
+def cliff_task(
+    *, metric: SimilarityMetric, layout: str | None = None, p_slip: float = 0.1, max_steps: int = 30
+) -> Task:
     from torchrl_lp.analysis import optimal_success_rate
-    from torchrl_lp.plotting.grid import plot_value_heatmap
     from torchrl_lp.envs.cliff import DEFAULT_LAYOUT, SlipCliffEnv
+    from torchrl_lp.plotting.grid import plot_value_heatmap
 
     layout = DEFAULT_LAYOUT if layout is None else layout
 
@@ -152,7 +154,9 @@ def cliff_task(*, metric: SimilarityMetric, layout: str | None = None, p_slip: f
         optimal_success_rate=optimal_success_rate(layout, p_slip=p_slip, max_steps=max_steps).success_rate,
         layout=layout,
         p_slip=p_slip,
-        make_video_env=lambda seed: SlipCliffEnv(layout, p_slip=p_slip, max_steps=max_steps, seed=seed, render_mode="rgb_array"),
+        make_video_env=lambda seed: SlipCliffEnv(
+            layout, p_slip=p_slip, max_steps=max_steps, seed=seed, render_mode="rgb_array"
+        ),
     )
 
 
@@ -160,7 +164,9 @@ FROZENLAKE_IDS = {"4x4": "FrozenLake-v1", "8x8": "FrozenLake8x8-v1"}  # each wit
 FROZENLAKE_MAP_ERR = "env.kwargs.map_name must be one of {choices}, got {value!r}."
 
 
-def frozenlake_task(*, metric: SimilarityMetric, map_name: str = "4x4", is_slippery: bool = True, max_steps: int | None = None) -> Task:
+def frozenlake_task(
+    *, metric: SimilarityMetric, map_name: str = "4x4", is_slippery: bool = True, max_steps: int | None = None
+) -> Task:
     """Gymnasium's FrozenLake, stepped from its own transition table by a batched
     :class:`~torchrl_lp.envs.finite.FiniteMDPEnv`: reach the goal within the step limit on (slippery) ice.
 
@@ -187,8 +193,10 @@ def frozenlake_task(*, metric: SimilarityMetric, map_name: str = "4x4", is_slipp
     mdp = FiniteMDP.from_gymnasium(gym_env, max_steps=max_steps)
     # The map drawn as a cliff layout (holes as cliff cells, slippery ice as slip cells), the Q-table in its action
     # order (FrozenLake: left, down, right, up; the drawing: up, right, down, left).
-    drawing = ["".join({"S": "S", "F": "~" if is_slippery else ".", "H": "C", "G": "G"}[c.decode()] for c in row)
-               for row in gym_env.unwrapped.desc]
+    drawing = [
+        "".join({"S": "S", "F": "~" if is_slippery else ".", "H": "C", "G": "G"}[c.decode()] for c in row)
+        for row in gym_env.unwrapped.desc
+    ]
 
     def plot(q_table: torch.Tensor, path) -> None:
         plot_value_heatmap(drawing, q_table[:, [3, 2, 1, 0]], path, show_q_values=True, title=path.parent.name)
@@ -197,8 +205,14 @@ def frozenlake_task(*, metric: SimilarityMetric, map_name: str = "4x4", is_slipp
     return finite_task("frozenlake", mdp, metric=metric, plot=plot, labels=labels)
 
 
-def finite_task(name: str, mdp, *, metric: SimilarityMetric, plot: Callable[[torch.Tensor, Any], Any] | None = None,
-                labels: dict[str, Any] | None = None) -> Task:
+def finite_task(
+    name: str,
+    mdp,
+    *,
+    metric: SimilarityMetric,
+    plot: Callable[[torch.Tensor, Any], Any] | None = None,
+    labels: dict[str, Any] | None = None,
+) -> Task:
     """Any :class:`~torchrl_lp.analysis.FiniteMDP` as a task: a batched :class:`~torchrl_lp.envs.finite.FiniteMDPEnv`,
     a Q-table (or an MLP over the one-hot state), and the exact hooks (optimum, discounted-greedy success, a learned
     table's exact success and uniformity measures).
@@ -249,13 +263,17 @@ def _observation_networks(observation_key: str):
     def q_network(env: EnvBase) -> tuple[nn.Module, str]:
         shape = env.observation_spec[observation_key].shape
         if observation_key == "pixels":
-            return MCConvQNet(num_actions=num_actions(env), in_channels=shape[-3], image_size=tuple(shape[-2:])), observation_key
+            return MCConvQNet(
+                num_actions=num_actions(env), in_channels=shape[-3], image_size=tuple(shape[-2:])
+            ), observation_key
         return MLPQNet(in_features=shape[-1], num_actions=num_actions(env)), observation_key
 
     def ppo_network(env: EnvBase) -> tuple[nn.Module, str]:
         shape = env.observation_spec[observation_key].shape
         if observation_key == "pixels":
-            return PPOConvNet(num_actions=num_actions(env), in_channels=shape[-3], image_size=tuple(shape[-2:])), observation_key
+            return PPOConvNet(
+                num_actions=num_actions(env), in_channels=shape[-3], image_size=tuple(shape[-2:])
+            ), observation_key
         return PPOMLPNet(in_features=shape[-1], num_actions=num_actions(env)), observation_key
 
     return q_network, ppo_network
@@ -295,24 +313,56 @@ def _engine_task(
     )
 
 
-def doom_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str = "pixels", env_kwargs: dict[str, Any] | None = None,
-              eval_env_kwargs: dict[str, Any] | None = None) -> Task:
+def doom_task(
+    *,
+    metric: SimilarityMetric,
+    max_steps: int,
+    observation_key: str = "pixels",
+    env_kwargs: dict[str, Any] | None = None,
+    eval_env_kwargs: dict[str, Any] | None = None,
+) -> Task:
     from torchrl_lp.envs.doom import BatchedDoomEnv
 
-    return _engine_task("doom", BatchedDoomEnv, metric=metric, max_steps=max_steps, observation_key=observation_key,
-                        env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs)
+    return _engine_task(
+        "doom",
+        BatchedDoomEnv,
+        metric=metric,
+        max_steps=max_steps,
+        observation_key=observation_key,
+        env_kwargs=env_kwargs,
+        eval_env_kwargs=eval_env_kwargs,
+    )
 
 
-def grasp_task(*, metric: SimilarityMetric, max_steps: int, observation_key: str = "pixels", env_kwargs: dict[str, Any] | None = None,
-               eval_env_kwargs: dict[str, Any] | None = None) -> Task:
+def grasp_task(
+    *,
+    metric: SimilarityMetric,
+    max_steps: int,
+    observation_key: str = "pixels",
+    env_kwargs: dict[str, Any] | None = None,
+    eval_env_kwargs: dict[str, Any] | None = None,
+) -> Task:
     from torchrl_lp.envs.grasp import BatchedGraspEnv
 
-    return _engine_task("grasp", BatchedGraspEnv, metric=metric, max_steps=max_steps, observation_key=observation_key,
-                        env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs)
+    return _engine_task(
+        "grasp",
+        BatchedGraspEnv,
+        metric=metric,
+        max_steps=max_steps,
+        observation_key=observation_key,
+        env_kwargs=env_kwargs,
+        eval_env_kwargs=eval_env_kwargs,
+    )
 
 
-def env_task(name: str, *, make_env: Callable[[int, int | None], EnvBase], metric: SimilarityMetric, max_steps: int,
-             observation_key: str = "observation") -> Task:
+def env_task(
+    name: str,
+    *,
+    make_env: Callable[[int, int | None], EnvBase],
+    metric: SimilarityMetric,
+    max_steps: int,
+    observation_key: str = "observation",
+) -> Task:
     """The task of a user's env, from its factory: what ``make_env`` in an env config's ``kwargs`` builds.
 
     Args:
@@ -340,7 +390,11 @@ def env_task(name: str, *, make_env: Callable[[int, int | None], EnvBase], metri
     def checked_env(num_envs: int, seed: int | None) -> EnvBase:
         env = make_env(num_envs, seed)
         if "step_count" not in env.observation_spec.keys(True):
-            env = env.append_transform(StepCounter(max_steps)) if hasattr(env, "append_transform") else TransformedEnv(env, StepCounter(max_steps))
+            env = (
+                env.append_transform(StepCounter(max_steps))
+                if hasattr(env, "append_transform")
+                else TransformedEnv(env, StepCounter(max_steps))
+            )
         keys = env.observation_spec.keys(True)
         for key in (observation_key, "success"):
             if key not in keys:
@@ -348,10 +402,22 @@ def env_task(name: str, *, make_env: Callable[[int, int | None], EnvBase], metri
         return env
 
     q_network, ppo_network = _observation_networks(observation_key)
-    return Task(name=name, make_env=checked_env, max_steps=max_steps, metric=metric, q_network=q_network, ppo_network=ppo_network)
+    return Task(
+        name=name,
+        make_env=checked_env,
+        max_steps=max_steps,
+        metric=metric,
+        q_network=q_network,
+        ppo_network=ppo_network,
+    )
 
 
-TASKS: dict[str, Callable[..., Task]] = {"cliff": cliff_task, "doom": doom_task, "frozenlake": frozenlake_task, "grasp": grasp_task}
+TASKS: dict[str, Callable[..., Task]] = {
+    "cliff": cliff_task,
+    "doom": doom_task,
+    "frozenlake": frozenlake_task,
+    "grasp": grasp_task,
+}
 
 
 def make_task(name: str, **kwargs) -> Task:

@@ -36,7 +36,14 @@ from torchrl.envs import Compose, EnvBase, TransformedEnv
 from torchrl_lp.models import QTable
 from torchrl_lp.training.configs import AlgoConfig, ValueConfig
 from torchrl_lp.training.tasks import Task
-from torchrl_lp.transforms import GreedyLoops, KeyedMetric, LivingPenalty, RemainingStepsFeature, RevisitPenalty, TimeIndexedState
+from torchrl_lp.transforms import (
+    GreedyLoops,
+    KeyedMetric,
+    LivingPenalty,
+    RemainingStepsFeature,
+    RevisitPenalty,
+    TimeIndexedState,
+)
 
 __all__ = ["TIME_INDEXED_KEY", "apply_variants", "episode_shaping"]
 
@@ -61,8 +68,13 @@ def _time_aware(task: Task) -> Task:
                     inputs[family] = (isinstance(net, QTable), key, len(env.observation_spec_unbatched[key].shape))
             tables = {key for table, key, _ in inputs.values() if table}
             features = {(key, ndim) for table, key, ndim in inputs.values() if not table}
-            transforms = [TimeIndexedState(max_steps=task.max_steps, in_key=key, out_key=TIME_INDEXED_KEY) for key in tables]
-            transforms += [RemainingStepsFeature(max_steps=task.max_steps, in_keys=[key], dim=-3 if ndim >= 3 else -1) for key, ndim in features]
+            transforms = [
+                TimeIndexedState(max_steps=task.max_steps, in_key=key, out_key=TIME_INDEXED_KEY) for key in tables
+            ]
+            transforms += [
+                RemainingStepsFeature(max_steps=task.max_steps, in_keys=[key], dim=-3 if ndim >= 3 else -1)
+                for key, ndim in features
+            ]
             return _append_transform(env, Compose(*transforms))
 
         return make
@@ -70,12 +82,18 @@ def _time_aware(task: Task) -> Task:
     def q_network(env: EnvBase):
         net, key = task.q_network(env)
         if isinstance(net, QTable):  # one row per (state, steps left)
-            return QTable(num_states=int(env.observation_spec[TIME_INDEXED_KEY].space.n), num_actions=net.table.shape[1]), TIME_INDEXED_KEY
+            return QTable(
+                num_states=int(env.observation_spec[TIME_INDEXED_KEY].space.n), num_actions=net.table.shape[1]
+            ), TIME_INDEXED_KEY
         return net, key
 
     make_eval_env = task.make_eval_env
-    return dataclasses.replace(task, make_env=with_time(task.make_env), q_network=q_network,
-                               make_eval_env=None if make_eval_env is None else with_time(make_eval_env))
+    return dataclasses.replace(
+        task,
+        make_env=with_time(task.make_env),
+        q_network=q_network,
+        make_eval_env=None if make_eval_env is None else with_time(make_eval_env),
+    )
 
 
 def apply_variants(task: Task, config: AlgoConfig) -> Task:

@@ -73,7 +73,11 @@ def make_doom_env(
     if not isinstance(num_workers, int) or num_workers < 1:
         raise ValueError(NUM_WORKERS_ERR.format(factory="make_doom_env", value=num_workers))
     make_one = functools.partial(_make_gym_env, categorical_action_encoding, env_kwargs)
-    base = make_one() if num_workers == 1 else ParallelEnv(num_workers, EnvCreator(make_one), mp_start_method=mp_start_method)
+    base = (
+        make_one()
+        if num_workers == 1
+        else ParallelEnv(num_workers, EnvCreator(make_one), mp_start_method=mp_start_method)
+    )
     env = TransformedEnv(base, ToTensorImage(in_keys=["pixels"]))
     if seed is not None:
         env.set_seed(seed)

@@ -41,8 +41,21 @@ class BatchedDoomEnv(BatchedEngineEnv):
         >>> env.close()
     """
 
-    def __init__(self, *, num_envs: int, seed: int | None = None, device: torch.device | str = "cpu",
-                 threads: int | None = None, **engine_kwargs):
+    def __init__(
+        self,
+        *,
+        num_envs: int,
+        seed: int | None = None,
+        device: torch.device | str = "cpu",
+        threads: int | None = None,
+        **engine_kwargs,
+    ):
         threads = min(num_envs, os.cpu_count() or 1) if threads is None and isinstance(num_envs, int) else threads
-        super().__init__(functools.partial(DoomTwoRoutesEnv, **engine_kwargs), num_envs=num_envs, seed=seed,
-                         device=device, engine_errors=(DoomEngineError,), threads=threads or 1)
+        super().__init__(
+            functools.partial(DoomTwoRoutesEnv, **engine_kwargs),
+            num_envs=num_envs,
+            seed=seed,
+            device=device,
+            engine_errors=(DoomEngineError,),
+            threads=threads or 1,
+        )

@@ -38,9 +38,9 @@ import math
 
 import numpy as np
 
-from torchrl_lp.evaluation import wilson_interval
 from torchrl_lp.envs.doom.env import ACTIONS, DoomTwoRoutesEnv
 from torchrl_lp.envs.doom.mapgen import DoomMapConfig
+from torchrl_lp.evaluation import wilson_interval
 
 __all__ = ["EpisodeStats", "RandomController", "WaypointController", "calibrate", "run_episodes"]
 
@@ -64,8 +64,9 @@ class WaypointController:
 
     WAYPOINTS_ERR = "WaypointController needs at least one waypoint."
 
-    def __init__(self, waypoints, *, reach_radius: float = 40.0, tolerance_deg: float = 5.0,
-                 turn_in_place_deg: float = 30.0):
+    def __init__(
+        self, waypoints, *, reach_radius: float = 40.0, tolerance_deg: float = 5.0, turn_in_place_deg: float = 30.0
+    ):
         self.waypoints = [tuple(map(float, point)) for point in waypoints]
         if not self.waypoints:
             raise ValueError(self.WAYPOINTS_ERR)
@@ -168,7 +169,9 @@ def calibrate(config: DoomMapConfig | None = None, *, episodes: int = 200, seed:
 def format_table(results: dict[str, EpisodeStats]) -> str:
     lines = [f"{'controller':<12} {'success':>22} {'death':>22} {'timeout':>22} {'steps/ep':>9}"]
     for name, stats in results.items():
-        cells = [f"{r:6.1%} [{lo:5.1%}, {hi:5.1%}]" for r, lo, hi in map(stats.rate, ("successes", "deaths", "timeouts"))]
+        cells = [
+            f"{r:6.1%} [{lo:5.1%}, {hi:5.1%}]" for r, lo, hi in map(stats.rate, ("successes", "deaths", "timeouts"))
+        ]
         lines.append(f"{name:<12} {cells[0]:>22} {cells[1]:>22} {cells[2]:>22} {stats.steps / stats.episodes:9.1f}")
     return "\n".join(lines)
 
@@ -177,8 +180,13 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
-                        help="DoomMapConfig overrides, e.g. --set monster_damage=9 alcove_width=128")
+    parser.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="DoomMapConfig overrides, e.g. --set monster_damage=9 alcove_width=128",
+    )
     args = parser.parse_args(argv)
     types = {field.name: field.type for field in dataclasses.fields(DoomMapConfig)}
     overrides = {}

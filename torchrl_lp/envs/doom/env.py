@@ -70,10 +70,19 @@ ACTIONS: tuple[tuple[str, tuple[int, int, int]], ...] = (
     ("forward_right", (1, 0, 1)),
 )
 
-_GAME_VARIABLES = (vzd.GameVariable.POSITION_X, vzd.GameVariable.POSITION_Y, vzd.GameVariable.ANGLE,
-                   vzd.GameVariable.HEALTH)
-_ENGINE_FAILURES = (vzd.ViZDoomErrorException, vzd.ViZDoomUnexpectedExitException, vzd.ViZDoomIsNotRunningException,
-                    vzd.SharedMemoryException, vzd.MessageQueueException)
+_GAME_VARIABLES = (
+    vzd.GameVariable.POSITION_X,
+    vzd.GameVariable.POSITION_Y,
+    vzd.GameVariable.ANGLE,
+    vzd.GameVariable.HEALTH,
+)
+_ENGINE_FAILURES = (
+    vzd.ViZDoomErrorException,
+    vzd.ViZDoomUnexpectedExitException,
+    vzd.ViZDoomIsNotRunningException,
+    vzd.SharedMemoryException,
+    vzd.MessageQueueException,
+)
 # ViZDoom starts its engine (and writes its ini file) relative to the process's working directory, which is global:
 # the lock keeps two envs built from threads of one process from interleaving their chdir calls.
 _CWD_LOCK = threading.Lock()
@@ -233,14 +242,19 @@ class DoomTwoRoutesEnv(gym.Env):
         self._closed = False
         channels = 1 if grayscale else 3
         bounds = self.scenario.geometry.bounds
-        self.observation_space = gym.spaces.Dict({
-            "pixels": gym.spaces.Box(0, 255, (height, width, channels), dtype=np.uint8),
-            "position": gym.spaces.Box(np.array([bounds.x0, bounds.y0], np.float32),
-                                       np.array([bounds.x1, bounds.y1], np.float32), dtype=np.float32),
-            "health": gym.spaces.Box(-np.inf, np.inf, (1,), dtype=np.float32),
-            "success": gym.spaces.Box(0, 1, (1,), dtype=bool),
-            "risk_area": gym.spaces.Box(0, 1, (1,), dtype=bool),
-        })
+        self.observation_space = gym.spaces.Dict(
+            {
+                "pixels": gym.spaces.Box(0, 255, (height, width, channels), dtype=np.uint8),
+                "position": gym.spaces.Box(
+                    np.array([bounds.x0, bounds.y0], np.float32),
+                    np.array([bounds.x1, bounds.y1], np.float32),
+                    dtype=np.float32,
+                ),
+                "health": gym.spaces.Box(-np.inf, np.inf, (1,), dtype=np.float32),
+                "success": gym.spaces.Box(0, 1, (1,), dtype=bool),
+                "risk_area": gym.spaces.Box(0, 1, (1,), dtype=bool),
+            }
+        )
         self.action_space = gym.spaces.Discrete(len(ACTIONS))
         self._buttons = [list(buttons) for _, buttons in ACTIONS]
         src_h, src_w = self._game.get_screen_height(), self._game.get_screen_width()

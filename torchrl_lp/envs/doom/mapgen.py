@@ -144,8 +144,16 @@ class DoomMapConfig:
     SKILL_ERR = "DoomMapConfig.skill must be one of 1..5, got {skill!r}."
 
     def __post_init__(self):
-        positive = ("room_size", "short_corridor_length", "corridor_width", "detour_clearance", "alcove_depth",
-                    "alcove_width", "monster_damage", "episode_timeout_tics")
+        positive = (
+            "room_size",
+            "short_corridor_length",
+            "corridor_width",
+            "detour_clearance",
+            "alcove_depth",
+            "alcove_width",
+            "monster_damage",
+            "episode_timeout_tics",
+        )
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(self.POSITIVE_ERR.format(name=name, value=getattr(self, name)))
@@ -192,8 +200,9 @@ class MapGeometry:
     def bounds(self) -> Rect:
         """The bounding box of all sectors."""
         rects = [rect for rect, _ in self.sectors]
-        return Rect(min(r.x0 for r in rects), min(r.y0 for r in rects), max(r.x1 for r in rects),
-                    max(r.y1 for r in rects))
+        return Rect(
+            min(r.x0 for r in rects), min(r.y0 for r in rects), max(r.x1 for r in rects), max(r.y1 for r in rects)
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -207,15 +216,24 @@ class Scenario:
 
 def build_geometry(config: DoomMapConfig) -> MapGeometry:
     """Lay out the rooms, corridors and alcove for ``config`` (pure)."""
-    size, length, width, clear = config.room_size, config.short_corridor_length, config.corridor_width, config.detour_clearance
+    size, length, width, clear = (
+        config.room_size,
+        config.short_corridor_length,
+        config.corridor_width,
+        config.detour_clearance,
+    )
     mid = size / 2
     half = width / 2
     start_room = Rect(0, 0, size, size)
     corridor = Rect(size, mid - half, size + length, mid + half)
     goal_room = Rect(size + length, 0, 2 * size + length, size)
     alcove_x = size + config.monster_offset * length
-    alcove = Rect(alcove_x - config.alcove_width / 2, mid - half - config.alcove_depth,
-                  alcove_x + config.alcove_width / 2, mid - half)
+    alcove = Rect(
+        alcove_x - config.alcove_width / 2,
+        mid - half - config.alcove_depth,
+        alcove_x + config.alcove_width / 2,
+        mid - half,
+    )
     west_leg_x = mid
     east_leg_x = size + length + mid
     west_leg = Rect(west_leg_x - half, size, west_leg_x + half, size + clear)
@@ -231,7 +249,7 @@ def build_geometry(config: DoomMapConfig) -> MapGeometry:
         (east_leg, "corridor"),
     )
     for i, (a, _) in enumerate(sectors):
-        for b, _ in sectors[i + 1:]:
+        for b, _ in sectors[i + 1 :]:
             if a.overlaps(b):
                 raise ValueError(OVERLAP_ERR.format(a=a, b=b, config=config))
     # The start sits below the detour's first leg: the long route begins with a turn in place, not a corner to round.
@@ -247,8 +265,7 @@ def build_geometry(config: DoomMapConfig) -> MapGeometry:
         # The monster stands near the back wall of its alcove, clear of the walls by more than its radius (20).
         monster=(alcove_x, alcove.y0 + 24),
         short_route=(start, (size, mid), (size + length, mid), goal_centre),
-        long_route=(start, (west_leg_x, top_y), (east_leg_x, top_y), (east_leg_x, size),
-                    goal_centre),
+        long_route=(start, (west_leg_x, top_y), (east_leg_x, top_y), (east_leg_x, size), goal_centre),
     )
 
 
@@ -274,7 +291,8 @@ def _boundary_segments(rects: list[Rect]):
             vertical = p[0] == q[0]
             lo, hi = sorted((p[1], q[1]) if vertical else (p[0], q[0]))
             cuts = {lo, hi} | {
-                (c[1] if vertical else c[0]) for c in corners
+                (c[1] if vertical else c[0])
+                for c in corners
                 if (c[0] == p[0] if vertical else c[1] == p[1]) and lo < (c[1] if vertical else c[0]) < hi
             }
             points = [(p[0], t) if vertical else (t, p[1]) for t in sorted(cuts)]
@@ -357,7 +375,7 @@ def decorate_text(config: DoomMapConfig) -> str:
         "  Missile:\n"
         "    POSS E 6 A_FaceTarget\n"
         "  Fire:\n"
-        f'    POSS F 3 Bright A_CustomBulletAttack({float(config.monster_spread)}, 0, 1, {config.monster_damage}, '
+        f"    POSS F 3 Bright A_CustomBulletAttack({float(config.monster_spread)}, 0, 1, {config.monster_damage}, "
         '"BulletPuff")\n'
         "    POSS E 3 A_CPosRefire\n"
         "    Goto Fire\n"
@@ -386,12 +404,14 @@ def write_scenario(config: DoomMapConfig, directory: str | Path) -> Scenario:
     if not directory.is_dir():
         raise ValueError(DIRECTORY_ERR.format(directory=str(directory)))
     geometry = build_geometry(config)
-    wad = pack_wad([
-        (MAP_NAME, b""),
-        ("TEXTMAP", textmap_text(config, geometry).encode("ascii")),
-        ("ENDMAP", b""),
-        ("DECORATE", decorate_text(config).encode("ascii")),
-    ])
+    wad = pack_wad(
+        [
+            (MAP_NAME, b""),
+            ("TEXTMAP", textmap_text(config, geometry).encode("ascii")),
+            ("ENDMAP", b""),
+            ("DECORATE", decorate_text(config).encode("ascii")),
+        ]
+    )
     path = directory / "two_routes.wad"
     path.write_bytes(wad)
     return Scenario(wad_path=path, config=config, geometry=geometry)

@@ -42,7 +42,20 @@ class BatchedGraspEnv(BatchedEngineEnv):
         >>> env.close()
     """
 
-    def __init__(self, *, num_envs: int, seed: int | None = None, device: torch.device | str = "cpu", threads: int = 1,
-                 **engine_kwargs):
-        super().__init__(functools.partial(JacoGraspEnv, **engine_kwargs), num_envs=num_envs, seed=seed,
-                         device=device, engine_errors=(pybullet.error,), threads=threads)
+    def __init__(
+        self,
+        *,
+        num_envs: int,
+        seed: int | None = None,
+        device: torch.device | str = "cpu",
+        threads: int = 1,
+        **engine_kwargs,
+    ):
+        super().__init__(
+            functools.partial(JacoGraspEnv, **engine_kwargs),
+            num_envs=num_envs,
+            seed=seed,
+            device=device,
+            engine_errors=(pybullet.error,),
+            threads=threads,
+        )
