@@ -253,7 +253,7 @@ def _replay_slots(seed: int, quotas: list[int], max_steps: int) -> tuple[int, li
             env.np_random = _slot_generator(seed, slot)
             for _ in range(quota):
                 obs, _ = env.reset()
-                for length in range(1, max_steps + 1):
+                for length in range(1, max_steps + 1):  # noqa: B007 (the episode's length, read after the loop)
                     action = int(_grasp_script(torch.from_numpy(obs["observation"])))
                     obs, reward, terminated, truncated, _ = env.step(action)
                     if terminated or truncated:

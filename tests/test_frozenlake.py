@@ -67,7 +67,7 @@ def test_finite_mdp_env_steps_the_model():
         solution = optimal_success_rate(mdp)
         assert 0.05 < solution.success_rate < 0.95
         env = FiniteMDPEnv(mdp, batch_size=[6000], seed=0)
-        measured = rollout_success(env, lambda s, t: solution.policy[t, s])
+        measured = rollout_success(env, lambda s, t, policy=solution.policy: policy[t, s])
         p = solution.success_rate
         assert abs(measured - p) <= 5 * math.sqrt(p * (1 - p) / 6000) + 1 / 6000
 

@@ -146,3 +146,10 @@ def test_the_checker_finds_an_import_up_the_layers_even_inside_a_function(tmp_pa
         "only [])",
     ]
     assert cycles(graph) == [["mdp", "training", "mdp"], ["training", "study", "training"]]
+
+
+def test_the_contributing_page_shows_these_layers():
+    page = (ROOT / "docs" / "contributing.md").read_text()
+    block = page.split("<!-- layers:start -->")[1].split("<!-- layers:end -->")[0]
+    rows = [line.split("  ")[0].strip() for line in block.splitlines() if line.strip() and not line.startswith("```")]
+    assert tuple(tuple(row.split(", ")) for row in rows) == LAYERS

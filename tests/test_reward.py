@@ -28,4 +28,4 @@ def test_offline_forward_rewrites_collected_rewards():
 
 def test_env_without_success_flag_is_rejected():
     with pytest.raises(KeyError, match="no 'success' entry"):
-        TransformedEnv(GymEnv("FrozenLake-v1"), BinarySuccessReward()).reward_spec
+        _ = TransformedEnv(GymEnv("FrozenLake-v1"), BinarySuccessReward()).reward_spec  # building the spec raises
