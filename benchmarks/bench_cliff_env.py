@@ -1,6 +1,7 @@
 """Steps per second of the batched SlipCliffEnv against gymnasium's CliffWalking, measured in the same run.
 
-Targets (issue 3): >= 10 M env steps/s at B = 4096 with random actions, and >= 1000x ``GymEnv("CliffWalking-v1").rollout``.
+Targets (issue 3): >= 10 M env steps/s at B = 4096 with random actions, and >= 1000x
+``GymEnv("CliffWalking-v1").rollout``.
 Four paths of SlipCliffEnv are timed, so the report can say which one meets the target:
 
 - ``_step``: the raw batched transition (what the env itself costs);
@@ -99,7 +100,8 @@ def main() -> None:
         f"{'GymEnv(CliffWalking-v1).rollout':40s} {gymenv_rate:14,.0f} {1.0:17,.0f} {gymenv_rate / raw_gym_rate:15,.3f}"
     )
     print(
-        f"{'raw gymnasium CliffWalking-v1 loop':40s} {raw_gym_rate:14,.0f} {raw_gym_rate / gymenv_rate:17,.0f} {1.0:15,.1f}"
+        f"{'raw gymnasium CliffWalking-v1 loop':40s} {raw_gym_rate:14,.0f} "
+        f"{raw_gym_rate / gymenv_rate:17,.0f} {1.0:15,.1f}"
     )
     print()
     for name, rate in results.items():

@@ -91,13 +91,15 @@ def main() -> None:
         + f" ({os.cpu_count()} CPUs)"
     )
     print(
-        f"recipe path (train env=cliff algo=ql_lp, defaults): 1 seed: {recipe_s:.1f} s, exact success {recipe_success:.3f}; "
+        f"recipe path (train env=cliff algo=ql_lp, defaults): 1 seed: {recipe_s:.1f} s, "
+        f"exact success {recipe_success:.3f}; "
         f"x {args.seeds} seeds ~ {recipe_s * args.seeds:.0f} s"
     )
     for name, (engine_s, engine_success) in engine.items():
         print(
-            f"tabular engine ({name}): {args.seeds} seeds x {args.episodes} episodes (+ {args.eval_episodes}-episode evaluation + "
-            f"exact success): {engine_s:.1f} s ({engine_s / args.seeds:.3f} s per seed), mean exact success {engine_success:.3f}; "
+            f"tabular engine ({name}): {args.seeds} seeds x {args.episodes} episodes "
+            f"(+ {args.eval_episodes}-episode evaluation + exact success): {engine_s:.1f} s "
+            f"({engine_s / args.seeds:.3f} s per seed), mean exact success {engine_success:.3f}; "
             f"speed-up per seed vs the recipe path: {recipe_s * args.seeds / engine_s:.1f}x"
         )
     slowest = max(engine_s for engine_s, _ in engine.values())

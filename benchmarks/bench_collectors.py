@@ -79,7 +79,8 @@ def main() -> None:
         f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
     )
     print(
-        f"{'collector':<10} {'workers':>7} {'frames/s':>9} {'x sync':>7} {'x same kind, 1 worker':>22} {'start-up s':>10}"
+        f"{'collector':<10} {'workers':>7} {'frames/s':>9} {'x sync':>7} {'x same kind, 1 worker':>22} "
+        f"{'start-up s':>10}"
     )
     for name, workers in KINDS:
         rate = max(rates[name, workers])

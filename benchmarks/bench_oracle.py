@@ -2,10 +2,11 @@
 
 Targets (issue 15): gymnasium's 8x8 FrozenLake (slippery) with a 200-step limit well under 1 s, and a random
 10,000-state, 200-step model in seconds. Also timed: the cliff task's per-iteration hook (the exact success of a
-Q-table's greedy policy, logged every training iteration; target well under 1 ms) against a plain-Python evaluation. Both are solved by :func:`torchrl_lp.analysis.optimal_success_rate` (vectorised
-over states and actions, a Python loop over time steps only) and by the plain-Python baseline below (loops over time,
-states, actions and outcomes). On the large model the baseline runs ``--python-steps`` of the backward steps and its time
-is scaled to the whole horizon (every step does the same work); the two agree to 1e-12 on the steps both ran.
+Q-table's greedy policy, logged every training iteration; target well under 1 ms) against a plain-Python evaluation.
+Both are solved by :func:`torchrl_lp.analysis.optimal_success_rate` (vectorised over states and actions, a Python loop
+over time steps only) and by the plain-Python baseline below (loops over time, states, actions and outcomes). On the
+large model the baseline runs ``--python-steps`` of the backward steps and its time is scaled to the whole horizon
+(every step does the same work); the two agree to 1e-12 on the steps both ran.
 
 Each figure is the best of ``--repeats`` timings (the machine may be shared; the load average is printed). Run:
 ``python benchmarks/bench_oracle.py [--states 10000] [--steps 200] [--outcomes 4] [--python-steps 10] [--repeats 3]``.

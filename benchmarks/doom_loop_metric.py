@@ -1,7 +1,7 @@
 """How much of the scripted doom routes each loop metric masks: the 32-unit cell (GridCell) against the cell entered
 again after leaving it (GridCellRevisits, which does not count turning in place as a loop).
 
-    python benchmarks/doom_loop_metric.py --episodes 6        # run from a scratch directory (ViZDoom writes _vizdoom.ini)
+    python benchmarks/doom_loop_metric.py --episodes 6  # run from a scratch directory (ViZDoom writes _vizdoom.ini)
 
 Prints, per controller (the scripted short route through the monster's corridor, the scripted detour, a uniformly
 random policy) and metric, the masked fraction of all steps and the steps per episode. A route without a real return

@@ -1,4 +1,5 @@
-"""Compare finished runs: ``python recipes/compare.py outputs/doom/mc_gamma1.0 outputs/doom/mc_lp_gamma1.0 --out cmp.png``.
+"""Compare finished runs:
+``python recipes/compare.py outputs/doom/mc_gamma1.0 outputs/doom/mc_lp_gamma1.0 --out cmp.png``.
 
 Each argument is a run directory (holding ``results.json``) or any folder above run directories (every
 ``results.json`` below it counts, once). Prints one line per run (success with its Wilson interval, the share of

@@ -1,16 +1,21 @@
 """The success-rate study over seeds, resumable across sessions: named rows (``torchrl_lp.study.rows.ROWS``),
 hydra multiruns of ``recipes/train.py``, published runs and one report.
 
-    python recipes/reproduce.py --envs cliff                         # the paper's cliff rows, 5 seeds, into outputs/reproduce/
-    python recipes/reproduce.py --envs doom --rows study --seeds 5 --docs docs   # continue the doom study; publish to docs/
-    python recipes/reproduce.py --envs cliff --rows ql_time_gamma1.0 ql_lp_gamma1.0 --seeds 3 train.episodes=2000   # rows + overrides
-    python recipes/reproduce.py --aggregate-only --docs docs          # rebuild docs/results.md from docs/runs/ alone
-    python recipes/reproduce.py --envs cliff --rows study --docs docs --publish-only   # publish what a killed sweep finished
+    # the paper's cliff rows, 5 seeds, into outputs/reproduce/
+    python recipes/reproduce.py --envs cliff
+    # continue the doom study; publish to docs/
+    python recipes/reproduce.py --envs doom --rows study --seeds 5 --docs docs
+    # rows + overrides
+    python recipes/reproduce.py --envs cliff --rows ql_time_gamma1.0 ql_lp_gamma1.0 --seeds 3 train.episodes=2000
+    # rebuild docs/results.md from docs/runs/ alone
+    python recipes/reproduce.py --aggregate-only --docs docs
+    # publish what a killed sweep finished
+    python recipes/reproduce.py --envs cliff --rows study --docs docs --publish-only
 
-A run that finished with the same resolved config is skipped (found in its run directory, or published with that config:
-a fresh clone continues from the committed files), an interrupted one (a checkpoint) resumed, one killed before its first
-checkpoint started again in its directory, and a new one started;
-every finished run's results.json (history thinned, its config added) is published as ``<docs>/runs/<env>/<row>/seed<k>.json``.
+A run that finished with the same resolved config is skipped (found in its run directory, or published with that
+config: a fresh clone continues from the committed files), an interrupted one (a checkpoint) resumed, one killed before
+its first checkpoint started again in its directory, and a new one started; every finished run's results.json (history
+thinned, its config added) is published as ``<docs>/runs/<env>/<row>/seed<k>.json``.
 Without ``--docs`` everything stays under ``--out`` (``outputs/reproduce``: runs, published copies, results.md).
 ``--also`` adds other published-run trees to the report; a seed found twice counts once. ``--readme README.md`` writes
 the reproduction-status table between its ``<!-- status:start -->`` / ``<!-- status:end -->`` markers.
@@ -37,7 +42,10 @@ CONFIG_DIR = HERE / "conf"
 
 def machine() -> str:
     memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
-    return f"{platform.machine()}, {os.cpu_count()} CPU cores, {memory:.0f} GiB, {platform.system()}, Python {platform.python_version()}"
+    return (
+        f"{platform.machine()}, {os.cpu_count()} CPU cores, {memory:.0f} GiB, {platform.system()}, "
+        f"Python {platform.python_version()}"
+    )
 
 
 def main() -> None:
@@ -77,7 +85,7 @@ def main() -> None:
         for env in args.envs:
             rows = resolve_rows(env, [name for name in args.rows if name in ROW_SETS[env] or name in ROWS[env]])
 
-            def publish(rows_done):  # a killed sweep keeps every row it finished published
+            def publish(rows_done, env=env):  # a killed sweep keeps every row it finished published
                 plan = plan_runs(
                     env,
                     rows_done,
@@ -98,9 +106,9 @@ def main() -> None:
                 for state in ("finished", "published", "resume", "restart", "new")
             }
             print(
-                f"{env}: {len(rows)} rows x {args.seeds} seeds: {counts['finished']} finished, {counts['published']} published "
-                f"(no run directory), {counts['resume']} to resume, {counts['restart']} to restart (killed before a checkpoint), "
-                f"{counts['new']} new",
+                f"{env}: {len(rows)} rows x {args.seeds} seeds: {counts['finished']} finished, "
+                f"{counts['published']} published (no run directory), {counts['resume']} to resume, "
+                f"{counts['restart']} to restart (killed before a checkpoint), {counts['new']} new",
                 flush=True,
             )
             if args.publish_only:

@@ -1,10 +1,11 @@
 """The cliff study with the seed-batched tabular engine: ``python recipes/study_cliff.py`` (resumable).
 
-Every row of :func:`torchrl_lp.study.rows.study_rows` at ``--seeds`` seeds, rows of one shape in one batch; each (row, seed) is
-written to ``<out>/<row>/seed<k>.json`` and skipped when that file exists, so an interrupted study continues where it
-stopped. ``--rows search`` runs :func:`~torchrl_lp.study.rows.search_rows` instead (beyond the issue's list), ``--rows demo``
-``make demo``'s seven rows. ``--figures DIR`` writes the figures of :func:`~torchrl_lp.study.figures.write_study_figures`
-and prints the hypothesis table. ``--only`` keeps the rows whose name contains any of its words; ``--summary`` prints the table of what exists.
+Every row of :func:`torchrl_lp.study.rows.study_rows` at ``--seeds`` seeds, rows of one shape in one batch; each (row,
+seed) is written to ``<out>/<row>/seed<k>.json`` and skipped when that file exists, so an interrupted study continues
+where it stopped. ``--rows search`` runs :func:`~torchrl_lp.study.rows.search_rows` instead (beyond the issue's list),
+``--rows demo`` ``make demo``'s seven rows. ``--figures DIR`` writes the figures of
+:func:`~torchrl_lp.study.figures.write_study_figures` and prints the hypothesis table. ``--only`` keeps the rows whose
+name contains any of its words; ``--summary`` prints the table of what exists.
 """
 
 import argparse
@@ -74,13 +75,15 @@ def main() -> None:
                 f"![{p.stem}]({os.path.relpath(p, Path(args.readme).parent) if args.readme else p})" for p in paths
             )
             sections.append(
-                f"### LP's target and the routes' loop-free success under exploration ({budget} episodes)\n\n{hypothesis}\n\n{links}"
+                f"### LP's target and the routes' loop-free success under exploration ({budget} episodes)\n\n"
+                f"{hypothesis}\n\n{links}"
             )
     text = "\n\n".join(sections)
     print(text)
     if args.readme:
         Path(args.readme).write_text(
-            f"# Cliff study (torchrl_lp.tabular)\n\nWritten by `python recipes/study_cliff.py {' '.join(sys.argv[1:])}`.\n\n{text}\n"
+            f"# Cliff study (torchrl_lp.tabular)\n\n"
+            f"Written by `python recipes/study_cliff.py {' '.join(sys.argv[1:])}`.\n\n{text}\n"
         )
 
 

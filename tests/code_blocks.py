@@ -31,7 +31,10 @@ CONF = ROOT / "recipes" / "conf"
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```\n(?:<!-- output -->\n```text\n(.*?)^```\n)?", re.S | re.M)
 RUN_KINDS = ("python", "bash")
 NOT_CODE = ("text", "yaml", "bibtex")
-UNKNOWN_KIND_ERR = "{page} block {index}: a code block needs a language: python or bash (run), or text / yaml / bibtex (shown only); got {kind!r}."
+UNKNOWN_KIND_ERR = (
+    "{page} block {index}: a code block needs a language: python or bash (run), or text / yaml / bibtex (shown only); "
+    "got {kind!r}."
+)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""Faults around the run directory on the real cliff runs: broken checkpoints, two runs at once, unwritable or full disks."""
+"""Faults around the run directory on the real cliff runs: broken checkpoints, two runs at once, unwritable or full
+disks."""
 
 import errno
 import json
@@ -48,7 +49,8 @@ def test_broken_checkpoint_names_the_file_and_resume_falls_back_to_the_previous_
     corrupt(checkpoint, how)
     with pytest.raises(
         CheckpointError,
-        match=rf"Checkpoint {checkpoint} cannot be read .*truncated or corrupted.*falls back to the previous checkpoint .*checkpoint.prev.pt",
+        match=rf"Checkpoint {checkpoint} cannot be read .*truncated or corrupted.*"
+        rf"falls back to the previous checkpoint .*checkpoint.prev.pt",
     ):
         load_checkpoint(checkpoint)
     with caplog.at_level(logging.WARNING):
@@ -132,7 +134,8 @@ def test_full_disk_at_a_checkpoint_is_a_clear_error_and_the_last_good_checkpoint
     monkeypatch.setattr(torch, "save", disk_full_on_the_second_checkpoint)
     with pytest.raises(
         CheckpointError,
-        match=rf"Could not write checkpoint {tmp_path / 'checkpoint.pt'} .*No space left on device.*rerun with resume=true",
+        match=rf"Could not write checkpoint {tmp_path / 'checkpoint.pt'} .*No space left on device.*"
+        rf"rerun with resume=true",
     ):
         train(config(*ARGS), tmp_path)
     monkeypatch.setattr(torch, "save", real_save)

@@ -74,9 +74,10 @@ def built_collectors(monkeypatch):
     return built
 
 
-# Worker processes with a Q-table (QL-LP), Ray actors with networks (PPO-LP): each a whole run and a rerun of it. The first
-# run through Ray starts and stops its own local instance, as a user's run does; the rerun shares the module's. (The
-# engines in workers: doom through MultiSyncCollector below; Ray starts cost seconds, so no engine run goes through Ray.)
+# Worker processes with a Q-table (QL-LP), Ray actors with networks (PPO-LP): each a whole run and a rerun of it. The
+# first run through Ray starts and stops its own local instance, as a user's run does; the rerun shares the module's.
+# (The engines in workers: doom through MultiSyncCollector below; Ray starts cost seconds, so no engine run goes through
+# Ray.)
 @pytest.mark.parametrize("name, algo", [("multisync", "ql_lp"), ("ray", "ppo_lp")])
 def test_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(
     name, algo, tmp_path, request, brute_force, built_collectors
@@ -94,8 +95,8 @@ def test_lp_trains_through_worker_collectors_on_whole_episodes_with_exact_masks(
         else any(row["loss"] != 0 for row in saved["history"])
     )
     assert learnt, "the workers' episodes reached the learner"
-    # Every batch the workers gave the loop: one whole episode per env, trajectory ids unique across workers and batches,
-    # and the loop mask of each equal to the brute-force one.
+    # Every batch the workers gave the loop: one whole episode per env, trajectory ids unique across workers and
+    # batches, and the loop mask of each equal to the brute-force one.
     (collector,) = built_collectors
     task = build_task(config("env=cliff"))
     transform, seen_ids = LoopMaskTransform(task.metric), set()
@@ -167,8 +168,8 @@ import sys
 from hydra import compose, initialize_config_dir
 from torchrl_lp.training import train
 with initialize_config_dir(config_dir=sys.argv[1], version_base="1.3"):
-    cfg = compose("config", overrides=["env=cliff", "collector=multisync", "collector.num_workers=2", "train.num_envs=2",
-                                       "train.episodes=4", "progress=false", "plots=false"])
+    cfg = compose("config", overrides=["env=cliff", "collector=multisync", "collector.num_workers=2",
+                                       "train.num_envs=2", "train.episodes=4", "progress=false", "plots=false"])
 train(cfg, sys.argv[2])
 """
 

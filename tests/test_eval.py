@@ -1,5 +1,6 @@
-"""Tests of torchrl_lp.evaluation: the Wilson interval against an independent root-finding reference, and evaluate_success on a
-native batched TorchRL env whose episodes (outcome, length, risk) are logged, so the expected counts are exact."""
+"""Tests of torchrl_lp.evaluation: the Wilson interval against an independent root-finding reference, and
+evaluate_success on a native batched TorchRL env whose episodes (outcome, length, risk) are logged, so the expected
+counts are exact."""
 
 from __future__ import annotations
 

@@ -190,7 +190,8 @@ def test_from_table_rejects_unreachable_goal_and_bad_tables():
 def random_model(
     seed: int, *, n_states: int = 6, n_actions: int = 3, n_outcomes: int = 2, max_steps: int = 4, masked: bool = False
 ):
-    """A random model: state 4 goal, state 5 failure, start spread over 0..2, some actions disallowed when ``masked``."""
+    """A random model: state 4 goal, state 5 failure, start spread over 0..2, some actions disallowed when
+    ``masked``."""
     generator = torch.Generator().manual_seed(seed)
     next_states = torch.randint(0, n_states, (n_states, n_actions, n_outcomes), generator=generator)
     probs = torch.rand(n_states, n_actions, n_outcomes, generator=generator, dtype=torch.float64)
@@ -301,14 +302,20 @@ def test_many_policies_at_once_match_enumeration_and_each_policy_alone(seed):
             assert got[n].item() == alone  # the same arithmetic, to the bit
             row = (lambda t: 0) if steps == 1 else (lambda t: t)
             reference = enumerated_success(
-                mdp, lambda s, t: torch.nn.functional.one_hot(policy[row(t), s], mdp.n_actions).tolist()
+                mdp,
+                lambda s, t, policy=policy, row=row: torch.nn.functional.one_hot(
+                    policy[row(t), s], mdp.n_actions
+                ).tolist(),
             )
             assert got[n].item() == pytest.approx(sum(w * v for w, v in zip(mdp.start.tolist(), reference)), abs=1e-12)
 
 
 def test_many_policies_at_once_refuse_bad_policies():
     mdp = random_model(0, masked=True)
-    shape = r"policies must be int \[n_policies, 1, n_states\] \(stationary\) or \[n_policies, max_steps, n_states\], with n_states=6 and max_steps=4; got dtype {} and shape {}"
+    shape = (
+        r"policies must be int \[n_policies, 1, n_states\] \(stationary\) or \[n_policies, max_steps, n_states\], "
+        r"with n_states=6 and max_steps=4; got dtype {} and shape {}"
+    )
     for bad, dtype, got in [
         (torch.zeros(2, 6, dtype=torch.long), "torch.int64", r"\(2, 6\)"),
         (torch.zeros(2, 3, 6, dtype=torch.long), "torch.int64", r"\(2, 3, 6\)"),
@@ -352,7 +359,8 @@ def test_greedy_success_breaks_ties_to_the_lowest_allowed_action():
 
 @pytest.mark.parametrize("gamma", [0.5, 0.9, 0.99])
 def test_discounted_optimum_solves_its_bellman_equations(gamma):
-    """The values are the exact discounted value of the greedy policy (a linear solve) and no action improves on them."""
+    """The values are the exact discounted value of the greedy policy (a linear solve) and no action improves on
+    them."""
     mdp = random_model(3, n_states=6, max_steps=20)
     solution = discounted_optimal_policy(mdp, gamma=gamma)
     chain = policy_transition_matrix(mdp, solution.policy)
@@ -439,7 +447,8 @@ def test_frozenlake_models():
 
 
 def test_frozenlake_optimum_matches_rollouts_of_the_gymnasium_env():
-    """The time-dependent optimal policy, run in gymnasium's own FrozenLake with a 12-step limit, succeeds as predicted."""
+    """The time-dependent optimal policy, run in gymnasium's own FrozenLake with a 12-step limit, succeeds as
+    predicted."""
     env = gym.make("FrozenLake-v1", max_episode_steps=12)
     solution = optimal_success_rate(FiniteMDP.from_gymnasium(env))
     assert 0.05 < solution.success_rate < 0.95
@@ -544,6 +553,7 @@ def test_time_indexed_q_table_acts_by_steps_left():
     assert greedy_success(mdp, table) == evaluate_policy(mdp, expected).success_rate
     with pytest.raises(
         ValueError,
-        match=r"\[n_cells, 3\] = \[6, 3\] or, time-indexed, \[n_cells \* \(max_steps \+ 1\), 3\] = \[30, 3\]; got \(7, 3\)",
+        match=r"\[n_cells, 3\] = \[6, 3\] or, time-indexed, \[n_cells \* \(max_steps \+ 1\), 3\] = \[30, 3\]; "
+        r"got \(7, 3\)",
     ):
         greedy_success(mdp, torch.zeros(7, 3))

@@ -146,7 +146,8 @@ def test_keys_of_any_int64_range_are_never_confused():
 
 def test_outputs_stay_on_the_inputs_device_whatever_the_default_device():
     """Every tensor the functional core creates follows its inputs' device, not torch's default device (users of
-    ``torch.set_default_device("cuda")`` with CPU data). The meta device stands in for a second device on a CPU-only machine."""
+    ``torch.set_default_device("cuda")`` with CPU data). The meta device stands in for a second device on a CPU-only
+    machine."""
     keys, done = torch.tensor([[1, 2, 1, 3]]), torch.tensor([[False, False, False, True]])
     states = keys.unsqueeze(-1).float()
     with torch.device("meta"):
@@ -160,8 +161,8 @@ def test_outputs_stay_on_the_inputs_device_whatever_the_default_device():
 
 
 def test_pairwise_compares_each_step_in_exactly_one_chunk():
-    """The memory bound: ``similar`` gets at most ``chunk_size`` steps i per call, each step in exactly one call, compared
-    with the steps after the chunk's first (11 steps, chunks of 4: steps 0-3, 4-7, 8-10)."""
+    """The memory bound: ``similar`` gets at most ``chunk_size`` steps i per call, each step in exactly one call,
+    compared with the steps after the chunk's first (11 steps, chunks of 4: steps 0-3, 4-7, 8-10)."""
     calls = []
 
     def similar(a, b):

@@ -285,15 +285,16 @@ def test_loop_mask_messages_name_the_batch_keys_and_shapes():
     with pytest.raises(
         ValueError,
         match=re.escape(
-            "LoopMaskTransform: 'batch' must have shape [N] or [B, T] (the batch shape, optionally with a trailing 1), got [] (a single step)."
+            "LoopMaskTransform: 'batch' must have shape [N] or [B, T] (the batch shape, optionally with a trailing 1), "
+            "got [] (a single step)."
         ),
     ):
         t(TensorDict({"observation": torch.tensor(1), ("next", "done"): torch.tensor([True])}, []))
     with pytest.raises(KeyError) as missing:
         t(TensorDict({"observation": torch.zeros(2), ("next", "reward"): torch.zeros(2, 1)}, [2]))
-    assert (
-        missing.value.args[0]
-        == "LoopMaskTransform: the batch has no done entry ('next', 'done') (its keys: [\"('next', 'reward')\", 'next', 'observation'])."
+    assert missing.value.args[0] == (
+        "LoopMaskTransform: the batch has no done entry ('next', 'done') "
+        "(its keys: [\"('next', 'reward')\", 'next', 'observation'])."
     )
     with pytest.raises(
         ValueError,
@@ -493,9 +494,8 @@ def test_metric_messages_name_the_metric_key_and_shapes():
     td = TensorDict({"obs": torch.zeros(3), ("next", "done"): torch.zeros(3, 1, dtype=torch.bool)}, [3])
     with pytest.raises(KeyError) as missing:
         GridCell("position", 1.0).keys(td)
-    assert (
-        missing.value.args[0]
-        == "GridCell reads the key 'position', which the tensordict does not hold (it has [\"('next', 'done')\", 'obs'])."
+    assert missing.value.args[0] == (
+        "GridCell reads the key 'position', which the tensordict does not hold (it has [\"('next', 'done')\", 'obs'])."
     )
     with pytest.raises(TypeError, match=re.escape("GreedyLoops wraps a KeyedMetric, got EpsilonBall.")):
         GreedyLoops(EpsilonBall("obs", 0.1))

@@ -1,4 +1,5 @@
-"""Time-aware inputs (Pardo et al. 2018, "Time Limits in Reinforcement Learning"): the remaining steps as part of the state.
+"""Time-aware inputs (Pardo et al. 2018, "Time Limits in Reinforcement Learning"): the remaining steps as part of the
+state.
 
 Under a step limit the success probability of a state depends on the steps left, so at gamma 1 a value learner whose
 input lacks them averages over every time of visit (and a loop costs nothing it can see). Two ways in:
@@ -7,7 +8,8 @@ input lacks them averages over every time of visit (and a loop costs nothing it 
 - :class:`RemainingStepsFeature`: for networks, the fraction of steps left appended to an observation, as one more
   image channel or one more vector feature.
 
-Both read the env's ``step_count`` (a :class:`~torchrl.envs.StepCounter` or the env's own) and run online, inside the env.
+Both read the env's ``step_count`` (a :class:`~torchrl.envs.StepCounter` or the env's own) and run online, inside the
+env.
 """
 
 from __future__ import annotations
@@ -125,7 +127,9 @@ class RemainingStepsFeature(_TimeTransform):
     Examples:
         >>> from torchrl.envs import TransformedEnv
         >>> from torchrl_lp.envs import SlipCliffEnv
-        >>> env = TransformedEnv(SlipCliffEnv(batch_size=[2]), RemainingStepsFeature(max_steps=30, in_keys=["observation_onehot"]))
+        >>> env = TransformedEnv(
+        ...     SlipCliffEnv(batch_size=[2]), RemainingStepsFeature(max_steps=30, in_keys=["observation_onehot"])
+        ... )
         >>> env.reset()["observation_onehot"].shape, env.observation_spec["observation_onehot"].shape
         (torch.Size([2, 31]), torch.Size([2, 31]))
     """

@@ -3,9 +3,9 @@ table): success oracles and uniformity (Theorem 2) tools, over the models of :mo
 (:class:`FiniteMDP`, :func:`as_finite_mdp`, re-exported here).
 
 - :mod:`~torchrl_lp.analysis.oracle`: :func:`optimal_success_rate` (finite-horizon DP), :func:`evaluate_policy` (any
-  tabular or callable policy, exact), :func:`evaluate_policies` (many deterministic policies at once), :func:`greedy_success` (a Q-table's greedy policy), :func:`discounted_optimal_policy`
-  (value iteration on the discounted binary return), :func:`discounted_greedy_success`, :func:`greedy_policy`,
-  :func:`epsilon_greedy_policy`.
+  tabular or callable policy, exact), :func:`evaluate_policies` (many deterministic policies at once),
+  :func:`greedy_success` (a Q-table's greedy policy), :func:`discounted_optimal_policy` (value iteration on the
+  discounted binary return), :func:`discounted_greedy_success`, :func:`greedy_policy`, :func:`epsilon_greedy_policy`.
 - :mod:`~torchrl_lp.analysis.uniformity`: :func:`policy_transition_matrix`, :func:`communicating_classes`,
   :func:`closed_classes`, :func:`looping_classes`, :func:`bellman_nullspace`, :func:`greedy_loop_cells`,
   :func:`value_plateaus`.

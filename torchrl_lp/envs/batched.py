@@ -6,7 +6,8 @@ tensors, so that a policy runs once per step for all N, without worker processes
 
 Conventions (those of :class:`~torchrl_lp.envs.cliff.SlipCliffEnv` and TorchRL's batched envs):
 
-- ``batch_size=[N]``; ``action`` is a categorical int64 ``[N]`` (``Discrete`` engines) or a float ``[N, *shape]`` (``Box``).
+- ``batch_size=[N]``; ``action`` is a categorical int64 ``[N]`` (``Discrete`` engines) or a float ``[N, *shape]``
+  (``Box``).
 - Every observation key of the engine's ``Dict`` space becomes ``[N, *shape]``; ``pixels`` (uint8 ``[H, W, C]``)
   becomes float32 ``[N, C, H, W]`` in [0, 1] (what ``ToTensorImage`` gives on the ``GymEnv`` path).
 - Partial resets: ``"_reset"`` (bool ``[N, 1]``) resets only the flagged slots; the others report their current
@@ -14,8 +15,8 @@ Conventions (those of :class:`~torchrl_lp.envs.cliff.SlipCliffEnv` and TorchRL's
   others take no engine step and report their last observation with reward 0 and done False (TorchRL's skip
   convention). A slot whose episode ended must be reset (or left out with ``"_step"``) before it is stepped again.
 - Seeding: ``set_seed(s)`` gives slot ``k`` its own generator from ``numpy.random.SeedSequence(s, spawn_key=(k,))``,
-  i.e. the ``k``-th child of ``SeedSequence(s).spawn(N)``: slot ``k``'s episode sequence (for the same actions) depends on
-  ``(s, k)`` only, not on ``N``, and a seed fixes the whole sequence of every slot.
+  i.e. the ``k``-th child of ``SeedSequence(s).spawn(N)``: slot ``k``'s episode sequence (for the same actions) depends
+  on ``(s, k)`` only, not on ``N``, and a seed fixes the whole sequence of every slot.
 - Faults: an engine failure in slot ``k`` raises :class:`EngineSlotError` naming the env and ``k``; ``close()`` releases
   every engine (and its scratch directory), also after an error, and is idempotent.
 """

@@ -36,8 +36,10 @@ class SlipCliffEnv(EnvBase):
       ``spec=env.action_spec_unbatched`` (or ``action_space="categorical"``) emits exactly this.
     - ``observation``: int64 ``[*B]``, the row-major cell index (a tabular model's input).
     - ``observation_onehot``: float32 ``[*B, n_cells]``, the same cell one-hot encoded (an MLP's input).
-    - ``position``: int64 ``[*B, 2]``, ``(row, col)``: the privileged key for the loop mask's ``GridCell``/``ExactMatch``.
-    - ``success``: bool ``[*B, 1]``, True exactly on the step that enters ``G``; ``reward`` float32 ``[*B, 1]`` equals it.
+    - ``position``: int64 ``[*B, 2]``, ``(row, col)``: the privileged key for the loop mask's
+      ``GridCell``/``ExactMatch``.
+    - ``success``: bool ``[*B, 1]``, True exactly on the step that enters ``G``; ``reward`` float32 ``[*B, 1]`` equals
+      it.
     - ``risk_area``: bool ``[*B, 1]``, True while the agent stands on a ``~`` cell.
     - ``step_count``: int64 ``[*B, 1]``, actions taken in the current episode.
     - ``done`` / ``terminated`` / ``truncated``: bool ``[*B, 1]``.
@@ -220,7 +222,8 @@ class SlipCliffEnv(EnvBase):
         out["terminated"] = terminated
         out["truncated"] = truncated
         out["done"] = terminated | truncated
-        # _new_unsafe skips the per-entry shape checks (the specs fix the shapes), as TorchRL's gym and brax wrappers do.
+        # _new_unsafe skips the per-entry shape checks (the specs fix the shapes), as TorchRL's gym and brax wrappers
+        # do.
         return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:

@@ -35,9 +35,11 @@ class FiniteMDPEnv(EnvBase):
 
     - ``action``: int64 ``[*B]``, the categorical action index (``Categorical(n_actions)``); a disallowed action (the
       model's ``action_mask``) raises.
-    - ``observation``: int64 ``[*B]``, the state index (a tabular model's input, and the loop mask's ``ExactMatch`` key).
+    - ``observation``: int64 ``[*B]``, the state index (a tabular model's input, and the loop mask's ``ExactMatch``
+      key).
     - ``observation_onehot``: float32 ``[*B, n_states]``, the same one-hot encoded (an MLP's input).
-    - ``success``: bool ``[*B, 1]``, True exactly on the step that enters a goal; ``reward`` float32 ``[*B, 1]`` equals it.
+    - ``success``: bool ``[*B, 1]``, True exactly on the step that enters a goal; ``reward`` float32 ``[*B, 1]``
+      equals it.
     - ``step_count``: int64 ``[*B, 1]``, actions taken in the current episode.
     - ``done`` / ``terminated`` / ``truncated``: bool ``[*B, 1]``.
 

@@ -23,13 +23,18 @@ def run_label(run: dict[str, Any]) -> str:
 
 
 def compare_table(runs: list[dict[str, Any]]) -> str:
-    """One line per run: success with its Wilson interval, the route (share of successes through the risk area), budget."""
-    header = f"{'run':<28} {'success [95% CI]':>22} {'episodes':>8} {'via risk area':>13} {'mean length':>11} {'train episodes':>14} {'frames':>8} {'wall s':>7}"
+    """One line per run: success with its Wilson interval, the route (share of successes through the risk area),
+    budget."""
+    header = (
+        f"{'run':<28} {'success [95% CI]':>22} {'episodes':>8} {'via risk area':>13} {'mean length':>11} "
+        f"{'train episodes':>14} {'frames':>8} {'wall s':>7}"
+    )
     lines = [header, "-" * len(header)]
     for run in runs:
         risky = "-" if run["risky_success_fraction"] is None else f"{run['risky_success_fraction']:.2f}"
         lines.append(
-            f"{run_label(run):<28} {run['success_rate']:>8.3f} [{run['ci_low']:.3f}, {run['ci_high']:.3f}] {run['eval_episodes']:>8} "
-            f"{risky:>13} {run['mean_episode_length']:>11.1f} {run['train_episodes']:>14} {run['train_frames']:>8} {run['wall_time_s']:>7.0f}"
+            f"{run_label(run):<28} {run['success_rate']:>8.3f} [{run['ci_low']:.3f}, {run['ci_high']:.3f}] "
+            f"{run['eval_episodes']:>8} {risky:>13} {run['mean_episode_length']:>11.1f} {run['train_episodes']:>14} "
+            f"{run['train_frames']:>8} {run['wall_time_s']:>7.0f}"
         )
     return "\n".join(lines)

@@ -49,8 +49,8 @@ MIXED_ENTRY_ERR = (
     "goal states."
 )
 MODEL_ARGS_ERR = (
-    "p_slip and max_steps describe a cliff layout; a FiniteMDP carries its own dynamics and step limit, so pass neither "
-    "(got p_slip={p_slip!r}, max_steps={max_steps!r})."
+    "p_slip and max_steps describe a cliff layout; a FiniteMDP carries its own dynamics and step limit, so pass "
+    "neither (got p_slip={p_slip!r}, max_steps={max_steps!r})."
 )
 MIXED_OUTCOME_ERR = (
     "state {state} is entered by successful and unsuccessful terminating transitions (rewards {rewards}); pass "
@@ -214,7 +214,8 @@ class FiniteMDP:
         return self.goal | self.failure
 
     def backup(self, values: torch.Tensor) -> torch.Tensor:
-        """The expected next value of every state-action pair, ``sum_k probs[s, a, k] * values[..., next_states[s, a, k]]``.
+        """The expected next value of every state-action pair,
+        ``sum_k probs[s, a, k] * values[..., next_states[s, a, k]]``.
 
         Args:
             values: float ``[..., S]`` (leading dims are batch dims, e.g. one row per seed).
@@ -276,7 +277,8 @@ class FiniteMDP:
         cells = torch.arange(grid.n_cells).unsqueeze(-1).expand(-1, grid.next_cell.shape[-1])
         slip_cell = grid.slip_cell.unsqueeze(-1).expand_as(grid.next_cell)
         slip_prob = (grid.slip_mask.to(torch.float64) * p_slip).unsqueeze(-1).expand(grid.next_cell.shape)
-        # One outcome where the slip leads where the move does (keeps each value a single product, as in the dense model).
+        # One outcome where the slip leads where the move does (keeps each value a single product, as in the dense
+        # model).
         separate = (slip_cell != grid.next_cell) & (slip_prob > 0)
         move_prob = torch.where(separate, 1.0 - slip_prob, torch.ones_like(slip_prob))
         second_prob = torch.where(separate, slip_prob, torch.zeros_like(slip_prob))
@@ -312,7 +314,8 @@ class FiniteMDP:
         Args:
             transitions: a dense float ``[S, A, S]`` tensor ``P[s, a, s']``; a sparse pair ``(next_states, probs)`` of
                 ``[S, A, K]`` tensors (zero-probability entries are repointed to their state); or gymnasium's form, a
-                mapping (or list) ``state -> action -> [(prob, next_state, ...), ...]`` (extra tuple fields are ignored).
+                mapping (or list) ``state -> action -> [(prob, next_state, ...), ...]`` (extra tuple fields are
+                ignored).
 
         Keyword Args:
             goal: the success states (a bool ``[S]`` mask or a sequence of indices).
@@ -356,9 +359,10 @@ class FiniteMDP:
         Success is a terminating transition with a positive reward (FrozenLake's goal, reward 1, not its holes, 0;
         Taxi's delivery, +20), or any termination for the envs of ``TERMINATION_IS_SUCCESS`` (CliffWalking, which
         ends only at its goal, with the step reward -1; its cliff sends back to the start). The states such
-        transitions enter become goal states, the other terminating transitions' states failure states. Only the states reachable from the start are read from ``P``; the others
-        (and every terminal state) are kept, so indices stay the env's observations, as absorbing states. The model is
-        the table only: dynamics that ``step`` adds beyond ``P`` (Taxi's ``fickle_passenger``) are not in it.
+        transitions enter become goal states, the other terminating transitions' states failure states. Only the
+        states reachable from the start are read from ``P``; the others (and every terminal state) are kept, so indices
+        stay the env's observations, as absorbing states. The model is the table only: dynamics that ``step`` adds
+        beyond ``P`` (Taxi's ``fickle_passenger``) are not in it.
 
         Args:
             env: a gymnasium env (wrapped or not) with Discrete spaces and ``unwrapped.P``.
@@ -377,7 +381,8 @@ class FiniteMDP:
             >>> import gymnasium as gym
             >>> from torchrl_lp.mdp import FiniteMDP
             >>> mdp = FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1", is_slippery=False))
-            >>> mdp.n_states, mdp.max_steps, mdp.goal.nonzero().flatten().tolist(), mdp.failure.nonzero().flatten().tolist()
+            >>> (mdp.n_states, mdp.max_steps, mdp.goal.nonzero().flatten().tolist(),
+            ...  mdp.failure.nonzero().flatten().tolist())
             (16, 100, [15], [5, 7, 11, 12])
         """
         unwrapped = env.unwrapped
@@ -477,7 +482,8 @@ def _sparse_table(transitions: Any) -> tuple[torch.Tensor, torch.Tensor]:
         ):
             raise ValueError(
                 TRANSITIONS_ERR.format(
-                    got=f"a pair of {next_states.dtype} {list(next_states.shape)} and {probs.dtype} {list(probs.shape)} tensors"
+                    got=f"a pair of {next_states.dtype} {list(next_states.shape)} and {probs.dtype} "
+                    f"{list(probs.shape)} tensors"
                 )
             )
         probs = probs.to(torch.float64)

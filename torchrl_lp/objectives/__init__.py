@@ -1,8 +1,8 @@
 """Loop-Penalty losses: QL-LP (:class:`DQNLPLoss`), MC-LP (:class:`MCLPLoss`) and PPO-LP (:class:`ClipPPOLPLoss`).
 
-Each is a TorchRL ``LossModule`` that reads the loop mask phi (key ``"loop_mask"``, ``set_keys(loop_mask=...)``) written by
-``torchrl_lp.transforms``' loop-mask transform, and equals its TorchRL base loss with ``loop_penalty=False``. The three
-share :class:`~torchrl_lp.objectives.loop_penalty.LoopPenaltyLossMixin`; QL-LP and MC-LP are siblings under
+Each is a TorchRL ``LossModule`` that reads the loop mask phi (key ``"loop_mask"``, ``set_keys(loop_mask=...)``)
+written by ``torchrl_lp.transforms``' loop-mask transform, and equals its TorchRL base loss with ``loop_penalty=False``.
+The three share :class:`~torchrl_lp.objectives.loop_penalty.LoopPenaltyLossMixin`; QL-LP and MC-LP are siblings under
 :class:`~torchrl_lp.objectives.loop_penalty.QValueLPLoss`. Returns and value estimators are in
 :mod:`~torchrl_lp.objectives.value`, the targets' and the tabular update rules' arithmetic in
 :mod:`~torchrl_lp.objectives.functional`.

@@ -20,7 +20,9 @@ def history_points(history: list[dict[str, float]], key: str) -> list[tuple[int,
     """``(training episodes, value)`` of every history row that logged ``key``.
 
     Examples:
-        >>> history_points([{"episodes": 8, "loss": 0.5}, {"episodes": 16, "loss": 0.2, "eval_success": 0.4}], "eval_success")
+        >>> history_points(
+        ...     [{"episodes": 8, "loss": 0.5}, {"episodes": 16, "loss": 0.2, "eval_success": 0.4}], "eval_success"
+        ... )
         [(16, 0.4)]
     """
     return [(row["episodes"], row[key]) for row in history if key in row]

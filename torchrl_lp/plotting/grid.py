@@ -22,7 +22,10 @@ _ARROWS = ((0.0, -1.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 0.0))
 # Where each action's value is written inside a cell for show_q_values (up, right, down, left).
 _Q_OFFSETS = ((0.0, -0.3), (0.28, 0.0), (0.0, 0.3), (-0.28, 0.0))
 _CELL_STYLE = {"C": ("#303030", "C"), "G": ("#2e8b57", "G"), "#": ("#9e9e9e", "")}
-TRAJECTORY_ERR = "trajectory {index} must be a 1-D int tensor of cell indices in [0, {n_cells}), got dtype {dtype} and shape {shape}."
+TRAJECTORY_ERR = (
+    "trajectory {index} must be a 1-D int tensor of cell indices in [0, {n_cells}), got dtype {dtype} and shape "
+    "{shape}."
+)
 
 
 def _new_axes(grid: CliffLayout, title: str | None):

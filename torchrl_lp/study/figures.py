@@ -316,8 +316,9 @@ def write_study_figures(
             learned[epsilon][name] = (mean, low, high)
             takes = sum(r["greedy_policy"][start] == route["first_action"] for r in runs)
             table.append(
-                f"| {epsilon:g} | {name} | {route['loop_free_success'][epsilon]:.3f} | {route['exploring_success'][epsilon]:.3f} | "
-                f"{mean:.3f} [{low:.3f}, {high:.3f}] | {takes} of {len(runs)} |"
+                f"| {epsilon:g} | {name} | {route['loop_free_success'][epsilon]:.3f} | "
+                f"{route['exploring_success'][epsilon]:.3f} | {mean:.3f} [{low:.3f}, {high:.3f}] | "
+                f"{takes} of {len(runs)} |"
             )
     paths.append(plot_route_values(analysis, learned, out_dir / f"cliff_route_values_ep{episodes}.png"))
     return paths, "\n".join(table)

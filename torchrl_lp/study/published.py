@@ -80,7 +80,8 @@ def thin_history(history: list[dict[str, Any]], points: int = HISTORY_POINTS) ->
 
 def publish_run(run: PlannedRun, runs_root: str | Path) -> Path:
     """Copies the finished run's results.json, its history thinned (and a large Q-table dropped), with its resolved
-    config to ``<runs_root>/<env>/<row>/seed<k>.json``: the config lets a later sweep skip it without the run directory."""
+    config to ``<runs_root>/<env>/<row>/seed<k>.json``: the config lets a later sweep skip it without the run
+    directory."""
     results = json.loads((run.run_dir / RESULTS_FILE).read_text())
     results["history"] = thin_history(results.get("history", []))
     if len(results.get("q_table", [])) > SMALL_TABLE_ROWS:
@@ -104,7 +105,9 @@ def write_published(
     Examples:
         >>> import tempfile
         >>> with tempfile.TemporaryDirectory() as root:
-        ...     write_published(Path(root, "cliff", "row", "seed0.json"), {"seed": 0, "success_rate": 1.0, "config": {}}).name
+        ...     write_published(
+        ...         Path(root, "cliff", "row", "seed0.json"), {"seed": 0, "success_rate": 1.0, "config": {}}
+        ...     ).name
         'seed0.json'
     """
     path = Path(path)

@@ -1,8 +1,8 @@
 """Seed-batched exact tabular learners over any :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`.
 
 - :mod:`~torchrl_lp.tabular.engine`: :class:`TabularConfig` (QL / MC, Loop Penalty and its variants, ``sequential`` /
-  ``episode_mean`` updates, time-aware tables, living and count penalties), :func:`train_seeds` (one row) and :func:`train_slots` (several rows in one batch),
-  :func:`evaluate_sampled`, :func:`exact_greedy_success`.
+  ``episode_mean`` updates, time-aware tables, living and count penalties), :func:`train_seeds` (one row) and
+  :func:`train_slots` (several rows in one batch), :func:`evaluate_sampled`, :func:`exact_greedy_success`.
 - :mod:`~torchrl_lp.tabular.streams`: counter-based random numbers, so a seed runs the same alone or in a batch.
 """
 

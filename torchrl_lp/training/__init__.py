@@ -2,10 +2,11 @@
 
 :func:`train` is what ``recipes/train.py`` calls: collect one episode per env with a TorchRL collector
 (:func:`~torchrl_lp.training.collectors.make_collector`: in-process, worker processes or Ray), attach loop masks with
-:class:`~torchrl_lp.transforms.LoopMaskTransform`, update, evaluate, log, checkpoint. :mod:`~torchrl_lp.training.variants`
-holds the study's baselines and LP variants (``algo`` keys); :mod:`~torchrl_lp.training.configs` the per-family
-hyper-parameters (:class:`QLConfig`, :class:`MCConfig`, :class:`PPOConfig`). The paper's study, which uses this
-package and is never imported by it, is :mod:`torchrl_lp.study`.
+:class:`~torchrl_lp.transforms.LoopMaskTransform`, update, evaluate, log, checkpoint.
+:mod:`~torchrl_lp.training.variants` holds the study's baselines and LP variants (``algo`` keys);
+:mod:`~torchrl_lp.training.configs` the per-family hyper-parameters (:class:`QLConfig`, :class:`MCConfig`,
+:class:`PPOConfig`). The paper's study, which uses this package and is never imported by it, is
+:mod:`torchrl_lp.study`.
 """
 
 from torchrl_lp.training.algorithms import PPOLearner, ValueLearner, make_learner

@@ -1,5 +1,6 @@
 """Atomic, rotated checkpoints that load with ``torch.load(weights_only=True)`` on any machine (tensors land on the CPU
-unless asked otherwise), the RNG state a resumed run needs, and the lock that keeps two runs out of one run directory."""
+unless asked otherwise), the RNG state a resumed run needs, and the lock that keeps two runs out of one run
+directory."""
 
 from __future__ import annotations
 
@@ -54,7 +55,8 @@ class CheckpointError(RuntimeError):
 
 
 def previous_checkpoint(path: str | Path) -> Path:
-    """Where :func:`save_checkpoint` keeps the checkpoint before ``path``: ``checkpoint.pt`` -> ``checkpoint.prev.pt``."""
+    """Where :func:`save_checkpoint` keeps the checkpoint before ``path``: ``checkpoint.pt`` ->
+    ``checkpoint.prev.pt``."""
     path = Path(path)
     return path.with_name(f"{path.stem}.prev{path.suffix}")
 

@@ -2,8 +2,8 @@
 
 Every kind yields the same thing each iteration: one whole episode per env, every env reset at the start of the
 iteration, as one flat batch (episode after episode, time order within each) carrying ``("collector", "traj_ids")``, so
-that the loop masks are exact whatever the collector. Each yields :attr:`frames_stepped`, the engine steps its last batch
-cost.
+that the loop masks are exact whatever the collector. Each yields :attr:`frames_stepped`, the engine steps its last
+batch cost.
 
 - ``"sync"``: :class:`EpisodeCollector` in this process: it steps an env only while its episode runs (finished slots
   are skipped with TorchRL's partial steps, ``"_step"``), so the frames stepped are the frames learnt;
@@ -150,8 +150,9 @@ class EpisodeCollector:
             td = env.reset()
             for _ in range(self.max_steps):
                 td = self.policy(td)
-                # A step reads the action and the env's state, nothing else: stepping only those keeps the partial step's
-                # placeholders for skipped slots (a ParallelEnv copies them from its input) to the base env's own keys.
+                # A step reads the action and the env's state, nothing else: stepping only those keeps the partial
+                # step's placeholders for skipped slots (a ParallelEnv copies them from its input) to the base env's own
+                # keys.
                 step_input = td.select(*self._step_keys)
                 if not bool(live.all()):
                     step_input.set("_step", live)
@@ -186,7 +187,9 @@ class FirstEpisodes:
         >>> from torchrl.envs.utils import RandomPolicy
         >>> from torchrl_lp.envs.cliff import SlipCliffEnv
         >>> env = SlipCliffEnv(batch_size=[4], seed=0)
-        >>> rows = Collector(env, RandomPolicy(env.action_spec), frames_per_batch=120, total_frames=120, reset_at_each_iter=True)
+        >>> rows = Collector(
+        ...     env, RandomPolicy(env.action_spec), frames_per_batch=120, total_frames=120, reset_at_each_iter=True
+        ... )
         >>> collector = FirstEpisodes(rows)
         >>> episodes = next(iter(collector))
         >>> int(episodes["next", "done"].sum()), collector.frames_stepped

@@ -1,4 +1,5 @@
-"""Exploration with an epsilon drawn once per episode (QL: a fixed 0.3; MC: uniform in [0, 0.5], the paper's Table 3)."""
+"""Exploration with an epsilon drawn once per episode (QL: a fixed 0.3; MC: uniform in [0, 0.5], the paper's Table
+3)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ __all__ = ["EpisodeEpsilonGreedy"]
 
 
 class EpisodeEpsilonGreedy(TensorDictModuleBase):
-    """Epsilon-greedy over ``num_actions`` categorical actions, with epsilon drawn from U[low, high] at each episode start.
+    """Epsilon-greedy over ``num_actions`` categorical actions, with epsilon drawn from U[low, high] at each episode
+    start.
 
     Put it after a greedy ``QValueActor`` in a ``TensorDictSequential``. An episode starts where ``step_count`` is 0;
     each env of a batch keeps its own epsilon until its episode ends. With ``low == high`` this is plain epsilon-greedy.

@@ -90,7 +90,8 @@ def num_actions(env: EnvBase) -> int:
 
 
 def _tabular_networks(observation_size: Callable[[EnvBase], int]):
-    """A Q-table over the int ``observation`` and an MLP over ``observation_onehot`` (``observation_size(env)`` wide)."""
+    """A Q-table over the int ``observation`` and an MLP over ``observation_onehot`` (``observation_size(env)``
+    wide)."""
     from torchrl_lp.models import PPOMLPNet, QTable
 
     def q_network(env: EnvBase) -> tuple[nn.Module, str]:
@@ -229,7 +230,9 @@ def finite_task(
     Examples:
         >>> from torchrl_lp.analysis import FiniteMDP
         >>> from torchrl_lp.transforms import ExactMatch
-        >>> mdp = FiniteMDP.from_table({0: {0: [(0.5, 1), (0.5, 0)]}, 1: {0: [(1.0, 1)]}}, goal=[1], start=0, max_steps=2)
+        >>> mdp = FiniteMDP.from_table(
+        ...     {0: {0: [(0.5, 1), (0.5, 0)]}, 1: {0: [(1.0, 1)]}}, goal=[1], start=0, max_steps=2
+        ... )
         >>> task = finite_task("coin", mdp, metric=ExactMatch("observation"))
         >>> task.optimal_success_rate, task.final_analysis(None, gamma=1.0)
         (0.75, {'optimal_success_rate': 0.75, 'discounted_optimal_success': 0.75})

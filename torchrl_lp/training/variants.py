@@ -116,8 +116,14 @@ def episode_shaping(task: Task, config: AlgoConfig) -> Callable[[TensorDictBase]
         >>> from torchrl_lp.transforms import ExactMatch
         >>> task = make_task("cliff", metric=ExactMatch("observation"))
         >>> config = QLConfig(living_penalty=0.01, revisit_penalty=0.1)
-        >>> episode = TensorDict({"observation": torch.tensor([18, 12, 18]), ("next", "reward"): torch.tensor([[0.0], [0.0], [1.0]]),
-        ...                       ("next", "done"): torch.tensor([[False], [False], [True]])}, [3])
+        >>> episode = TensorDict(
+        ...     {
+        ...         "observation": torch.tensor([18, 12, 18]),
+        ...         ("next", "reward"): torch.tensor([[0.0], [0.0], [1.0]]),
+        ...         ("next", "done"): torch.tensor([[False], [False], [True]]),
+        ...     },
+        ...     [3],
+        ... )
         >>> episode_shaping(task, config)(episode)["next", "reward"].squeeze(-1)  # 12 -> 18 returns to the start
         tensor([-0.0100, -0.1100,  0.9900])
     """

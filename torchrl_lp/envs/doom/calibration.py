@@ -114,7 +114,8 @@ class RandomController:
 
 @dataclasses.dataclass
 class EpisodeStats:
-    """Outcome counts over ``episodes`` episodes; ``risky_successes`` counts successes that went through ``risk_area``."""
+    """Outcome counts over ``episodes`` episodes; ``risky_successes`` counts successes that went through
+    ``risk_area``."""
 
     episodes: int = 0
     successes: int = 0
