@@ -217,7 +217,7 @@ def grasp_collection(num_envs: int, steps: int, rounds: int, seed: int) -> None:
             try:
                 name = "GymEnv" if workers == 1 else f"ParallelEnv({workers})"
                 rates[f"today: {name} + Collector"] = rounds_best(
-                    lambda: collector_rate(today, workers * steps, 1), rounds
+                    lambda today=today, workers=workers: collector_rate(today, workers * steps, 1), rounds
                 )
             finally:
                 today.close(raise_if_closed=False)
@@ -245,7 +245,8 @@ def batched_evaluation(num_envs: int, episodes_per_slot: int, max_steps: int, se
         finally:
             env.close()
     report(
-        f"Doom greedy evaluation, untrained MC network, {episodes_per_slot * num_envs} episodes of <= {max_steps} steps",
+        f"Doom greedy evaluation, untrained MC network, {episodes_per_slot * num_envs} episodes of "
+        f"<= {max_steps} steps",
         rates,
         "evaluate_success over 1 slot(s)",
     )
@@ -255,7 +256,8 @@ def end_to_end(quick: bool) -> None:
     runs = {"doom mc_lp": ["env=doom", "algo=mc_lp"], "grasp ppo_lp": ["env=grasp", "algo=ppo_lp"]}
     tiny = ["train.episodes=4", "eval.final_episodes=8", "eval.every=2", "eval.episodes=2"] if quick else []
     print(
-        f"\nEnd to end through recipes/train.py (training + the final evaluation){' (--quick: tiny runs)' if quick else ''}"
+        "\nEnd to end through recipes/train.py (training + the final evaluation)"
+        f"{' (--quick: tiny runs)' if quick else ''}"
     )
     for name, overrides in runs.items():
         with tempfile.TemporaryDirectory(prefix="bench_e2e_") as run_dir:

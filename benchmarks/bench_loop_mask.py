@@ -105,7 +105,8 @@ def bench_transform_in_collector_loop(num_envs=64, frames_per_batch=64 * 30, bat
     collector.shutdown()
     loop = collect + plain
     print(
-        f"collector -> replay buffer, SlipCliffEnv B={num_envs}, {frames_per_batch * batches} frames: loop {loop:.3f} s "
+        f"collector -> replay buffer, SlipCliffEnv B={num_envs}, {frames_per_batch * batches} frames: "
+        f"loop {loop:.3f} s "
         f"(collection {collect:.3f} s, plain extend {plain:.3f} s), extend with LoopMaskTransform {masked:.3f} s; "
         f"overhead {100 * (masked - plain) / loop:.1f} % of the loop (target <= 5 %)"
     )

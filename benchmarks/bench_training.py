@@ -12,8 +12,8 @@
    which the exact greedy success (``exact_success``, from the cliff's exact oracle) first does; median over seeds.
 
 Run outputs go to a temporary directory. Run:
-``python benchmarks/bench_training.py [--iterations 80] [--seeds 5] [--episodes N]`` (``--episodes``: the training budget
-of each time-to-solve run; default: the config's ``train.episodes``).
+``python benchmarks/bench_training.py [--iterations 80] [--seeds 5] [--episodes N]`` (``--episodes``: the training
+budget of each time-to-solve run; default: the config's ``train.episodes``).
 """
 
 from __future__ import annotations
@@ -126,7 +126,8 @@ def bench_lp_overhead(family: str, plain_algo: str, lp_algo: str, iterations: in
     lp_run.shutdown()
 
     plain_iter, lp_iter = median_of(plain_rows, "iteration"), median_of(lp_rows, "iteration")
-    # Each LP iteration ran back to back with a plain one: the median of their ratios is the least load-dependent figure.
+    # Each LP iteration ran back to back with a plain one: the median of their ratios is the least load-dependent
+    # figure.
     pairs = zip(lp_rows[WARMUP_ITERATIONS:], plain_rows[WARMUP_ITERATIONS:])
     whole = statistics.median(lp["iteration"] / plain["iteration"] for lp, plain in pairs) - 1
     print(
@@ -135,7 +136,8 @@ def bench_lp_overhead(family: str, plain_algo: str, lp_algo: str, iterations: in
     )
     print(
         f"  {plain_algo:<7} {plain_iter * 1e3:7.2f} ms/iter (collect {median_of(plain_rows, 'collect') * 1e3:6.2f}, "
-        f"update {median_of(plain_rows, 'update') * 1e3:6.2f}), {median_of(plain_rows, 'transitions'):5.0f} transitions/iter"
+        f"update {median_of(plain_rows, 'update') * 1e3:6.2f}), "
+        f"{median_of(plain_rows, 'transitions'):5.0f} transitions/iter"
     )
     print(
         f"  {lp_algo:<7} {lp_iter * 1e3:7.2f} ms/iter (collect {median_of(lp_rows, 'collect') * 1e3:6.2f}, "
@@ -156,8 +158,10 @@ def bench_lp_overhead(family: str, plain_algo: str, lp_algo: str, iterations: in
     # policies' different episodes (a shorter episode also means more auto-resets in the collector's fixed-length rows).
     same_data = lp_cost / (median_of(lp_rows, "collect") + twin_update)
     print(
-        f"  same batch: mask {median_of(lp_rows, 'mask') * 1e3:.2f} ms + {lp_algo} update {median_of(lp_rows, 'update') * 1e3:.2f} ms "
-        f"vs {plain_algo} update {twin_update * 1e3:.2f} ms; median paired extra {lp_cost * 1e3:+.2f} ms = {100 * same_data:+.1f} % "
+        f"  same batch: mask {median_of(lp_rows, 'mask') * 1e3:.2f} ms + {lp_algo} update "
+        f"{median_of(lp_rows, 'update') * 1e3:.2f} ms "
+        f"vs {plain_algo} update {twin_update * 1e3:.2f} ms; median paired extra {lp_cost * 1e3:+.2f} ms = "
+        f"{100 * same_data:+.1f} % "
         f"per iteration ({'meets' if same_data <= OVERHEAD_TARGET else 'MISSES'} the target)"
     )
 
@@ -201,7 +205,8 @@ def bench_time_to_solve(seeds: int, episodes: int | None) -> None:
             exact_hits.append(first_reaching(results["history"], "exact_success"))
             print(
                 f"  seed {seed}: 10-episode eval >= {SOLVED}: {describe(eval_hits[-1], budget)}; exact >= {SOLVED}: "
-                f"{describe(exact_hits[-1], budget)}; final: {results['success_rate']:.3f} over {results['eval_episodes']} "
+                f"{describe(exact_hits[-1], budget)}; final: {results['success_rate']:.3f} over "
+                f"{results['eval_episodes']} "
                 f"episodes (exact {results['exact_greedy_success']:.3f}; best exact during training "
                 f"{max(row['exact_success'] for row in results['history']):.3f}), run {results['wall_time_s']:.1f} s"
             )
@@ -226,7 +231,8 @@ def main() -> None:
     torch.set_num_threads(1)
     started = time.perf_counter()
     print(
-        f"load average at start (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores"
+        f"load average at start (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())} "
+        f"on {os.cpu_count()} cores"
     )
     print("== LP overhead per training iteration, default cliff ==")
     for family, plain_algo, lp_algo in FAMILIES:
@@ -234,7 +240,8 @@ def main() -> None:
     print(f"== Time to solve: QL-LP, gamma 1, default cliff, {args.seeds} seeds ==")
     bench_time_to_solve(args.seeds, args.episodes)
     print(
-        f"load average at end: {', '.join(f'{x:.2f}' for x in os.getloadavg())}; total {time.perf_counter() - started:.0f} s"
+        f"load average at end: {', '.join(f'{x:.2f}' for x in os.getloadavg())}; "
+        f"total {time.perf_counter() - started:.0f} s"
     )
 
 

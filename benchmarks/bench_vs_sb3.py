@@ -5,11 +5,12 @@ Two tasks, each trained three times from the same initial weights under the same
 
 1. DQN on ``torchrl_lp/SlipCliff-v0`` (the slip cliff-walk, reward 1 only at the goal, 30-step limit), gamma 1, a
    constant epsilon of 0.3. Both libraries see only the env's ``observation`` entry (a ``Discrete`` cell index), one-hot
-   encoded (SB3 by its own preprocessing, torchrl-lp by a one-hot layer in front of :class:`~torchrl_lp.models.MLPQNet`),
-   into the same MLP (Linear-Tanh-Linear-Tanh-Linear: the torchrl ``MLP``'s default activation, passed to SB3 as
-   ``activation_fn``). Score: the EXACT success rate of each run's greedy policy (``Q`` computed for every cell with the
-   run's own network, :func:`~torchrl_lp.analysis.greedy_policy` and :func:`~torchrl_lp.analysis.evaluate_policy`).
-   LP: ``LoopMaskTransform(ExactMatch("observation"))`` on the replay buffer, :class:`~torchrl_lp.objectives.DQNLPLoss`.
+   encoded (SB3 by its own preprocessing, torchrl-lp by a one-hot layer in front of
+   :class:`~torchrl_lp.models.MLPQNet`), into the same MLP (Linear-Tanh-Linear-Tanh-Linear: the torchrl ``MLP``'s
+   default activation, passed to SB3 as ``activation_fn``). Score: the EXACT success rate of each run's greedy policy
+   (``Q`` computed for every cell with the run's own network, :func:`~torchrl_lp.analysis.greedy_policy` and
+   :func:`~torchrl_lp.analysis.evaluate_policy`). LP: ``LoopMaskTransform(ExactMatch("observation"))`` on the replay
+   buffer, :class:`~torchrl_lp.objectives.DQNLPLoss`.
 2. PPO on ``torchrl_lp/JacoGrasp-v0`` (PyBullet Jaco arm, 30-step limit) from the 64x64 camera image (default) or the
    7-vector state (``--grasp-obs state``), training from random starts, with the hyper-parameters of
    ``recipes/conf/env_algo/grasp_ppo.yaml``. Network: the paper's :class:`~torchrl_lp.models.PPOConvNet` (or
@@ -21,10 +22,10 @@ Two tasks, each trained three times from the same initial weights under the same
    ``mask_value_target=True`` (the ``grasp_ppo_lp`` recipe).
 
 The torchrl-lp side is a short training loop of TorchRL pieces (``Collector``, ``ReplayBuffer``, the LP losses,
-``LoopMaskTransform``), written to follow SB3's algorithm step for step (see "Same algorithm" below), not the hydra recipe.
-Wall seconds count the training call only (SB3's ``learn``, the torchrl loop): not model construction, not evaluation.
-Frames/s ratios are against the SB3 run of the same task in this run. The runs are sequential on a shared machine, so
-machine load can differ between them: the load average is printed at start and end.
+``LoopMaskTransform``), written to follow SB3's algorithm step for step (see "Same algorithm" below), not the hydra
+recipe. Wall seconds count the training call only (SB3's ``learn``, the torchrl loop): not model construction, not
+evaluation. Frames/s ratios are against the SB3 run of the same task in this run. The runs are sequential on a shared
+machine, so machine load can differ between them: the load average is printed at start and end.
 
 Same algorithm, step for step:
 
@@ -94,14 +95,14 @@ from torchrl_lp.analysis import evaluate_policy, greedy_policy  # noqa: E402
 from torchrl_lp.envs.grasp import ACTION_NAMES, make_grasp_env  # noqa: E402
 from torchrl_lp.evaluation import evaluate_success, wilson_interval  # noqa: E402
 from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT, N_ACTIONS  # noqa: E402
-from torchrl_lp.models import (
+from torchrl_lp.models import (  # noqa: E402
     MLPQNet,
     PPOConvNet,
     PPOMLPNet,
     make_ppo_actor_critic,
     make_q_value_actor,
     split_ppo_actor_critic,
-)  # noqa: E402
+)
 from torchrl_lp.objectives import ClipPPOLPLoss, DQNLPLoss  # noqa: E402
 from torchrl_lp.training.algorithms import write_gae  # noqa: E402
 from torchrl_lp.transforms import ExactMatch, GridCell, LoopMaskTransform  # noqa: E402
@@ -143,7 +144,8 @@ class DQNConfig:
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """PPO on the grasp env (recipes/conf/algo/ppo.yaml + env_algo/grasp_ppo.yaml); each field goes to both libraries."""
+    """PPO on the grasp env (recipes/conf/algo/ppo.yaml + env_algo/grasp_ppo.yaml); each field goes to both
+    libraries."""
 
     learning_rate: float = 1e-4
     gamma: float = 1.0
@@ -352,7 +354,8 @@ class ProjectTorso(BaseFeaturesExtractor):
 
 
 def load_heads_into_sb3(net: nn.Module, policy) -> None:
-    """Copies ``net``'s FC-150 heads into SB3's (hidden layer: ``mlp_extractor``; output: ``action_net``/``value_net``)."""
+    """Copies ``net``'s FC-150 heads into SB3's (hidden layer: ``mlp_extractor``; output:
+    ``action_net``/``value_net``)."""
     copy_linears(net.policy_head[0], policy.mlp_extractor.policy_net)
     copy_linears(net.policy_head[2], policy.action_net)
     copy_linears(net.value_head[0], policy.mlp_extractor.value_net)

@@ -48,7 +48,8 @@ def main() -> None:
         minutes, seconds = divmod(round(total), 60)
         print(
             f"in all {total:.0f} s ({minutes} min {seconds:02d} s; target {TARGET_S:.0f} s: "
-            f"{'met' if total < TARGET_S else 'missed'}); venv and installs {installed:.0f} s; the tests {total - installed:.0f} s"
+            f"{'met' if total < TARGET_S else 'missed'}); venv and installs {installed:.0f} s; "
+            f"the tests {total - installed:.0f} s"
         )
         print(f"load average after: {load_average()}")
     finally:

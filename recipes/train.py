@@ -49,7 +49,8 @@ def main(cfg: DictConfig) -> float:
         raise SystemExit(REFUSED_ERR.format(refused=refused)) from None  # its message says what to do: no traceback
     print(
         f"{cfg.env.name}/{cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}: success {results['success_rate']:.3f} "
-        f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes -> {run_dir / RESULTS_FILE}"
+        f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes -> "
+        f"{run_dir / RESULTS_FILE}"
     )
     return results["success_rate"]
 

@@ -64,10 +64,10 @@ def without_wall_time(history):
 
 def run_script_in_process(script, *args, cwd=None) -> subprocess.CompletedProcess:
     """``python script *args`` run in this process: its exit status and what it printed, as ``subprocess.run`` gives
-    them, without the seconds a subprocess spends importing torch again: for the scripts other than ``recipes/train.py``,
-    its paths that stop before training (``--help``, config errors, a refused run) and a test's later runs; a test's
-    first training run goes through a subprocess, as a user starts it. The script's ``torch.set_num_threads`` is undone
-    afterwards."""
+    them, without the seconds a subprocess spends importing torch again: for the scripts other than
+    ``recipes/train.py``, its paths that stop before training (``--help``, config errors, a refused run) and a test's
+    later runs; a test's first training run goes through a subprocess, as a user starts it. The script's
+    ``torch.set_num_threads`` is undone afterwards."""
     stdout, stderr, returncode = io.StringIO(), io.StringIO(), 0
     argv, path, cwd_before, threads = sys.argv, sys.path, os.getcwd(), torch.get_num_threads()
     sys.argv, sys.path = [str(script), *args], [str(Path(script).parent), *sys.path]  # as `python script` sets them
@@ -152,8 +152,8 @@ def check_pixel_learner(
 ):
     """What an engine env's env_algo settings must make of a learner built on ``env`` (one slot):
 
-    - its policies read the camera frame alone (``step_count``: epsilon per episode), and the greedy one gives one output
-      per action of the env whatever ``privileged_key`` holds;
+    - its policies read the camera frame alone (``step_count``: epsilon per episode), and the greedy one gives one
+      output per action of the env whatever ``privileged_key`` holds;
     - one update over copies of ``episode`` (whole, with its loop mask), more than one minibatch in all, runs
       ``epochs`` passes of minibatches of ``minibatch_size`` (the generic rules step once per episode, or once per epoch
       on PPO's 256);

@@ -1,4 +1,5 @@
-"""The exact success oracle, policy evaluation, discounted optimum, uniformity tools and plots of the slip cliff-walk."""
+"""The exact success oracle, policy evaluation, discounted optimum, uniformity tools and plots of the slip
+cliff-walk."""
 
 from __future__ import annotations
 
@@ -60,7 +61,8 @@ def brute_force_success(layout, p_slip, max_steps, policy=None):
 
 
 def monte_carlo_success(layout, action_fn, *, p_slip, max_steps, episodes, seed):
-    """Fraction of ``episodes`` env rollouts that reach G, acting by ``action_fn(observation, step_count) -> action``."""
+    """Fraction of ``episodes`` env rollouts that reach G, acting by
+    ``action_fn(observation, step_count) -> action``."""
     env = SlipCliffEnv(layout, p_slip=p_slip, max_steps=max_steps, batch_size=[episodes], seed=seed)
     td = env.reset()
     finished = torch.zeros(episodes, dtype=torch.bool)
@@ -221,7 +223,8 @@ def test_greedy_and_epsilon_greedy_policies():
 
 
 def cycle_policy() -> torch.Tensor:
-    """On CYCLE_LAYOUT: 0 -down-> 2 -right-> 3 -up-> 1 -left-> 0 (1 is a slip cell: slipping goes down to 3); 5 -up-> 3."""
+    """On CYCLE_LAYOUT: 0 -down-> 2 -right-> 3 -up-> 1 -left-> 0 (1 is a slip cell: slipping goes down to 3);
+    5 -up-> 3."""
     policy = torch.full((6,), UP)
     policy[0], policy[2], policy[3], policy[1], policy[5] = DOWN, RIGHT, UP, LEFT, UP
     return policy

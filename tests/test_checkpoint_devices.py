@@ -22,7 +22,9 @@ from torchrl_lp.training.checkpoint import (
 ROOT = Path(__file__).resolve().parents[1]
 SAVE_AS_CUDA = """
 import sys, torch
-torch.serialization.register_package(0, lambda storage: "cuda:0" if storage.device.type == "cpu" else None, lambda storage, location: None)
+torch.serialization.register_package(
+    0, lambda storage: "cuda:0" if storage.device.type == "cpu" else None, lambda storage, location: None
+)
 torch.save({"learner": {"weight": torch.arange(6.0).view(2, 3)}, "iteration": 7}, sys.argv[1])
 """
 

@@ -68,8 +68,8 @@ def test_grasp_learners_read_pixels_and_train_with_the_env_algo_settings(algo, g
     assert overridden.optimizer.param_groups[0]["lr"] == pytest.approx(3e-4), "the command line wins over env_algo"
 
 
-# ppo_lp: env_algo/grasp_ppo.yaml's 4 PyBullet clients per update (the generic train.num_envs is 8), one update for the 4
-# episodes; ppo: the command line wins, one client, four updates.
+# ppo_lp: env_algo/grasp_ppo.yaml's 4 PyBullet clients per update (the generic train.num_envs is 8), one update for the
+# 4 episodes; ppo: the command line wins, one client, four updates.
 @pytest.mark.parametrize("algo, num_envs", [("ppo_lp", None), ("ppo", 1)])
 def test_grasp_ppo_trains_and_writes_its_run_directory(algo, num_envs, built_env_sizes, tmp_path):
     results = train(config(*TINY, f"algo={algo}", *([f"train.num_envs={num_envs}"] if num_envs else [])), tmp_path)

@@ -697,7 +697,8 @@ def test_torchrl_clip_ppo_forward_calls_the_normalisation_hook_once():
 
     Spy(actor, critic, **PPO_KWARGS)(data)
     assert calls == [data["loop_mask"].shape], (
-        f"TorchRL {torchrl.__version__}'s ClipPPOLoss.forward called _maybe_normalize_advantage {len(calls)} times (was "
+        f"TorchRL {torchrl.__version__}'s ClipPPOLoss.forward called _maybe_normalize_advantage {len(calls)} times "
+        "(was "
         "once, with the [*batch, 1] advantage): ClipPPOLPLoss would apply its loop mask wrongly or not at all."
     )
 

@@ -255,19 +255,32 @@ CORRIDOR = textwrap.dedent('''
             self.done_spec = Composite(done=flag.clone(), terminated=flag.clone(), shape=(num_envs,))
 
         def _observe(self, success):
-            return {"observation": torch.nn.functional.one_hot(self.cell, 5).float(), "cell": self.cell.clone(), "success": success}
+            return {
+                "observation": torch.nn.functional.one_hot(self.cell, 5).float(),
+                "cell": self.cell.clone(),
+                "success": success,
+            }
 
         def _reset(self, tensordict, **kwargs):
             reset = None if tensordict is None else tensordict.get("_reset", None)
-            self.cell = torch.where(reset.reshape(-1), 0, self.cell) if reset is not None else torch.zeros_like(self.cell)
+            self.cell = (
+                torch.where(reset.reshape(-1), 0, self.cell) if reset is not None else torch.zeros_like(self.cell)
+            )
             done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
             return TensorDict({**self._observe(done), "done": done, "terminated": done.clone()}, self.batch_size)
 
         def _step(self, tensordict):
             self.cell = (self.cell + 2 * tensordict["action"] - 1).clamp(0, 4)
             success = (self.cell == 4).unsqueeze(-1)
-            return TensorDict({**self._observe(success), "reward": success.float(), "done": success, "terminated": success.clone()},
-                              self.batch_size)
+            return TensorDict(
+                {
+                    **self._observe(success),
+                    "reward": success.float(),
+                    "done": success,
+                    "terminated": success.clone(),
+                },
+                self.batch_size,
+            )
 
         def _set_seed(self, seed):
             pass

@@ -73,7 +73,8 @@ def start_table():
 #   t2 y = 0.4 -> Q[0,1] = 0.2 + 0.5 (0.4 - 0.2) = 0.3; t3 y = 1 -> Q[1,2] = 0.4 + 0.5 (1 - 0.4) = 0.7.
 # QL episode_mean: targets 0.4, max Q[0] = 0, 0.4, 1 from the old table: Q[0,1] += 0.5 mean(0.4, 0.4) = 0.2,
 #   Q[1,3] += 0.5 (0 - 0) = 0, Q[1,2] = 0.7.
-# QL-LP sequential (phi 1, 0, 0, 1): t0 -> Q[0,1] = 0.2; t1 y = 0 -> Q[1,3] = 0; t2 y = 0 -> Q[0,1] = 0.2 - 0.1 = 0.1; t3 -> 0.7.
+# QL-LP sequential (phi 1, 0, 0, 1): t0 -> Q[0,1] = 0.2; t1 y = 0 -> Q[1,3] = 0; t2 y = 0 -> Q[0,1] = 0.2 - 0.1 = 0.1;
+#   t3 -> 0.7.
 # QL-LP episode_mean: Q[0,1] += 0.5 mean(0.4, 0) = 0.1; Q[1,3] = 0; Q[1,2] = 0.7.
 # MC sequential (returns 1, 1, 1, 1): Q[0,1] = 0.5 then 0.75; Q[1,3] = 0.5; Q[1,2] = 0.7.
 # MC episode_mean: Q[0,1] += 0.5 mean(1, 1) = 0.5; Q[1,3] = 0.5; Q[1,2] = 0.7.
@@ -163,7 +164,7 @@ def test_unknown_update_rule_is_named():
         learner("ql", "per_episode")
 
 
-# ------------------------------------------------- the pure core both tabular paths call (torchrl_lp.objectives.functional)
+# ------------------------------------------ the pure core both tabular paths call (torchrl_lp.objectives.functional)
 
 
 def test_sequential_rule_is_algorithm_1_one_step_per_transition_in_time_order():

@@ -2,8 +2,8 @@
 
 - :class:`QTable`: the grid-world's tabular Q model over an int64 cell index.
 - :class:`MCConvQNet`: Fig. 7 right, the MC (and QL) Q-network on 3x64x64 images.
-- :class:`PPOConvNet`: Fig. 7 left, three conv blocks and two FC-150 heads (policy logits, state value). The figure's text
-  is partly illegible; we read it as Conv 4x4 (16, 32, 64 channels, stride 1) + ReLU + max-pool 2 per block.
+- :class:`PPOConvNet`: Fig. 7 left, three conv blocks and two FC-150 heads (policy logits, state value). The figure's
+  text is partly illegible; we read it as Conv 4x4 (16, 32, 64 channels, stride 1) + ReLU + max-pool 2 per block.
 - :class:`MLPQNet` / :class:`PPOMLPNet`: the same heads on state vectors.
 
 Image inputs are channels-first ``[*batch, C, H, W]``, uint8 (scaled to [0, 1]) or float; any leading batch dims work.
@@ -84,8 +84,8 @@ def _as_float_images(images: torch.Tensor, channels: int, name: str) -> tuple[to
 
 
 class _ChannelsLastMaxPool2x2(torch.autograd.Function):
-    """``max_pool2d(x, 2)`` of a channels-first ``[N, C, H, W]`` tensor through PyTorch's channels-last CPU kernel, which
-    is vectorised (the channels-first one is scalar, ~3x slower here); the backward is PyTorch's own, on the
+    """``max_pool2d(x, 2)`` of a channels-first ``[N, C, H, W]`` tensor through PyTorch's channels-last CPU kernel,
+    which is vectorised (the channels-first one is scalar, ~3x slower here); the backward is PyTorch's own, on the
     channels-first tensors and the same indices, so the gradient is the one ``nn.MaxPool2d`` gives, bit for bit."""
 
     @staticmethod
@@ -109,9 +109,9 @@ class MaxPool2x2(nn.MaxPool2d):
     """``nn.MaxPool2d(2)`` with the same outputs and gradients, bit for bit, computed faster on the CPU.
 
     PyTorch's CPU kernel for channels-first images is scalar: in the PPO conv net's updates it took a third as long as
-    the convolutions, forward and backward together (measured). Without a gradient, each output is the maximum of its window's four strided views
-    (``torch.maximum`` selects, so the values are exact, ~9x faster); with one, :class:`_ChannelsLastMaxPool2x2`.
-    Other inputs (not 4-D, not on the CPU) take ``nn.MaxPool2d``'s own path.
+    the convolutions, forward and backward together (measured). Without a gradient, each output is the maximum of its
+    window's four strided views (``torch.maximum`` selects, so the values are exact, ~9x faster); with one,
+    :class:`_ChannelsLastMaxPool2x2`. Other inputs (not 4-D, not on the CPU) take ``nn.MaxPool2d``'s own path.
 
     Examples:
         >>> images = torch.randn(2, 3, 7, 7)
@@ -356,7 +356,8 @@ def make_q_value_actor(
 def make_ppo_actor_critic(
     net: nn.Module, *, num_actions: int, in_key: NestedKey = "pixels", action_space: str = "categorical"
 ) -> tuple[ProbabilisticActor, ValueOperator]:
-    """Builds a TorchRL categorical policy and a ``ValueOperator`` sharing ``net``'s torso (``PPOConvNet``/``PPOMLPNet``).
+    """Builds a TorchRL categorical policy and a ``ValueOperator`` sharing ``net``'s torso
+    (``PPOConvNet``/``PPOMLPNet``).
 
     Returns:
         ``(actor, critic)``: the actor writes ``"logits"``, ``"action"`` and ``"action_log_prob"``; the critic writes

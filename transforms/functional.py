@@ -7,9 +7,10 @@ Definition (the paper's Theorem 3, strict form). For an episode with states ``s_
 
 ``phi_t = 1`` means step ``t`` keeps its value target; ``phi_t = 0`` means it lies strictly inside a loop. For an exact
 (hashable) notion of equality, step t lies inside a loop iff it lies strictly between the first and the last occurrence
-of some state of its episode, which :func:`loop_mask` decides with one stable sort and a running maximum. For a general similarity predicate
-(not transitive, e.g. an epsilon ball), :func:`loop_mask_pairwise` finds for every step i the last step j > i of its
-episode similar to it, and a running maximum decides every t; similarity blocks are computed in chunks.
+of some state of its episode, which :func:`loop_mask` decides with one stable sort and a running maximum. For a general
+similarity predicate (not transitive, e.g. an epsilon ball), :func:`loop_mask_pairwise` finds for every step i the last
+step j > i of its episode similar to it, and a running maximum decides every t; similarity blocks are computed in
+chunks.
 
 Both functions take rows ``[*B, T]`` (time last) whose episodes are delimited by ``done`` (True on the last step of each
 episode); rows are independent and may hold several episodes back to back. The last episode of a row is treated as
@@ -138,8 +139,8 @@ def loop_mask_pairwise(
     Args:
         states (torch.Tensor): ``[*B, T, *F]``, the states (or embeddings) of each step.
         done (torch.Tensor): bool tensor ``[*B, T]``, True on the last step of each episode.
-        similar (callable): ``similar(a, b)`` with ``a`` of shape ``[R, n, *F]`` and ``b`` of shape ``[R, m, *F]`` returns a
-            bool tensor ``[R, n, m]``: whether ``a[r, i]`` and ``b[r, j]`` are the same state.
+        similar (callable): ``similar(a, b)`` with ``a`` of shape ``[R, n, *F]`` and ``b`` of shape ``[R, m, *F]``
+            returns a bool tensor ``[R, n, m]``: whether ``a[r, i]`` and ``b[r, j]`` are the same state.
 
     Keyword Args:
         chunk_size (int): the number of steps ``i`` compared with a whole row at once. Memory is

@@ -54,15 +54,16 @@ def metric_loop_mask(
 class LoopMaskTransform(Transform):
     """Writes the Loop-Penalty mask phi of every transition of a batch of trajectories.
 
-    ``phi_t`` (``out_key``, shape ``[*batch, 1]`` like ``done``) is True where step t keeps its value target and False where
-    t lies strictly inside a loop of its own episode (some i < t < j with ``s_i`` "equal" to ``s_j`` under ``metric``).
-    phi needs the whole episode, past and future, so the transform works on collected data, never inside an env.
+    ``phi_t`` (``out_key``, shape ``[*batch, 1]`` like ``done``) is True where step t keeps its value target and False
+    where t lies strictly inside a loop of its own episode (some i < t < j with ``s_i`` "equal" to ``s_j`` under
+    ``metric``). phi needs the whole episode, past and future, so the transform works on collected data, never inside an
+    env.
 
     Three ways to use it, as for any TorchRL trajectory transform:
 
     - as a collector ``postproc`` (``Collector(..., postproc=t)``), or called directly on a batch: ``t(batch)``;
-    - as a replay-buffer transform (``ReplayBuffer(transform=t)``): masks are attached on ``extend``; ``sample()`` passes
-      the stored masks through and never recomputes them on random transitions;
+    - as a replay-buffer transform (``ReplayBuffer(transform=t)``): masks are attached on ``extend``; ``sample()``
+      passes the stored masks through and never recomputes them on random transitions;
     - inside a ``Compose`` with other offline transforms.
 
     Incomplete episodes. A collector with a fixed ``frames_per_batch`` cuts episodes. The transform never emits a mask
@@ -82,9 +83,9 @@ class LoopMaskTransform(Transform):
     (so of a replay buffer's ``state_dict()`` / ``dumps()``): a transform restored mid-episode masks the continued
     episode with its prefix.
 
-    Output layout. A self-contained batch (nothing held back from earlier calls, nothing left unfinished) keeps its order,
-    and its shape if it is flat ``[N]``, padded (rows of whole trajectories) or without trajectory ids. Otherwise the
-    output is the flat ``[N']`` batch of the transitions whose episodes ended, grouped by trajectory id and in time
+    Output layout. A self-contained batch (nothing held back from earlier calls, nothing left unfinished) keeps its
+    order, and its shape if it is flat ``[N]``, padded (rows of whole trajectories) or without trajectory ids. Otherwise
+    the output is the flat ``[N']`` batch of the transitions whose episodes ended, grouped by trajectory id and in time
     order within a trajectory; rows ``[B, T]`` cut by ``frames_per_batch`` come out flat even when self-contained, so
     that every batch of a collector has one layout (a replay buffer's storage takes the first one's). With nothing to
     emit, the replay-buffer path stores nothing and a direct call returns an empty batch.
@@ -109,7 +110,10 @@ class LoopMaskTransform(Transform):
         >>> from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
         >>> t = LoopMaskTransform(ExactMatch("observation"))
         >>> batch = TensorDict(
-        ...     {"observation": torch.tensor([0, 1, 0, 2]), ("next", "done"): torch.tensor([[False], [False], [False], [True]])},
+        ...     {
+        ...         "observation": torch.tensor([0, 1, 0, 2]),
+        ...         ("next", "done"): torch.tensor([[False], [False], [False], [True]]),
+        ...     },
         ...     batch_size=[4],
         ... )
         >>> t(batch)["loop_mask"].squeeze(-1)
@@ -123,23 +127,27 @@ class LoopMaskTransform(Transform):
         "collector postproc, a replay-buffer transform, or call it on collected trajectories."
     )
     MISSING_KEY_ERR = "LoopMaskTransform: the batch has no {what} entry {key!r} (its keys: {keys})."
-    DONE_SHAPE_ERR = "LoopMaskTransform: {key!r} must have shape {expected} (the batch shape, optionally with a trailing 1), got {shape}."
+    DONE_SHAPE_ERR = (
+        "LoopMaskTransform: {key!r} must have shape {expected} (the batch shape, optionally with a trailing 1), "
+        "got {shape}."
+    )
     INCOMPLETE_NO_TRAJ_ERR = (
-        "LoopMaskTransform: rows {rows} end with an unfinished episode ({done_key!r} is False at the last step) and the batch "
-        "has no trajectory ids {traj_key!r} to join their continuation. Pass complete episodes (e.g. "
+        "LoopMaskTransform: rows {rows} end with an unfinished episode ({done_key!r} is False at the last step) and "
+        "the batch has no trajectory ids {traj_key!r} to join their continuation. Pass complete episodes (e.g. "
         "Collector(trajs_per_batch=...)) or collector output, which carries trajectory ids."
     )
     STRICT_ERR = (
-        "LoopMaskTransform(strict=True): trajectories {trajs} have not ended in this batch; their loop masks need the rest "
-        "of the episode. Collect whole episodes (Collector(trajs_per_batch=...)) or use strict=False to hold them back."
+        "LoopMaskTransform(strict=True): trajectories {trajs} have not ended in this batch; their loop masks need the "
+        "rest of the episode. Collect whole episodes (Collector(trajs_per_batch=...)) or use strict=False to hold "
+        "them back."
     )
     TRAJ_REUSED_ERR = (
-        "LoopMaskTransform: trajectory id(s) {trajs} continue after their episode ended (a trajectory id that goes back to "
-        "an earlier episode). Every episode needs its own id under {traj_key!r}."
+        "LoopMaskTransform: trajectory id(s) {trajs} continue after their episode ended (a trajectory id that goes "
+        "back to an earlier episode). Every episode needs its own id under {traj_key!r}."
     )
     SAMPLE_WITHOUT_MASK_ERR = (
-        "LoopMaskTransform: the replay buffer sampled data without {out_key!r}. Masks are attached on extend() and never "
-        "recomputed on sampled (random) transitions: add the transform before extending the buffer."
+        "LoopMaskTransform: the replay buffer sampled data without {out_key!r}. Masks are attached on extend() and "
+        "never recomputed on sampled (random) transitions: add the transform before extending the buffer."
     )
     PENDING_LIMIT_ERR = (
         "LoopMaskTransform: {pending} transitions of unfinished trajectories {trajs} are held back, more than "

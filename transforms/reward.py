@@ -33,7 +33,10 @@ class BinarySuccessReward(Transform):
     MISSING_ERR = (
         "BinarySuccessReward: the env emits no {key!r} entry; it needs a bool success flag in its observation spec."
     )
-    SHAPE_ERR = "BinarySuccessReward: {success_key!r} has shape {success_shape}, the reward {reward_key!r} has shape {reward_shape}."
+    SHAPE_ERR = (
+        "BinarySuccessReward: {success_key!r} has shape {success_shape}, the reward {reward_key!r} has shape "
+        "{reward_shape}."
+    )
 
     def __init__(self, *, success_key: NestedKey = "success", reward_key: NestedKey = "reward"):
         self.success_key = unravel_key(success_key)

@@ -6,7 +6,8 @@ Two kinds:
   (:func:`~torchrl_lp.transforms.functional.loop_mask`). Keys only need to be consistent within one call of
   :meth:`KeyedMetric.keys`: the transform always computes the keys of whole episodes in one call.
 - :class:`PairwiseMetric` decides similarity of two states directly (an epsilon ball, a learned embedding); the mask
-  then compares all pairs of steps of an episode, in chunks (:func:`~torchrl_lp.transforms.functional.loop_mask_pairwise`).
+  then compares all pairs of steps of an episode, in chunks
+  (:func:`~torchrl_lp.transforms.functional.loop_mask_pairwise`).
 
 Built in: :class:`ExactMatch`, :class:`GridCell` (the paper's privileged position variant), :class:`GridCellRevisits`
 (a cell counts as revisited only after the agent left it: turning in place is no loop), :class:`GreedyLoops` (only
@@ -57,7 +58,7 @@ def _unique_row_keys(rows: torch.Tensor) -> torch.Tensor:
     return torch.unique(rows, dim=0, return_inverse=True)[1]
 
 
-class SimilarityMetric(abc.ABC):
+class SimilarityMetric(abc.ABC):  # noqa: B024 (no abstract method on purpose: KeyedMetric/PairwiseMetric declare them)
     """Base of all metrics: reads ``in_keys`` from a TensorDict of steps.
 
     Args:
@@ -112,8 +113,8 @@ class PairwiseMetric(SimilarityMetric):
 class ExactMatch(KeyedMetric):
     """Exact equality of a whole observation tensor of any dtype and shape.
 
-    Equal tensors get equal keys and unequal tensors never collide: keys are the rank of each distinct value, not a hash.
-    Floating-point ``-0.0`` equals ``0.0``; NaN (never equal to itself) is rejected.
+    Equal tensors get equal keys and unequal tensors never collide: keys are the rank of each distinct value, not a
+    hash. Floating-point ``-0.0`` equals ``0.0``; NaN (never equal to itself) is rejected.
 
     Args:
         key (NestedKey): the observation entry, e.g. ``"observation"`` or ``"position"``.
@@ -278,9 +279,9 @@ class GreedyLoops(KeyedMetric):
     """Another keyed metric restricted to loops made entirely of greedy actions (an LP variant).
 
     Steps ``i < j`` of an episode are the same state only if ``metric`` says so and no action taken in ``i .. j - 1``
-    was exploratory (``explored_key``, written by :class:`~torchrl_lp.training.EpisodeEpsilonGreedy`). LP with every loop
-    masked charges a route for each exploratory detour taken on it, so a long route (more steps, more detours) looks
-    worse than it is; masking only the loops the greedy policy itself makes keeps the penalty on cycling and off
+    was exploratory (``explored_key``, written by :class:`~torchrl_lp.training.EpisodeEpsilonGreedy`). LP with every
+    loop masked charges a route for each exploratory detour taken on it, so a long route (more steps, more detours)
+    looks worse than it is; masking only the loops the greedy policy itself makes keeps the penalty on cycling and off
     exploration.
 
     Args:

@@ -136,7 +136,9 @@ def greedy_policy(
         >>> import torch
         >>> greedy_policy(torch.tensor([[0.0, 1.0, 1.0, 0.5], [0.3, 0.2, 0.1, 0.0]])).tolist()
         [1, 0]
-        >>> greedy_policy(torch.tensor([[0.0, 1.0, 1.0, 0.5]]), action_mask=torch.tensor([[True, False, True, True]])).tolist()
+        >>> greedy_policy(
+        ...     torch.tensor([[0.0, 1.0, 1.0, 0.5]]), action_mask=torch.tensor([[True, False, True, True]])
+        ... ).tolist()
         [2]
     """
     if not isinstance(q_values, torch.Tensor) or q_values.ndim < 2:
@@ -239,7 +241,8 @@ def _check_allowed(takes_disallowed: torch.Tensor) -> None:
 
 
 def _check_q_table(q_values: torch.Tensor, n_cells: int, n_actions: int = N_ACTIONS) -> None:
-    """Raises unless ``q_values`` is a ``[n_cells, n_actions]`` tensor (what every analysis of a learned model takes)."""
+    """Raises unless ``q_values`` is a ``[n_cells, n_actions]`` tensor (what every analysis of a learned model
+    takes)."""
     if not isinstance(q_values, torch.Tensor) or tuple(q_values.shape) != (n_cells, n_actions):
         shape = tuple(q_values.shape) if isinstance(q_values, torch.Tensor) else type(q_values).__name__
         raise ValueError(Q_TABLE_ERR.format(n_cells=n_cells, n_actions=n_actions, shape=shape))
@@ -569,7 +572,10 @@ def discounted_greedy_success(
     Examples:
         >>> from torchrl_lp.analysis import discounted_greedy_success
         >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
-        >>> [round(discounted_greedy_success(DEFAULT_LAYOUT, gamma=g, p_slip=0.1, max_steps=30), 4) for g in (0.6, 0.99)]
+        >>> [
+        ...     round(discounted_greedy_success(DEFAULT_LAYOUT, gamma=g, p_slip=0.1, max_steps=30), 4)
+        ...     for g in (0.6, 0.99)
+        ... ]
         [0.6561, 1.0]
     """
     mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)

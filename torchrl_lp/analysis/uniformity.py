@@ -1,15 +1,15 @@
 """Uniformity of gamma = 1 values (the paper's Section 3.2, Theorem 2) as measurable quantities.
 
-Theorem 2: inside an ergodic set ``S_e`` of a policy (a closed communicating class of ``P^pi`` that never reaches the goal,
-so no reward), the Bellman equation ``V_e = gamma * P_ee V_e`` has, for ``gamma = 1``, the whole line of constant vectors
-as solutions (the null space of ``I - P_ee`` has dimension 1, spanned by the constant vector), so any constant is a fixed
-point and a learner's values there form a plateau; for ``gamma < 1`` only ``V_e = 0`` solves it.
+Theorem 2: inside an ergodic set ``S_e`` of a policy (a closed communicating class of ``P^pi`` that never reaches the
+goal, so no reward), the Bellman equation ``V_e = gamma * P_ee V_e`` has, for ``gamma = 1``, the whole line of constant
+vectors as solutions (the null space of ``I - P_ee`` has dimension 1, spanned by the constant vector), so any constant
+is a fixed point and a learner's values there form a plateau; for ``gamma < 1`` only ``V_e = 0`` solves it.
 
 The tools: :func:`policy_transition_matrix`, :func:`communicating_classes`, :func:`closed_classes`,
-:func:`looping_classes`, :func:`bellman_nullspace`; and for a learned Q-table :func:`greedy_loop_cells` (where the greedy
-policy loops forever) and :func:`value_plateaus` (the spread of state values inside strongly connected regions of the free
-states: near 0 is a plateau). Each takes a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP` or a cliff layout with its
-``p_slip``.
+:func:`looping_classes`, :func:`bellman_nullspace`; and for a learned Q-table :func:`greedy_loop_cells` (where the
+greedy policy loops forever) and :func:`value_plateaus` (the spread of state values inside strongly connected regions of
+the free states: near 0 is a plateau). Each takes a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP` or a cliff layout with
+its ``p_slip``.
 """
 
 from __future__ import annotations
@@ -164,7 +164,8 @@ def looping_classes(model: ModelLike, policy: torch.Tensor, *, p_slip: float | N
 def bellman_nullspace(
     transition_matrix: torch.Tensor, cells: torch.Tensor, *, gamma: float, atol: float = 1e-9
 ) -> torch.Tensor:
-    """An orthonormal basis of the solutions ``V_e`` of ``V_e = gamma * P_ee V_e`` (zero reward) on the states ``cells``.
+    """An orthonormal basis of the solutions ``V_e`` of ``V_e = gamma * P_ee V_e`` (zero reward) on the states
+    ``cells``.
 
     For a closed communicating class and ``gamma = 1`` the basis has one column, the normalised constant vector (every
     constant value is a fixed point: uniformity); for ``gamma < 1`` it has none (only ``V_e = 0``).

@@ -5,8 +5,8 @@ Every env (native TorchRL or gymnasium behind ``GymEnv``) emits, per step:
 - the policy's observation (``observation`` / ``pixels``),
 - a privileged key for the similarity metric (``position`` or ``ee_pose``), used in training only,
 - ``success`` (bool, shape ``[*batch, 1]``): True exactly on the step that reaches the goal,
-- ``risk_area`` (bool, shape ``[*batch, 1]``): True while the agent is in the env's dangerous area (slip cells, the monster's
-  line of fire, the noisy area), so that evaluation can tell which route an episode took,
+- ``risk_area`` (bool, shape ``[*batch, 1]``): True while the agent is in the env's dangerous area (slip cells, the
+  monster's line of fire, the noisy area), so that evaluation can tell which route an episode took,
 - a binary reward (1 only on reaching the goal), ``terminated`` on goal or failure and ``truncated`` on timeout.
 
 The gymnasium ids are registered on import of this package. The ViZDoom and PyBullet envs are imported lazily, so that

@@ -10,8 +10,8 @@ Dynamics (defined once here, in :func:`parse_layout`'s move tables and :func:`tr
 - acting from a ``~`` cell, with probability ``p_slip`` the executed move is "down" instead of the chosen one;
 - entering ``C`` ends the episode as a failure, entering ``G`` as a success (reward 1, the only non-zero reward).
 
-Cells are numbered row-major over the whole grid (``cell = row * n_cols + col``), walls and terminal cells included, so a
-tabular model indexes ``[n_cells, 4]``. Terminal and wall cells are absorbing in the move tables, which makes the
+Cells are numbered row-major over the whole grid (``cell = row * n_cols + col``), walls and terminal cells included, so
+a tabular model indexes ``[n_cells, 4]``. Terminal and wall cells are absorbing in the move tables, which makes the
 transition matrix of any policy a proper Markov chain.
 """
 

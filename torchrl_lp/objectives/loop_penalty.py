@@ -31,8 +31,8 @@ MASK_SHAPE_ERR = "The loop mask {key!r} must have shape {expected} ([*batch, 1])
 MASK_DTYPE_ERR = "The loop mask {key!r} must be bool or floating point, got dtype {dtype}."
 MASK_VALUE_ERR = "The loop mask {key!r} must hold values in [0, 1], got values from {low} to {high}."
 
-#: The textbook gradient convention, ``0.5 * (y - Q)^2``: with ``reduction="sum"`` one SGD step of learning rate alpha is
-#: the tabular update ``Q += alpha * (y - Q)``. TorchRL's ``"l2"`` (mean squared error) has twice that gradient.
+#: The textbook gradient convention, ``0.5 * (y - Q)^2``: with ``reduction="sum"`` one SGD step of learning rate alpha
+#: is the tabular update ``Q += alpha * (y - Q)``. TorchRL's ``"l2"`` (mean squared error) has twice that gradient.
 HALF_L2 = "half_l2"
 
 
@@ -98,8 +98,8 @@ class LoopPenaltyLossMixin:
     """The Loop Penalty's plumbing in a TorchRL loss, written once for the three LP losses (put it before the base).
 
     It takes the keyword ``loop_penalty`` (stored before the base's ``__init__`` runs), reads the mask under the
-    ``loop_mask`` key (:class:`LoopMaskKeys`), adds that key to ``in_keys`` when the penalty is on, and forwards it to an
-    LP value estimator (:class:`LoopPenaltyEstimatorMixin`).
+    ``loop_mask`` key (:class:`LoopMaskKeys`), adds that key to ``in_keys`` when the penalty is on, and forwards it to
+    an LP value estimator (:class:`LoopPenaltyEstimatorMixin`).
     """
 
     tensor_keys: LoopMaskKeys

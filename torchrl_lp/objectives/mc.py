@@ -19,12 +19,12 @@ VALUE_TYPE_ERR = "MCLPLoss uses its Monte-Carlo estimator only, got value_type={
 class MCLPLoss(QValueLPLoss):
     """MC-LP: regression of ``Q(s_t, a_t)`` on ``G_t * phi_t`` over complete episodes (Eq. 9).
 
-    A sibling of :class:`~torchrl_lp.objectives.DQNLPLoss` under :class:`~torchrl_lp.objectives.loop_penalty.QValueLPLoss`
-    (so TorchRL's ``DQNLoss``: action gathering, reductions, priorities, padding masks) with
-    :class:`~torchrl_lp.objectives.MonteCarloReturnEstimator` as its value estimator and no target network. Inputs are
-    whole episodes in the batched ``[B, T]`` layout (several episodes per row allowed, padded rows with
-    ``("collector", "mask")``) or flat ``[N]``; or any transitions carrying stored returns (``"return_to_go"``, see
-    :meth:`write_returns_to_go`). With
+    A sibling of :class:`~torchrl_lp.objectives.DQNLPLoss` under
+    :class:`~torchrl_lp.objectives.loop_penalty.QValueLPLoss` (so TorchRL's ``DQNLoss``: action gathering, reductions,
+    priorities, padding masks) with :class:`~torchrl_lp.objectives.MonteCarloReturnEstimator` as its value estimator and
+    no target network. Inputs are whole episodes in the batched ``[B, T]`` layout (several episodes per row allowed,
+    padded rows with ``("collector", "mask")``) or flat ``[N]``; or any transitions carrying stored returns
+    (``"return_to_go"``, see :meth:`write_returns_to_go`). With
     ``loop_penalty=False`` it equals ``DQNLoss(delay_value=False)`` with TorchRL's TD(1) estimator of the same gamma on
     complete terminated episodes.
 

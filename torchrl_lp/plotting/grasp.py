@@ -1,4 +1,5 @@
-"""The documentation figure of the grasping env: what the policy sees along the risky route, and the layout from the side.
+"""The documentation figure of the grasping env: what the policy sees along the risky route, and the layout from the
+side.
 
 ``python -m torchrl_lp.plotting.grasp docs/grasp_observation.png`` writes it (the only file it writes).
 """

@@ -9,7 +9,8 @@ from them alone (``docs/results.md``, the README's status table).
 - :mod:`~torchrl_lp.study.sweep`: the recipe path's sweeps: which runs are pending, and their hydra multiruns.
 - :mod:`~torchrl_lp.study.cliff`: the cliff study's rows run on the seed-batched tabular engine, and its summary table.
 - :mod:`~torchrl_lp.study.figures`: the study's figures (learning-curve bands per row, the cliff study's figures).
-- :mod:`~torchrl_lp.study.report`: the report writers (``docs/results.md``, the README's status table), judging the claims.
+- :mod:`~torchrl_lp.study.report`: the report writers (``docs/results.md``, the README's status table), judging the
+  claims.
 
 Within the study, a module imports only modules listed above it.
 """

@@ -45,7 +45,9 @@ def cliff_references(layout, *, p_slip: float, max_steps: int, gamma: float) -> 
     Examples:
         >>> from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
         >>> refs = cliff_references(DEFAULT_LAYOUT, p_slip=0.1, max_steps=30, gamma=0.9)
-        >>> refs["p_slip"], refs["max_steps"], refs["optimal_success_rate"], round(refs["discounted_optimal_success"], 4)
+        >>> refs["p_slip"], refs["max_steps"], refs["optimal_success_rate"], round(
+        ...     refs["discounted_optimal_success"], 4
+        ... )
         (0.1, 30, 1.0, 0.9373)
     """
     return {
@@ -154,7 +156,11 @@ def compact_json(results: dict[str, Any]) -> str:
     learning curve thinned to at most :data:`HISTORY_POINTS` points (the last kept).
 
     Examples:
-        >>> print(compact_json({"row": "r", "q_table": [[0.12345678, 1.0]], "history": [{"episodes": 50, "exact_success": 0.5}]}))
+        >>> print(
+        ...     compact_json(
+        ...         {"row": "r", "q_table": [[0.12345678, 1.0]], "history": [{"episodes": 50, "exact_success": 0.5}]}
+        ...     )
+        ... )
         {
         "row": "r",
         "q_table": [[0.123457, 1.0]],
@@ -207,18 +213,21 @@ def format_summary(summary: list[dict[str, Any]]) -> str:
 
     Examples:
         >>> print(format_summary([{"row": "ql_gamma0.9_eps0.3_ep1000", "seeds": 2, "exact_mean": 0.8, "exact_low": 0.7,
-        ...     "exact_high": 0.9, "worst": 0.6561, "at_least_0.99": 1, "sampled_mean": 0.79, "loop_rate": 0.3, "frames": 9000}]))
+        ...     "exact_high": 0.9, "worst": 0.6561, "at_least_0.99": 1, "sampled_mean": 0.79, "loop_rate": 0.3,
+        ...     "frames": 9000}]))
         | row | seeds | exact greedy success (95 % CI) | worst seed | seeds >= 0.99 | sampled | loop rate | frames/run |
         | --- | --- | --- | --- | --- | --- | --- | --- |
         | ql_gamma0.9_eps0.3_ep1000 | 2 | 0.800 [0.700, 0.900] | 0.656 | 1 | 0.790 | 0.30 | 9000 |
     """
     lines = [
-        "| row | seeds | exact greedy success (95 % CI) | worst seed | seeds >= 0.99 | sampled | loop rate | frames/run |",
+        "| row | seeds | exact greedy success (95 % CI) | worst seed | seeds >= 0.99 | sampled | loop rate "
+        "| frames/run |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in summary:
         lines.append(
-            f"| {r['row']} | {r['seeds']} | {r['exact_mean']:.3f} [{r['exact_low']:.3f}, {r['exact_high']:.3f}] | {r['worst']:.3f} | "
+            f"| {r['row']} | {r['seeds']} | {r['exact_mean']:.3f} [{r['exact_low']:.3f}, {r['exact_high']:.3f}] | "
+            f"{r['worst']:.3f} | "
             f"{r['at_least_0.99']} | {r['sampled_mean']:.3f} | {r['loop_rate']:.2f} | {r['frames']:.0f} |"
         )
     return "\n".join(lines)

@@ -114,8 +114,10 @@ def sweep_commands(
     as its jobs.
 
     Examples:
-        >>> plan = [PlannedRun("doom", "mc_lp_gamma1.0", s, Path("o/doom/mc_lp_gamma1.0/seed%d" % s), state) for s, state in
-        ...         enumerate(["finished", "resume", "new", "new", "restart"])]
+        >>> plan = [
+        ...     PlannedRun("doom", "mc_lp_gamma1.0", s, Path("o/doom/mc_lp_gamma1.0/seed%d" % s), state)
+        ...     for s, state in enumerate(["finished", "resume", "new", "new", "restart"])
+        ... ]
         >>> for command in sweep_commands(plan, jobs=2, out_dir="o", train_script="t.py"):
         ...     print(command[5], [o for o in command if o in ("resume=true", "overwrite=true")], command[-2])
         env=doom ['resume=true'] seed=1

@@ -274,7 +274,8 @@ class _Slots:
 
 
 def _pick(allowed: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-    """For each row of the bool ``allowed [..., A]``, the True entry of rank ``floor(u * count)``: uniform among them."""
+    """For each row of the bool ``allowed [..., A]``, the True entry of rank ``floor(u * count)``: uniform among
+    them."""
     rank = (u * allowed.sum(-1)).floor().to(torch.int64)
     order = allowed.to(torch.int64).cumsum(-1) - 1
     return (allowed & (order == rank.unsqueeze(-1))).to(torch.uint8).argmax(-1)

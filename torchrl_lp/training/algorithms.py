@@ -208,7 +208,8 @@ def write_gae(
     the critic over every state and every next state.
 
     Args:
-        batch: ``[N]`` transitions with ``in_key``, ``("next", in_key)``, ``("next", "reward" / "done" / "terminated")``.
+        batch: ``[N]`` transitions with ``in_key``, ``("next", in_key)``,
+            ``("next", "reward" / "done" / "terminated")``.
         critic: writes ``"state_value"`` from ``in_key``.
         estimator: a ``GAE(..., value_network=None)``: it reads the values written here.
 
@@ -219,7 +220,8 @@ def write_gae(
         >>> nn.init.ones_(critic.module.weight), nn.init.zeros_(critic.module.bias)  # doctest: +ELLIPSIS
         (...)
         >>> flags = torch.tensor([[False], [True], [False]])  # an episode of 2 steps, then one cut after 1 step
-        >>> batch = TensorDict({"x": torch.tensor([[0.0], [1.0], [0.0]]), ("next", "x"): torch.tensor([[1.0], [2.0], [5.0]]),
+        >>> batch = TensorDict({"x": torch.tensor([[0.0], [1.0], [0.0]]),
+        ...                     ("next", "x"): torch.tensor([[1.0], [2.0], [5.0]]),
         ...                     ("next", "reward"): torch.tensor([[0.0], [1.0], [0.0]]), ("next", "done"): flags,
         ...                     ("next", "terminated"): flags}, [3])
         >>> write_gae(batch, critic, GAE(gamma=1.0, lmbda=1.0, value_network=None), in_key="x")["advantage"].squeeze(-1)

@@ -15,12 +15,13 @@ INCOMPLETE_ERR = (
 
 
 def first_episodes(batch: TensorDictBase, *, done_key=("next", "done")) -> TensorDictBase:
-    """The first episode of every row of a ``[B, T]`` batch whose rows each start with a reset, as one flat ``[N]`` batch.
+    """The first episode of every row of a ``[B, T]`` batch whose rows each start with a reset, as one flat ``[N]``
+    batch.
 
-    With ``Collector(..., reset_at_each_iter=True, frames_per_batch=B * max_steps)`` every env's first episode ends within
-    its row, so each iteration yields exactly one complete episode per env: unbiased (a short episode does not count
-    twice) and independent of earlier iterations, which makes a resumed run continue exactly. What a row holds after its
-    first episode is discarded.
+    With ``Collector(..., reset_at_each_iter=True, frames_per_batch=B * max_steps)`` every env's first episode ends
+    within its row, so each iteration yields exactly one complete episode per env: unbiased (a short episode does not
+    count twice) and independent of earlier iterations, which makes a resumed run continue exactly. What a row holds
+    after its first episode is discarded.
 
     Examples:
         >>> import torch

@@ -28,7 +28,10 @@ from torchrl_lp.training.run_dir import CHECKPOINT_FILE, CONFIG_FILE, EVALUATION
 __all__ = ["EVALUATION_FILE", "VIDEO_TAG", "as_uint8_frames", "evaluate_run", "record_video"]
 
 VIDEO_TAG = "episodes"
-NOT_A_RUN_ERR = "No config.yaml in {run_dir}: run_dir must be a run directory of recipes/train.py (it holds config.yaml and checkpoint.pt)."
+NOT_A_RUN_ERR = (
+    "No config.yaml in {run_dir}: run_dir must be a run directory of recipes/train.py (it holds config.yaml and "
+    "checkpoint.pt)."
+)
 EXPLORATION_ERR = "exploration must be one of {choices} (or null: the run's eval.exploration), got {value!r}."
 NO_PIXELS_ERR = (
     "video=true needs a 'pixels' observation, and env {name!r} emits none here (its keys: {keys}); for the "

@@ -32,14 +32,18 @@ EVALUATION_FILE = "evaluate.json"  # recipes/evaluate.py's evaluation of the che
 LOCK_FILE = "run.lock"  # held by the run that is using the directory
 RUN_MARKERS = (CONFIG_FILE, CHECKPOINT_FILE, RESULTS_FILE)  # the files every run writes first or last
 NOT_EMPTY_ERR = (
-    "Run directory {run_dir} is not empty (it holds {entries}); nothing in it was changed. Pass resume=true to continue "
-    "its run from checkpoint.pt, overwrite=true to delete it and start again, or give this run another directory "
+    "Run directory {run_dir} is not empty (it holds {entries}); nothing in it was changed. Pass resume=true to "
+    "continue its run from checkpoint.pt, overwrite=true to delete it and start again, or give this run another "
+    "directory "
     "(hydra.run.dir=<dir>, or change an override: each override set gets its own directory)."
 )
 BOTH_ERR = (
     "resume=true and overwrite=true contradict each other: resume continues the run in {run_dir}, overwrite deletes it."
 )
-NOT_A_RUN_ERR = "overwrite=true refuses to delete {run_dir}: it holds none of a run's files ({markers}), so it is not a run directory."
+NOT_A_RUN_ERR = (
+    "overwrite=true refuses to delete {run_dir}: it holds none of a run's files ({markers}), so it is not a run "
+    "directory."
+)
 
 
 def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool) -> Path:

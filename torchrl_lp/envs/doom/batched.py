@@ -1,4 +1,5 @@
-"""``BatchedDoomEnv``: N ViZDoom games of the two-route task in this process, as one TorchRL env with ``batch_size=[N]``."""
+"""``BatchedDoomEnv``: N ViZDoom games of the two-route task in this process, as one TorchRL env with
+``batch_size=[N]``."""
 
 from __future__ import annotations
 
@@ -36,7 +37,11 @@ class BatchedDoomEnv(BatchedEngineEnv):
     Examples:
         >>> env = BatchedDoomEnv(num_envs=2, seed=0, frame_size=(32, 32), max_steps=5)
         >>> td = env.rollout(5, break_when_any_done=False)
-        >>> td["next", "pixels"].shape, td["next", "position"].shape, td["next", "truncated"][:, -1].squeeze(-1).tolist()
+        >>> (
+        ...     td["next", "pixels"].shape,
+        ...     td["next", "position"].shape,
+        ...     td["next", "truncated"][:, -1].squeeze(-1).tolist(),
+        ... )
         (torch.Size([2, 5, 3, 32, 32]), torch.Size([2, 5, 2]), [True, True])
         >>> env.close()
     """

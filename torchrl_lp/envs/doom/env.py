@@ -4,9 +4,9 @@ The map is generated at construction time (:mod:`torchrl_lp.envs.doom.mapgen`) i
 also receives the files ViZDoom writes into its working directory (``_vizdoom.ini``, ``_vizdoom/``); ``close()``
 removes it. The env holds a lock on it while it lives, so the directory of an env whose process was killed (SIGKILL,
 the OOM killer: no ``close()`` ran) is recognised and removed when the next env starts
-(:func:`remove_stale_scratch_dirs`). Success, death and timeout are decided in Python: success = the player's position inside the goal room
-(reward 1, ``terminated``), death = the engine reports the player dead (reward 0, ``terminated``), timeout = the engine
-ended the episode otherwise (reward 0, ``truncated``).
+(:func:`remove_stale_scratch_dirs`). Success, death and timeout are decided in Python: success = the player's position
+inside the goal room (reward 1, ``terminated``), death = the engine reports the player dead (reward 0, ``terminated``),
+timeout = the engine ended the episode otherwise (reward 0, ``truncated``).
 
 Random initial health (the paper's source of risk besides the monster): at every reset the env draws an extra health
 ``e ~ U{0, ..., extra_health_max}`` from its seeded generator and applies it in-engine with the console command
@@ -154,10 +154,10 @@ class DoomTwoRoutesEnv(gym.Env):
     """The two-route ViZDoom task as a gymnasium env (id ``torchrl_lp/DoomTwoRoutes-v0``).
 
     Observation (``Dict``): ``pixels`` uint8 ``[H, W, C]`` (RGB, or grayscale with ``C = 1``), ``position`` float32
-    ``[2]`` (x, y in map units; privileged, for the loop mask only), ``health`` float32 ``[1]``, ``success`` bool ``[1]``
-    (True on the step that reaches the goal room) and ``risk_area`` bool ``[1]`` (True while inside the short corridor,
-    the monster's line of fire). Actions: ``Discrete(5)``, see :data:`ACTIONS`. ``info`` carries the privileged
-    ``angle`` (degrees, 0 = east, counter-clockwise), ``dead`` and the episode's ``initial_health``.
+    ``[2]`` (x, y in map units; privileged, for the loop mask only), ``health`` float32 ``[1]``, ``success`` bool
+    ``[1]`` (True on the step that reaches the goal room) and ``risk_area`` bool ``[1]`` (True while inside the short
+    corridor, the monster's line of fire). Actions: ``Discrete(5)``, see :data:`ACTIONS`. ``info`` carries the
+    privileged ``angle`` (degrees, 0 = east, counter-clockwise), ``dead`` and the episode's ``initial_health``.
 
     Args:
         config: the map and scenario parameters: a :class:`~torchrl_lp.envs.doom.mapgen.DoomMapConfig`, or a mapping
@@ -268,7 +268,8 @@ class DoomTwoRoutesEnv(gym.Env):
 
     @property
     def game(self) -> vzd.DoomGame:
-        """The underlying ``vizdoom.DoomGame`` (for benchmarks and debugging; stepping it bypasses the env's bookkeeping)."""
+        """The underlying ``vizdoom.DoomGame`` (for benchmarks and debugging; stepping it bypasses the env's
+        bookkeeping)."""
         return self._game
 
     def __repr__(self) -> str:
@@ -288,7 +289,8 @@ class DoomTwoRoutesEnv(gym.Env):
         game.set_render_crosshair(False)
         game.set_available_buttons(list(_BUTTONS))
         game.set_available_game_variables(list(_GAME_VARIABLES))
-        # The step limit is counted here; the engine's own timeout (2 spare tics: the health tic at reset) never fires first.
+        # The step limit is counted here; the engine's own timeout (2 spare tics: the health tic at reset) never fires
+        # first.
         game.set_episode_timeout(self.max_steps * self.frame_skip + 2)
         game.set_doom_skill(self.config.skill)
         game.add_game_args("+sv_cheats 1")  # for the in-engine random initial health (`give health`)

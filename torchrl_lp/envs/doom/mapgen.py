@@ -1,6 +1,7 @@
 """A pure generator for the two-route ViZDoom map: parameters -> UDMF TEXTMAP + DECORATE text -> PWAD bytes.
 
-Layout (Doom units, x east, y north; ``R`` = ``room_size``, ``L`` = ``short_corridor_length``, ``W`` = ``corridor_width``)::
+Layout (Doom units, x east, y north; ``R`` = ``room_size``, ``L`` = ``short_corridor_length``,
+``W`` = ``corridor_width``)::
 
         +-------------------- detour (top corridor) --------------------+
         |  +----+                                               +----+  |
@@ -183,8 +184,8 @@ class DoomMapConfig:
 class MapGeometry:
     """What the env and the scripted controllers need to know about a generated map.
 
-    ``sectors`` lists ``(rectangle, style)`` pairs, ``style`` one of ``"room"``, ``"corridor"``, ``"goal"``, ``"alcove"``.
-    ``short_route`` / ``long_route`` are waypoints from the start to the goal room's centre.
+    ``sectors`` lists ``(rectangle, style)`` pairs, ``style`` one of ``"room"``, ``"corridor"``, ``"goal"``,
+    ``"alcove"``. ``short_route`` / ``long_route`` are waypoints from the start to the goal room's centre.
     """
 
     sectors: tuple[tuple[Rect, str], ...]
@@ -344,7 +345,10 @@ def textmap_text(config: DoomMapConfig, geometry: MapGeometry | None = None) -> 
         f'textureceiling = "{s["ceiling"]}"; lightlevel = {s["light"]}; }}'
         for s in styles
     ]
-    flags = "skill1 = true; skill2 = true; skill3 = true; skill4 = true; skill5 = true; single = true; coop = true; dm = true;"
+    flags = (
+        "skill1 = true; skill2 = true; skill3 = true; skill4 = true; skill5 = true; "
+        "single = true; coop = true; dm = true;"
+    )
     things = [
         f"thing {{ x = {float(geometry.start[0])}; y = {float(geometry.start[1])}; type = {PLAYER_START_TYPE}; "
         f"angle = {geometry.start_angle}; {flags} }}",
