@@ -153,3 +153,16 @@ def test_the_contributing_page_shows_these_layers():
     block = page.split("<!-- layers:start -->")[1].split("<!-- layers:end -->")[0]
     rows = [line.split("  ")[0].strip() for line in block.splitlines() if line.strip() and not line.startswith("```")]
     assert tuple(tuple(row.split(", ")) for row in rows) == LAYERS
+
+
+def test_no_module_shadows_the_stdlib_or_a_builtin():
+    import builtins
+    import sys
+
+    taken = set(sys.stdlib_module_names) | set(dir(builtins))
+    shadows = [
+        str(path.relative_to(ROOT))
+        for _, path, is_package in library_modules(ROOT)
+        if (path.parent.name if is_package else path.stem) in taken
+    ]
+    assert shadows == []
