@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+from datetime import datetime
 
 import pytest
 import torch
@@ -141,7 +142,13 @@ def test_full_disk_at_a_checkpoint_is_a_clear_error_and_the_last_good_checkpoint
     monkeypatch.setattr(torch, "save", real_save)
     assert load_checkpoint(tmp_path / "checkpoint.pt")["iteration"] == 4
     assert sorted(p.name for p in tmp_path.glob(".checkpoint*")) == [], "the failed write left a temporary file"
+    first = load_checkpoint(tmp_path / "checkpoint.pt")["provenance"]
     resumed = train(config(*ARGS, "resume=true"), tmp_path)
     reference = finished_run[1]
     assert without_wall_time(resumed["history"]) == without_wall_time(reference["history"])
-    assert json.loads((tmp_path / "results.json").read_text())["q_table"] == reference["q_table"]
+    written = json.loads((tmp_path / "results.json").read_text())
+    assert written["q_table"] == reference["q_table"]
+    (restart,) = written["provenance"]["resumed"]  # the first start's provenance, with the resumed start listed
+    assert written["provenance"] == resumed["provenance"] == {**first, "resumed": [restart]}
+    assert restart.keys() == first.keys() and restart["commit"] == first["commit"] == reference["provenance"]["commit"]
+    assert datetime.fromisoformat(first["started_at"]) < datetime.fromisoformat(restart["started_at"])

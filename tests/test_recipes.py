@@ -59,6 +59,11 @@ def recipe(script, *args, cwd, env=None):
     )
 
 
+def git(*args):
+    """``git *args``'s output in this checkout."""
+    return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, check=True).stdout.strip()
+
+
 def test_the_same_command_twice_keeps_the_first_result_and_says_what_to_do(tmp_path):
     first = recipe("train.py", *SMALL, cwd=tmp_path)
     assert first.returncode == 0, first.stderr[-2000:]
@@ -66,6 +71,10 @@ def test_the_same_command_twice_keeps_the_first_result_and_says_what_to_do(tmp_p
     run_dir = results.parent
     assert run_dir.relative_to(tmp_path).parts[:3] == ("outputs", "cliff", "ql_lp_gamma1.0") and run_dir.name == "seed0"
     assert f"run dir: {run_dir}" in first.stdout and f"-> {results}" in first.stdout
+    provenance = json.loads(results.read_text())["provenance"]
+    dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+    assert (provenance["commit"], provenance["dirty"]) == (git("rev-parse", "HEAD"), dirty), "this checkout's commit"
+    assert provenance["overrides"] == SMALL and provenance["command"] == [str(ROOT / "recipes" / "train.py"), *SMALL]
     before = {path: path.read_bytes() for path in run_dir.rglob("*") if path.is_file()}
     second = run_script_in_process(ROOT / "recipes" / "train.py", *SMALL, cwd=tmp_path)  # refused before training
     assert second.returncode != 0

@@ -36,6 +36,7 @@ from torchrl_lp.training.checkpoint import (
 from torchrl_lp.training.collectors import DevicePolicy, check_collector, make_collector
 from torchrl_lp.training.configs import BAD_VALUE_ERR, AlgoConfig, check_values, make_algo_config
 from torchrl_lp.training.loggers import flat_hparams, make_logger
+from torchrl_lp.training.provenance import run_provenance, with_resume
 from torchrl_lp.training.run_dir import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
@@ -173,6 +174,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
 def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """:func:`train`'s body, run while the run directory's lock is held."""
+    provenance = run_provenance()  # this start's: a resumed run keeps its first start's and lists this one
     logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
     OmegaConf.save(cfg, run_dir / CONFIG_FILE, resolve=True)
     logger.log_hparams(flat_hparams(cfg))
@@ -199,6 +201,7 @@ def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         "eval_frames": 0,
         "wall_time_s": 0.0,
         "history": [],
+        "provenance": provenance,
     }
     collector = None
     try:
@@ -218,6 +221,7 @@ def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         )
         if cfg.resume:  # after the collector, whose construction runs the policy once (and so draws random numbers)
             state = restore(run_dir / CHECKPOINT_FILE, learner)
+            state["provenance"] = with_resume(state.get("provenance"), provenance)
             if not in_process:
                 collector.update_policy_weights_()
         started = time.perf_counter() - state["wall_time_s"]
@@ -340,6 +344,7 @@ def finish(cfg: DictConfig, task: Task, learner: Learner, state: dict[str, Any],
         "eval_frames": state["eval_frames"],
         "wall_time_s": state["wall_time_s"],
         "history": state["history"],
+        "provenance": state["provenance"],
     }
     if task.final_analysis is not None:
         q_table = learner.q_table() if getattr(learner, "tabular", False) else None
