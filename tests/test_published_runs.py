@@ -2,6 +2,7 @@
 run (the recipe path's are covered by tests/test_reproduce.py; here the writer and the seed-batched cliff study)."""
 
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,7 @@ from torchrl_lp.study.published import dense_json, load_runs, write_published
 from torchrl_lp.tabular import TabularConfig
 
 ROOT = Path(__file__).resolve().parents[1]
+HEAD = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
 
 
 def test_a_run_without_its_config_is_never_published(tmp_path):
@@ -29,21 +31,8 @@ def test_a_run_without_its_config_is_never_published(tmp_path):
 
 def test_the_cliff_study_publishes_runs_that_name_their_task_and_config(tmp_path):
     out = tmp_path / "runs" / "cliff"
-    result = run_script_in_process(
-        ROOT / "recipes" / "study_cliff.py",
-        "--rows",
-        "demo",
-        "--budgets",
-        "20",
-        "--seeds",
-        "2",
-        "--only",
-        "ql_lp",
-        "mc_gamma",
-        "--out",
-        str(out),
-        cwd=ROOT,
-    )
+    command = ["--rows", "demo", "--budgets", "20", "--seeds", "2", "--only", "ql_lp", "mc_gamma", "--out", str(out)]
+    result = run_script_in_process(ROOT / "recipes" / "study_cliff.py", *command, cwd=ROOT)
     assert result.returncode == 0, result.stderr[-3000:]
     runs = load_runs(tmp_path / "runs")
     assert sorted((r["row"], r["seed"]) for r in runs) == [
@@ -61,3 +50,7 @@ def test_the_cliff_study_publishes_runs_that_name_their_task_and_config(tmp_path
             30,
         )
         assert run["eval_episodes"] == 1000 and run["engine"] == "torchrl_lp.tabular"
+        provenance = run["provenance"]  # one per batch: a row's seeds share it
+        assert provenance == next(other["provenance"] for other in runs if other["row"] == run["row"])
+        assert provenance["command"] == [str(ROOT / "recipes" / "study_cliff.py"), *command]
+        assert provenance["commit"] == HEAD and provenance["versions"]["torch"]

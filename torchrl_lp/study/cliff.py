@@ -2,10 +2,10 @@
 run over seeds, one ``results.json``-like file per (row, seed), and a summary table.
 
 Each seed's file holds the keys of the recipe path's ``results.json`` (``training/loop.py: finish``) plus ``"row"``
-(:func:`~torchrl_lp.study.rows.row_name`) and the engine's ``config`` (a
-:class:`~torchrl_lp.tabular.engine.TabularConfig` as a dict; with the task's keys of :func:`cliff_references`, it
-identifies the run), so one report reads both; files are written by the published-run writer
-(:func:`~torchrl_lp.study.published.write_published`) in this module's :func:`compact_json`.
+(:func:`~torchrl_lp.study.rows.row_name`), ``provenance`` (:func:`~torchrl_lp.training.provenance.run_provenance`, one
+per batch) and the engine's ``config`` (a :class:`~torchrl_lp.tabular.engine.TabularConfig` as a dict; with the task's
+keys of :func:`cliff_references`, it identifies the run), so one report reads both; files are written by the
+published-run writer (:func:`~torchrl_lp.study.published.write_published`) in this module's :func:`compact_json`.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from torchrl_lp.tabular.engine import (
     exact_greedy_success,
     train_slots,
 )
+from torchrl_lp.training.provenance import run_provenance
 
 __all__ = ["cliff_references", "compact_json", "format_summary", "run_rows", "summarise"]
 
@@ -105,6 +106,7 @@ def run_rows(
             if progress is not None
             else None
         )
+        provenance = run_provenance()  # the batch's start, shared by its seed files
         started = time.perf_counter()
         exact = lambda policy: exact_greedy_success(mdp, policy)  # noqa: E731
         curve_every = max(50, slot_configs[0].episodes // HISTORY_POINTS)
@@ -144,6 +146,7 @@ def run_rows(
                 "loop_rate": float(result.loop_rate[i]),
                 "greedy_policy": None if config.time_aware else result.policy[i, 0].tolist(),
                 "q_table": None if config.time_aware else result.q[i, 0].tolist(),
+                "provenance": provenance,
             }
             written.append(
                 write_published(Path(out_dir) / name / SEED_FILE.format(seed=seed), results, dumps=compact_json)
