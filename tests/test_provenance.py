@@ -3,10 +3,12 @@ tests/test_recipes.py (a recipe run), tests/test_checkpoint.py (a resumed run), 
 study's seed files)."""
 
 import subprocess
+import sys
 from datetime import datetime, timedelta, timezone
 from importlib import metadata
 
 import pytest
+from hydra.core.hydra_config import HydraConfig
 
 from torchrl_lp.training.provenance import DISTRIBUTIONS, package_root, run_provenance
 
@@ -67,3 +69,21 @@ def test_versions_command_overrides_and_start_time():
     assert provenance["command"] == ["train.py", "seed=1"] and provenance["overrides"] == ["seed=1"]
     assert before <= datetime.fromisoformat(provenance["started_at"]) < before + timedelta(seconds=5)
     assert run_provenance()["commit"] == git(package_root(), "rev-parse", "HEAD").stdout.strip(), "this checkout's"
+
+
+def test_overrides_come_only_from_the_hydra_job_of_the_run_directory(tmp_path, monkeypatch):
+    import hydra
+
+    (tmp_path / "conf").mkdir()
+    (tmp_path / "conf" / "app.yaml").write_text("x: 0\n")
+    seen = {}
+
+    @hydra.main(version_base="1.3", config_path=str(tmp_path / "conf"), config_name="app")
+    def app(cfg):
+        seen["job"] = run_provenance(run_dir=HydraConfig.get().runtime.output_dir)
+        seen["other"] = run_provenance(run_dir=tmp_path / "other")  # a run in another directory is not this job
+
+    quiet = ["hydra/job_logging=disabled", "hydra/hydra_logging=disabled", "hydra.output_subdir=null"]
+    monkeypatch.setattr(sys, "argv", ["app.py", f"hydra.run.dir={tmp_path / 'job'}", *quiet, "x=1"])
+    app()
+    assert seen["job"]["overrides"] == ["x=1"] and seen["other"]["overrides"] is None

@@ -174,7 +174,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
 def train_locked(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """:func:`train`'s body, run while the run directory's lock is held."""
-    provenance = run_provenance()  # this start's: a resumed run keeps its first start's and lists this one
+    provenance = run_provenance(
+        run_dir=run_dir
+    )  # this start's: a resumed run keeps its first start's and lists this one
     logger = make_logger(cfg.logger, run_dir, f"{cfg.env.name}_{cfg.algo.name}_g{cfg.gamma}_s{cfg.seed}")
     OmegaConf.save(cfg, run_dir / CONFIG_FILE, resolve=True)
     logger.log_hparams(flat_hparams(cfg))

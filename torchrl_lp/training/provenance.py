@@ -67,7 +67,11 @@ def _version(distribution: str) -> str | None:
 
 
 def run_provenance(
-    *, command: list[str] | None = None, overrides: list[str] | None = None, root: str | Path | None = None
+    *,
+    command: list[str] | None = None,
+    overrides: list[str] | None = None,
+    run_dir: str | Path | None = None,
+    root: str | Path | None = None,
 ) -> dict[str, Any]:
     """The provenance of a run started now, as plain JSON types (a checkpoint loads it with ``weights_only=True``).
 
@@ -78,8 +82,10 @@ def run_provenance(
 
     Keyword Args:
         command: the command line; ``sys.argv`` by default.
-        overrides: the hydra overrides; by default those of the hydra job (``HydraConfig.get().overrides.task``),
-            None where no hydra app ran in this process (hydra keeps the last job's config after its app returns).
+        overrides: the hydra overrides; by default those of the hydra job whose output directory is ``run_dir``
+            (``HydraConfig.get().overrides.task``), else None: a run that a hydra job starts in another directory
+            (a test, a notebook, a sweep driver) is not that job and gets no overrides of its.
+        run_dir: the run's directory, to find its hydra job.
         root: the checkout to read the commit of; the package's own (:func:`package_root`) by default.
 
     Examples:
@@ -90,8 +96,10 @@ def run_provenance(
         (None, None)
     """
     commit, dirty = _commit_and_dirty(Path(root) if root is not None else package_root())
-    if overrides is None and HydraConfig.initialized():
-        overrides = HydraConfig.get().overrides.task
+    if overrides is None and run_dir is not None and HydraConfig.initialized():
+        job = HydraConfig.get()
+        if Path(job.runtime.output_dir).resolve() == Path(run_dir).resolve():
+            overrides = job.overrides.task
     return {
         "commit": commit,
         "dirty": dirty,
