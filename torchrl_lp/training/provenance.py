@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
+from omegaconf import OmegaConf
 
 import torchrl_lp
 
@@ -97,8 +98,11 @@ def run_provenance(
     """
     commit, dirty = _commit_and_dirty(Path(root) if root is not None else package_root())
     if overrides is None and run_dir is not None and HydraConfig.initialized():
-        job = HydraConfig.get()
-        if Path(job.runtime.output_dir).resolve() == Path(run_dir).resolve():
+        job = HydraConfig.get()  # a config composed without a job (hydra.compose) has no output directory
+        if (
+            not OmegaConf.is_missing(job.runtime, "output_dir")
+            and Path(job.runtime.output_dir).resolve() == Path(run_dir).resolve()
+        ):
             overrides = job.overrides.task
     return {
         "commit": commit,
