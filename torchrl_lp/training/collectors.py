@@ -19,7 +19,9 @@ them the new weights after every update (:meth:`update_policy_weights_`).
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import multiprocessing.connection
 import os
 import traceback
 from collections.abc import Callable
@@ -197,23 +199,59 @@ class FirstEpisodes:
         >>> collector.shutdown()
     """
 
+    # TorchRL's own wording, for the death it finds when it polls its workers first.
+    WORKER_DIED_ERR = "The collector's {workers} died: {error}"
+
     def __init__(self, collector: BaseCollector):
         self.collector = collector
         self.frames_stepped = 0
 
     def set_seed(self, seed: int) -> None:
-        self.collector.set_seed(seed)
+        with self._naming_dead_workers():
+            self.collector.set_seed(seed)
 
     def update_policy_weights_(self) -> None:
-        self.collector.update_policy_weights_()
+        with self._naming_dead_workers():
+            self.collector.update_policy_weights_()
 
     def shutdown(self) -> None:
         self.collector.shutdown()
 
     def __iter__(self):
-        for batch in self.collector:
+        batches = iter(self.collector)
+        while True:
+            with self._naming_dead_workers():
+                batch = next(batches, None)
+            if batch is None:
+                return
             self.frames_stepped = batch.batch_size.numel()
             yield first_episodes(batch)
+
+    @contextlib.contextmanager
+    def _naming_dead_workers(self):
+        """A killed worker process (SIGKILL, the OOM killer) can break its pipe before TorchRL polls the workers: the
+        pipe's error then says nothing of which worker died. Name it, with its exit code, as TorchRL does."""
+        try:
+            yield
+        except (ConnectionError, EOFError) as error:
+            dead = [
+                f"worker {i} (exit code {code})"
+                for i, code in enumerate(_exit_codes(self.collector))
+                if code is not None
+            ]
+            if not dead:
+                raise
+            raise RuntimeError(self.WORKER_DIED_ERR.format(workers=", ".join(dead), error=error)) from error
+
+
+def _exit_codes(collector, *, wait_s: float = 2.0) -> list[int | None]:
+    """The exit code of each worker process of ``collector`` (None: running or closed); none without processes. A
+    dead worker's pipe can close a moment before its exit can be read: wait up to ``wait_s`` for one to end."""
+    processes = [None if getattr(process, "_closed", False) else process for process in getattr(collector, "procs", ())]
+    sentinels = [process.sentinel for process in processes if process is not None]
+    if sentinels:
+        multiprocessing.connection.wait(sentinels, timeout=wait_s)
+    return [None if process is None else process.exitcode for process in processes]
 
 
 class WorkerEnvFactory:
