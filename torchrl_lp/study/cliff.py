@@ -28,6 +28,7 @@ from torchrl_lp.tabular.engine import (
     exact_greedy_success,
     train_slots,
 )
+from torchrl_lp.training.configs import algo_name
 from torchrl_lp.training.provenance import run_provenance
 
 __all__ = ["cliff_references", "compact_json", "format_summary", "run_rows", "summarise"]
@@ -121,7 +122,7 @@ def run_rows(
             low, high = wilson_interval(successes, eval_episodes)
             results = {
                 "env": "cliff",
-                "algo": config.family + ("_lp" if config.loop_penalty else ""),
+                "algo": algo_name(config.family, config.loop_penalty),
                 "gamma": float(config.gamma),
                 "seed": int(seed),
                 "success_rate": successes / eval_episodes,

@@ -29,6 +29,7 @@ from typing import Any
 from omegaconf import OmegaConf
 
 from torchrl_lp.tabular.engine import TabularConfig
+from torchrl_lp.training.configs import algo_name
 
 __all__ = [
     "DEFAULT_LR",
@@ -104,7 +105,7 @@ class Row:
     @property
     def algo(self) -> str:
         """The hydra ``algo=`` choice of the row (``recipes/conf/algo``)."""
-        return self.family + ("_lp" if self.loop_penalty else "")
+        return algo_name(self.family, self.loop_penalty)
 
 
 def _number(value: float) -> str:
