@@ -25,27 +25,17 @@ On SLURM: ``pip install hydra-submitit-launcher`` and pass ``--launcher submitit
 """
 
 import argparse
-import os
-import platform
 import subprocess
 from pathlib import Path
 
-from torchrl_lp.study.published import load_runs, publish_run
-from torchrl_lp.study.report import write_results_markdown, write_status
+from torchrl_lp.study.published import publish_run
+from torchrl_lp.study.report import write_report
 from torchrl_lp.study.rows import ROW_SETS, ROWS, resolve_rows
 from torchrl_lp.study.sweep import plan_runs, sweep_commands
 
 HERE = Path(__file__).resolve().parent
 TRAIN = HERE / "train.py"
 CONFIG_DIR = HERE / "conf"
-
-
-def machine() -> str:
-    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
-    return (
-        f"{platform.machine()}, {os.cpu_count()} CPU cores, {memory:.0f} GiB, {platform.system()}, "
-        f"Python {platform.python_version()}"
-    )
 
 
 def main() -> None:
@@ -125,13 +115,11 @@ def main() -> None:
                     print("$", " ".join(command[1:]), flush=True)
                     subprocess.run(command, check=True)
                 publish([row])
-    runs = load_runs(runs_root, *args.also)
-    report, verdicts = write_results_markdown(runs, docs / "results.md", machine=machine())
-    for verdict in verdicts:
-        print(f"{verdict['env']}: {verdict['claim']}: {verdict['verdict']} ({verdict['figures']})")
-    if args.readme is not None:
-        write_status(args.readme, verdicts, link=os.path.relpath(report, args.readme.parent))
-    print(f"report: {report} ({len(runs)} runs)")
+    report = write_report([runs_root, *args.also], docs, readme=args.readme)
+    for judged in report["judged"]:
+        claim = judged["claim"]
+        print(f"{claim.env}: {claim.statement}: {judged['verdict']} ({judged['figures']})")
+    print("report: " + ", ".join(report["pages"]))
 
 
 if __name__ == "__main__":

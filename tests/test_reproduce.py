@@ -1,19 +1,17 @@
 """``recipes/reproduce.py``: named rows over seeds through hydra's joblib launcher, finished runs skipped, interrupted
-ones resumed, published runs, the report and its claims rebuilt from them alone; and the statistics it reports
-(Student-t intervals over seeds, checked against closed forms)."""
+ones resumed, published runs, the report and its claims rebuilt from them alone (the statistics:
+tests/test_significance.py; the claims and verdicts: tests/test_claims.py)."""
 
 import json
-import math
 import shutil
 from pathlib import Path
 
 import pytest
 from conftest import run_script_in_process, without_wall_time
 
-from torchrl_lp.evaluation import mean_interval, student_t_quantile
-from torchrl_lp.study.claims import CLAIMS, Claim
+from torchrl_lp.study.claims import load_claims
 from torchrl_lp.study.published import load_runs, thin_history
-from torchrl_lp.study.report import STATUS_END, STATUS_START, judge_claim, status_table, write_status
+from torchrl_lp.study.report import STATUS_END, STATUS_START, judge_claims, status_table, write_status
 from torchrl_lp.study.rows import ROW_SETS, ROWS, Row, resolve_rows, row_name, row_overrides, tabular_config
 from torchrl_lp.study.sweep import plan_runs
 
@@ -60,9 +58,11 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     runs = [json.loads(p.read_text()) for p in published]
     assert {(r["algo"], r["seed"], r["train_episodes"]) for r in runs} == {("ql_lp", s, 16) for s in (0, 1)}
     report = (docs / "results.md").read_text()
+    recipe_path = (docs / "results_recipe_path.md").read_text()
     for run in runs:
-        assert f"{run['exact_greedy_success']:.3f}" in report, "per-seed values are the exact greedy success"
-    assert "## cliff" in report and "QL-LP beats QL" in report and (docs / "results_cliff.png").stat().st_size > 0
+        assert f"{run['exact_greedy_success_worst']:.3f}" in recipe_path, "per seed: the worst-case tie-break"
+    assert "### cliff: claims" in report and "QL-LP reaches a higher success rate than QL" in report
+    assert "not run yet" in report, "the claims' engine rows are not in this tree"
 
     # An interrupted run (results.json gone, checkpoint kept) is resumed; finished ones are skipped.
     reference = json.loads((out / "cliff" / "ql_lp_gamma1.0" / "seed1" / "results.json").read_text())
@@ -143,7 +143,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     again = tmp_path / "again"
     shutil.copytree(docs / "runs", again / "runs")
     reproduce("--aggregate-only", "--docs", str(again))
-    assert (again / "results.md").read_text().split("\n", 3)[3] == report.split("\n", 3)[3]
+    assert (again / "results.md").read_text() == report
 
 
 def test_a_seed_found_under_two_roots_counts_once(tmp_path):
@@ -176,109 +176,28 @@ def test_thin_history_keeps_the_ends_and_at_most_the_points():
     assert thin_history(history[:10], points=50) == history[:10]
 
 
-def summary(name, values):
-    low, high = mean_interval(values)
-    return {
-        "row": name,
-        "mean": sum(values) / len(values),
-        "low": low,
-        "high": high,
-        "seeds": len(values),
-        "per_seed": values,
-        "worst": min(values),
-        "optimum": 1.0,
-    }
-
-
-@pytest.mark.parametrize(
-    "lp, baseline, verdict",
-    [
-        ([0.9, 0.92, 0.94], [0.5, 0.52, 0.54], "holds"),  # intervals apart
-        ([0.9, 0.5, 0.94], [0.5, 0.52, 0.54], "partly holds"),  # higher mean, overlapping intervals
-        ([0.9], [0.5, 0.52], "too few seeds"),  # one seed: no interval, whichever mean is higher
-        ([0.5, 0.52], [0.9], "too few seeds"),
-        ([0.5, 0.52, 0.54], [0.9, 0.92, 0.94], "does not hold"),
-    ],
-)
-def test_claim_verdicts_follow_the_stated_rule(lp, baseline, verdict):
-    rows = [summary("lp", lp), summary("base", baseline), summary("other", [0.1, 0.1])]
-    assert judge_claim(Claim("x", "LP wins", "lp", ("base",)), rows)["verdict"] == verdict
-    assert judge_claim(Claim("x", "LP wins", "lp", ("base", "other")), rows)["verdict"] == verdict, (
-        "the worst verdict of several"
-    )
-    assert judge_claim(Claim("x", "LP wins", "lp", ("missing",)), rows)["verdict"] == "not run yet"
-
-
-def test_reaching_the_optimum_needs_every_seed_within_0_01():
-    assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [1.0, 0.995])])["verdict"] == "holds"
-    assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [1.0, 1.0, 0.98])])["verdict"] == "partly holds"
-    assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [0.9, 0.95])])["verdict"] == "does not hold"
-    assert judge_claim(Claim("x", "opt", "lp"), [summary("lp", [1.0])])["verdict"] == "too few seeds"
-
-
 def test_status_table_goes_between_the_markers_and_nowhere_else(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text(f"# Title\n\nintro\n\n{STATUS_START}\nold table\n{STATUS_END}\n\n## Rest\n")
-    verdicts = [{"claim": "LP wins", "env": "doom", "verdict": "holds", "figures": "`mc_lp` 0.9"}]
-    write_status(readme, verdicts, link="docs/results.md")
-    write_status(readme, verdicts, link="docs/results.md")  # idempotent
+    claims = load_claims()
+    runs = [
+        {"env": "doom", "row": row, "seed": s, "success_rate": p, "mean_episode_length": 20.0}
+        for row, p in (("mc_lp_gamma1.0", 0.9), ("mc_gamma1.0", 0.5))
+        for s in range(5)
+    ]
+    judged = [j for j in judge_claims(claims, runs) if j["claim"].id == "doom-mclp-vs-mc"]
+    write_status(readme, judged, link="docs/results.md")
+    write_status(readme, judged, link="docs/results.md")  # idempotent
     text = readme.read_text()
     assert (
         text
-        == f"# Title\n\nintro\n\n{STATUS_START}\n{status_table(verdicts, 'docs/results.md')}\n{STATUS_END}\n\n## Rest\n"
+        == f"# Title\n\nintro\n\n{STATUS_START}\n{status_table(judged, 'docs/results.md')}\n{STATUS_END}\n\n## Rest\n"
     )
-    assert "| LP wins | doom | holds | `mc_lp` 0.9 | [doom](docs/results.md#doom) |" in text
+    assert "| At gamma 1, MC-LP reaches a higher success rate than MC | paper | doom | **holds** |" in text
+    assert "[doom](docs/results.md#doom-claims) |" in text
     (tmp_path / "plain.md").write_text("no markers\n")
     with pytest.raises(ValueError, match="has no reproduction-status block"):
-        write_status(tmp_path / "plain.md", verdicts)
-
-
-@pytest.mark.parametrize("p", [0.9, 0.975, 0.995])
-def test_student_t_quantile_matches_the_closed_forms_of_one_and_two_degrees_of_freedom(p):
-    assert student_t_quantile(p, 1) == pytest.approx(math.tan(math.pi * (p - 0.5)), rel=1e-7)  # Cauchy
-    assert student_t_quantile(p, 2) == pytest.approx((2 * p - 1) / math.sqrt(2 * p * (1 - p)), rel=1e-7)
-
-
-def test_student_t_quantile_tends_to_the_normal_one():
-    assert student_t_quantile(0.975, 1e6) == pytest.approx(1.959964, abs=1e-5)
-
-
-def test_mean_interval_covers_the_mean_at_the_nominal_rate():
-    import random
-
-    rng = random.Random(0)
-    trials, covered = 4000, 0
-    for _ in range(trials):
-        low, high = mean_interval([rng.gauss(0.3, 0.1) for _ in range(5)])
-        covered += low <= 0.3 <= high
-    assert abs(covered / trials - 0.95) < 4 * math.sqrt(0.95 * 0.05 / trials)  # 4 sigma of the coverage estimate
-
-
-def test_mean_interval_of_one_value_is_undefined_and_bad_confidence_is_named():
-    assert all(math.isnan(v) for v in mean_interval([0.5]))
-    with pytest.raises(ValueError, match=r"confidence must lie in \(0, 1\), got 1.5"):
-        mean_interval([0.1, 0.2], confidence=1.5)
-    with pytest.raises(ValueError, match=r"p=0.2"):
-        student_t_quantile(0.2, 3)
-
-
-def test_a_claim_names_its_rows_exactly():
-    rows = [summary("engine_lp", [0.9, 0.95, 0.92]), summary("base", [0.5, 0.52, 0.51])]
-    judged = judge_claim(Claim("x", "LP wins", "engine_lp", ("base",)), rows)
-    assert judged["figures"] == "`engine_lp` 0.923 [0.861, 0.986] (3 seeds); `base` 0.510 [0.485, 0.535] (3 seeds)"
-    alone = judge_claim(
-        Claim("x", "LP wins", "lp", ("base",)), [summary("lp", [0.9]), summary("base", [0.5, 0.52, 0.51])]
-    )
-    assert alone["figures"].startswith("`lp` 0.900 (1 seed); ") and alone["verdict"] == "too few seeds"
-    assert (
-        judge_claim(Claim("x", "LP wins", "engine_lp", ("a", "base", "b")), rows)["figures"] == "missing rows: `a`, `b`"
-    )
-
-
-def test_every_claim_names_published_rows():
-    for claim in CLAIMS:
-        for row in (claim.row, *claim.baselines):
-            assert list((ROOT / "docs" / "runs" / claim.env / row).glob("seed*.json")), (claim.text, row)
+        write_status(tmp_path / "plain.md", judged)
 
 
 def test_every_row_is_named_by_its_declaration_and_runs_on_one_path():

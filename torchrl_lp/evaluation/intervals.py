@@ -1,72 +1,81 @@
-"""Confidence intervals for success rates: the Wilson score interval of one run's episodes and the Student-t interval
-of a mean over seeds (no SciPy needed)."""
+"""Confidence intervals for success rates: the Wilson score interval of one run's episodes and the percentile bootstrap
+interval of a mean over seeds (both stay inside [0, 1]; no SciPy needed)."""
 
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 from statistics import NormalDist
 
-import torch
+import numpy as np
 
-__all__ = ["mean_interval", "student_t_quantile", "wilson_interval"]
+__all__ = ["BOOTSTRAP_RESAMPLES", "bootstrap_band", "bootstrap_interval", "wilson_interval"]
+
+BOOTSTRAP_RESAMPLES = 10_000
 
 WILSON_ARGS_ERR = "wilson_interval needs integers 0 <= successes <= trials and trials >= 1, got {successes}/{trials}."
 CONFIDENCE_ERR = "confidence must lie in (0, 1), got {confidence}."
-QUANTILE_ERR = "student_t_quantile needs 0.5 <= p < 1 and df > 0, got p={p!r}, df={df!r}."
+RESAMPLES_ERR = "resamples must be a positive integer, got {resamples!r}."
+VALUES_ERR = "A bootstrap interval needs finite values, got {values}."
+CURVES_ERR = "bootstrap_band needs curves of shape [n_seeds >= 2, n_points], got {shape}."
 
 
-@lru_cache(maxsize=256)  # a report asks for the same few (confidence, seeds) pairs again and again
-def student_t_quantile(p: float, df: float) -> float:
-    """The ``p`` quantile (``0.5 <= p < 1``) of Student's t distribution with ``df`` degrees of freedom.
-
-    Solved by bisection on the CDF, ``0.5 + integral_0^t pdf`` (Simpson's rule), to about 1e-9: no SciPy needed.
-    Cached: about 6 ms a call otherwise.
-
-    Examples:
-        >>> round(student_t_quantile(0.975, 4), 4)  # 5 seeds
-        2.7764
-    """
-    if not (0.5 <= p < 1.0 and df > 0):
-        raise ValueError(QUANTILE_ERR.format(p=p, df=df))
-    log_norm = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
-
-    def mass_below(t: float) -> float:  # integral of the pdf over [0, t]
-        x = torch.linspace(0.0, t, 4001, dtype=torch.float64)
-        pdf = torch.exp(log_norm - (df + 1) / 2 * torch.log1p(x * x / df))
-        weights = torch.ones_like(x)
-        weights[1:-1:2], weights[2:-1:2] = 4.0, 2.0
-        return float((weights * pdf).sum()) * t / 12000.0
-
-    low, high = 0.0, 1.0
-    while mass_below(high) < p - 0.5:
-        low, high = high, high * 2.0
-    for _ in range(60):
-        middle = (low + high) / 2
-        low, high = (middle, high) if mass_below(middle) < p - 0.5 else (low, middle)
-    return (low + high) / 2
-
-
-def mean_interval(values, *, confidence: float = 0.95) -> tuple[float, float]:
-    """The Student-t confidence interval of the mean of ``values`` (e.g. one success rate per seed).
-
-    NaNs for fewer than two values (no spread to estimate).
-
-    Examples:
-        >>> low, high = mean_interval([0.6, 0.8, 1.0])
-        >>> round(low, 3), round(high, 3)
-        (0.303, 1.297)
-    """
-    values = [float(v) for v in values]
+def _percentile_bootstrap(values: np.ndarray, confidence: float, resamples: int, seed: int) -> np.ndarray:
+    """``[2, *points]``: the central ``confidence`` range of the means over axis 0 of resamples of ``values``'s rows
+    (the seeds), clamped to the values' range (a resampled mean lies in it up to a rounding)."""
     if not 0.0 < confidence < 1.0:
         raise ValueError(CONFIDENCE_ERR.format(confidence=confidence))
+    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
+        raise ValueError(RESAMPLES_ERR.format(resamples=resamples))
+    if not np.isfinite(values).all():
+        raise ValueError(VALUES_ERR.format(values=values.tolist()))
+    picks = np.random.default_rng(seed).integers(0, len(values), size=(resamples, len(values)))
+    tail = (1.0 - confidence) / 2
+    bounds = np.quantile(values[picks].mean(axis=1), [tail, 1.0 - tail], axis=0, method="inverted_cdf")
+    bounds = np.clip(bounds, values.min(axis=0), values.max(axis=0))
+    constant = values.min(axis=0) == values.max(axis=0)  # every resample is that value (its float mean may not be)
+    return np.where(constant, values[0], bounds)
+
+
+def bootstrap_interval(
+    values, *, confidence: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0
+) -> tuple[float, float]:
+    """The percentile bootstrap interval of the mean of ``values`` (e.g. one success rate per seed): the central
+    ``confidence`` range of the means of ``resamples`` resamples of the seeds, drawn with replacement by a generator
+    seeded with ``seed`` (the same values always give the same interval).
+
+    A mean of resampled values never leaves the values' range, so an interval of success rates never leaves [0, 1]
+    (unlike a Student-t interval on bounded, bimodal per-seed values). NaNs for fewer than two values.
+
+    Examples:
+        >>> low, high = bootstrap_interval([0.0, 1.0, 1.0, 1.0, 1.0])
+        >>> 0.0 <= low < 0.8 < high == 1.0
+        True
+        >>> bootstrap_interval([0.7, 0.7, 0.7])
+        (0.7, 0.7)
+    """
+    values = np.asarray([float(v) for v in values], dtype=np.float64)
     if len(values) < 2:
         return math.nan, math.nan
-    n = len(values)
-    mean = sum(values) / n
-    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
-    half = student_t_quantile(0.5 + confidence / 2, n - 1) * sd / math.sqrt(n)
-    return mean - half, mean + half
+    low, high = _percentile_bootstrap(values, confidence, resamples, seed)
+    return float(low), float(high)
+
+
+def bootstrap_band(
+    curves, *, confidence: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`bootstrap_interval` at every point of ``curves``, float ``[n_seeds, n_points]`` (one learning curve
+    per seed, resampled whole): the ``(low, high)`` band of the mean curve, each ``[n_points]``.
+
+    Examples:
+        >>> low, high = bootstrap_band([[0.0, 1.0], [1.0, 1.0]])
+        >>> low.tolist(), high.tolist()
+        ([0.0, 1.0], [1.0, 1.0])
+    """
+    curves = np.asarray(curves, dtype=np.float64)
+    if curves.ndim != 2 or len(curves) < 2:
+        raise ValueError(CURVES_ERR.format(shape=curves.shape))
+    low, high = _percentile_bootstrap(curves, confidence, resamples, seed)
+    return low, high
 
 
 def wilson_interval(successes: int, trials: int, *, confidence: float = 0.95) -> tuple[float, float]:

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from torchrl_lp.analysis import exact_references
-from torchrl_lp.evaluation import mean_interval, wilson_interval
+from torchrl_lp.evaluation import bootstrap_interval, wilson_interval
 from torchrl_lp.study.published import SEED_FILE, load_row, write_published
 from torchrl_lp.study.rows import Row, row_name, tabular_config
 from torchrl_lp.tabular.engine import (
@@ -194,7 +194,7 @@ def summarise(out_dir: str | Path, rows: Iterable[str] | None = None) -> list[di
         if not runs:
             continue
         exact = [r["exact_greedy_success"] for r in runs]
-        low, high = mean_interval(exact)
+        low, high = bootstrap_interval(exact)
         summary.append(
             {
                 "row": name,

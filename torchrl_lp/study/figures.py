@@ -23,7 +23,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from torchrl_lp.analysis import discounted_optimal_policy, epsilon_greedy_policy, evaluate_policy
-from torchrl_lp.evaluation import student_t_quantile
+from torchrl_lp.evaluation import bootstrap_band
 from torchrl_lp.mdp.cliff_layout import N_ACTIONS, parse_layout
 from torchrl_lp.plotting.curves import history_points
 from torchrl_lp.plotting.grid import plot_value_heatmap
@@ -325,9 +325,10 @@ def write_study_figures(
 
 
 def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, Any]], path: str | Path) -> Path:
-    """One panel per row: each seed's learning curve (thin), their mean (thick) and its 95 % band across seeds (grey;
-    the min-max band for one seed), against training episodes. The exact greedy success where logged (the cliff),
-    else the periodic greedy evaluation; the dashed line is the exact optimum where known."""
+    """One panel per row: each seed's learning curve (thin), their mean (thick) and its 95 % bootstrap band across
+    seeds (grey; :func:`~torchrl_lp.evaluation.bootstrap_band`; the min-max band for one seed), against training
+    episodes. The exact greedy success where logged (the cliff), else the periodic greedy evaluation; the dashed
+    line is the exact optimum where known."""
     columns = min(4, len(rows))
     height = math.ceil(len(rows) / columns)
     figure = Figure(figsize=(3.4 * columns, 2.5 * height))
@@ -345,9 +346,8 @@ def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, An
             values = np.array([[v for _, v in c[:length]] for c in curves])
             for curve in values:
                 axes.plot(episodes, curve, lw=0.6, alpha=0.5)
-            if len(values) > 1:  # the Student-t interval of every point's mean: one quantile for the row's seed count
-                half = student_t_quantile(0.975, len(values) - 1) * values.std(0, ddof=1) / math.sqrt(len(values))
-                low, high = np.clip(values.mean(0) - half, 0, 1), np.clip(values.mean(0) + half, 0, 1)
+            if len(values) > 1:
+                low, high = bootstrap_band(values)
             else:
                 low, high = values.min(0), values.max(0)
             axes.fill_between(episodes, low, high, color="grey", alpha=0.25, lw=0)
@@ -358,7 +358,7 @@ def plot_row_bands(runs: list[dict[str, Any]], env: str, rows: list[dict[str, An
         axes.set_ylim(-0.02, 1.05)
         axes.set_xlabel("training episodes", fontsize=8)
         axes.set_ylabel("exact greedy success" if key == "exact_success" else "greedy eval success", fontsize=8)
-    figure.suptitle(f"{env}: per seed (thin), mean (thick), 95 % interval across seeds (grey)")
+    figure.suptitle(f"{env}: per seed (thin), mean (thick), 95 % bootstrap interval across seeds (grey)")
     figure.tight_layout()
     figure.savefig(path, dpi=60)
     return Path(path)

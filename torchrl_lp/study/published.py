@@ -7,15 +7,15 @@ engine (:mod:`torchrl_lp.study.cliff`) writes its own; :func:`load_runs` reads s
 
 A published run is a JSON object with at least ``seed``, ``success_rate`` (the final greedy evaluation) and ``config``
 (what identifies the run: :func:`~torchrl_lp.study.sweep.plan_runs` compares it with the row's); the report
-also reads, where present, ``exact_greedy_success`` (the cliff's exact success of the greedy policy, used instead of
-``success_rate`` where present, :func:`run_success`), ``optimal_success_rate``, ``train_frames``, ``train_episodes``,
+also reads, where present, ``exact_greedy_success_worst`` (the cliff's exact success of the greedy policy under the
+worst-case tie-break, used instead of ``success_rate`` where present, :func:`run_success`; ``_best`` tells a fragile
+seed), ``optimal_success_rate``, ``train_frames``, ``train_episodes``,
 ``wall_time_s`` and ``history`` (rows with ``episodes`` and ``exact_success`` or ``eval_success``).
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +33,6 @@ __all__ = [
     "publish_run",
     "published_path",
     "run_success",
-    "seed_interval",
     "thin_history",
     "write_published",
 ]
@@ -45,6 +44,10 @@ SEED_FILE = "seed{seed}.json"
 NO_CONFIG_ERR = (
     "{path} was not written: a published run needs its 'config', or a later sweep cannot tell it from a run "
     "of another config."
+)
+NO_TIE_ROBUST_ERR = (
+    "{where} has an exact greedy success but no exact_greedy_success_worst: it was made before the tie-robust "
+    "evaluation; rerun it (recipes/study_cliff.py, recipes/reproduce.py) so that ties are judged."
 )
 NO_RUNS_ERR = "No published runs under {root}: run the sweeps first (recipes/reproduce.py without --aggregate-only)."
 
@@ -121,9 +124,21 @@ def write_published(
 
 
 def run_success(run: dict[str, Any]) -> float:
-    """A run's success: the exact success of its greedy policy where known (the cliff), else its final evaluation."""
-    exact = run.get("exact_greedy_success")
-    return float(run["success_rate"] if exact is None else exact)
+    """A run's success: where the env has an exact model, the exact success of its greedy policy under the
+    worst-case tie-break (``exact_greedy_success_worst``); else its final greedy evaluation (``success_rate``).
+
+    Raises:
+        ValueError: a run with an exact figure but no tie-robust one (:data:`NO_TIE_ROBUST_ERR`).
+    """
+    if run.get("exact_greedy_success_worst") is not None:
+        return float(run["exact_greedy_success_worst"])
+    if run.get("exact_greedy_success") is not None:
+        raise ValueError(NO_TIE_ROBUST_ERR.format(where=_where(run)))
+    return float(run["success_rate"])
+
+
+def _where(run: dict[str, Any]) -> str:
+    return f"runs/{run.get('env', '?')}/{run.get('row', '?')}/seed{run.get('seed', '?')}.json"
 
 
 def _seed_files(row_dir: Path) -> list[tuple[int, Path]]:
@@ -148,11 +163,3 @@ def load_runs(*roots: str | Path) -> list[dict[str, Any]]:
     if not seen:
         raise FileNotFoundError(NO_RUNS_ERR.format(root=", ".join(map(str, roots))))
     return [seen[key] for key in sorted(seen)]
-
-
-def seed_interval(values: list[float]) -> tuple[float, float]:
-    """The Student-t 95 % interval of the mean over seeds, clipped to [0, 1] (NaN for one seed)."""
-    from torchrl_lp.evaluation import mean_interval
-
-    low, high = mean_interval(values)
-    return (low, high) if math.isnan(low) else (max(0.0, low), min(1.0, high))

@@ -38,6 +38,7 @@ __all__ = [
     "ROW_SETS",
     "Row",
     "demo_rows",
+    "known_rows",
     "resolve_rows",
     "row_config",
     "row_name",
@@ -433,3 +434,19 @@ ENGINE_ROW_SETS: dict[str, Callable[[Sequence[int], Sequence[float]], list[Row]]
     "search": lambda budgets, _epsilons: search_rows(budgets),
     "demo": lambda budgets, _epsilons: [r for b in budgets for r in demo_rows(b)],
 }
+
+
+def known_rows(env: str) -> set[str]:
+    """Every row name of ``env`` that a producer of the study writes: the recipe path's :data:`ROWS` and, for the
+    cliff, the engine's rows of every row set at the study's budgets (1000, 3000 and 10000 episodes).
+
+    Examples:
+        >>> "ql_lp_gamma1.0_eps0.3_ep1000" in known_rows("cliff"), "mc_gamma1.0" in known_rows("doom")
+        (True, True)
+    """
+    if env not in ROWS:
+        raise ValueError(UNKNOWN_ENV_ERR.format(env=env, choices=sorted(ROWS)))
+    names = set(ROWS[env])
+    if env == "cliff":
+        names |= {row_name(r) for rows in ENGINE_ROW_SETS.values() for r in rows((1000, 3000, 10000), (0.05, 0.1))}
+    return names
