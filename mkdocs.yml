@@ -59,6 +59,7 @@ nav:
       - FrozenLake: frozenlake.md
   - Results:
       - The study: results.md
+      - "The recipe path's checks": results_recipe_path.md
       - Cliff tables per seed: runs/cliff/README.md
       - Cliff variant search: runs/cliff/SEARCH.md
   - Benchmarks: benchmarks.md

@@ -9,16 +9,14 @@ name contains any of its words; ``--summary`` prints the table of what exists.
 """
 
 import argparse
-import os
-import sys
 from pathlib import Path
 
 import torch
 from tqdm.auto import tqdm
 
 from torchrl_lp.mdp.finite_mdp import FiniteMDP
-from torchrl_lp.study.cliff import cliff_references, format_summary, run_rows, summarise
-from torchrl_lp.study.figures import write_study_figures
+from torchrl_lp.study.cliff import cliff_references, run_rows
+from torchrl_lp.study.report import cliff_study_page
 from torchrl_lp.study.rows import ENGINE_ROW_SETS, row_name
 from torchrl_lp.training.tasks import make_task
 from torchrl_lp.transforms import ExactMatch
@@ -63,28 +61,24 @@ def main() -> None:
                 references=references,
                 progress=lambda total, desc: tqdm(total=total, desc=desc),
             )
-    sections = []
-    for budget in sorted({r.episodes for r in rows}):
-        table = format_summary(summarise(args.out, [row_name(r) for r in rows if r.episodes == budget]))
-        sections.append(f"## {budget} training episodes per seed (exact greedy success per seed)\n\n{table}")
-        if args.figures:
-            paths, hypothesis = write_study_figures(
-                args.out, args.figures, mdp=mdp, layout=task.layout, p_slip=task.p_slip, episodes=budget
-            )
-            links = "\n".join(
-                f"![{p.stem}]({os.path.relpath(p, Path(args.readme).parent) if args.readme else p})" for p in paths
-            )
-            sections.append(
-                f"### LP's target and the routes' loop-free success under exploration ({budget} episodes)\n\n"
-                f"{hypothesis}\n\n{links}"
-            )
-    text = "\n\n".join(sections)
-    print(text)
+    command = " ".join(
+        ["python recipes/study_cliff.py --summary", f"--rows {args.rows}", "--budgets", *map(str, args.budgets)]
+        + ([f"--figures {args.figures}"] if args.figures else [])
+        + ([f"--readme {args.readme}"] if args.readme else [])
+    )
+    page = cliff_study_page(
+        args.out,
+        rows=rows,
+        command=command,
+        figures_dir=args.figures,
+        links_from=Path(args.readme).parent if args.readme else ".",
+        mdp=mdp,
+        layout=task.layout,
+        p_slip=task.p_slip,
+    )
+    print(page)
     if args.readme:
-        Path(args.readme).write_text(
-            f"# Cliff study (torchrl_lp.tabular)\n\n"
-            f"Written by `python recipes/study_cliff.py {' '.join(sys.argv[1:])}`.\n\n{text}\n"
-        )
+        Path(args.readme).write_text(page)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ def write_claims(tmp_path, **change):
         "row": "mc_lp_gamma1.0",
         "baseline": "mc_gamma1.0",
         "test": "permutation",
-        "added": "2026-12-21T22:10Z",
+        "added": "2026-12-21T21:32Z",
     }
     entry.update(change)
     entry = {k: v for k, v in entry.items() if v is not None}

@@ -38,7 +38,7 @@ claims:
     row: ql_lp_gamma1.0_eps0.3_ep1000
     baseline: ql_gamma1.0_eps0.3_ep1000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-vs-ql-ep10000
     env: cliff
     source: paper
@@ -47,7 +47,7 @@ claims:
     row: ql_lp_gamma1.0_eps0.3_ep10000
     baseline: ql_gamma1.0_eps0.3_ep10000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-vs-ql0.6-ep1000
     env: cliff
     source: paper
@@ -57,7 +57,7 @@ claims:
     row: ql_lp_gamma1.0_eps0.3_ep1000
     baseline: ql_gamma0.6_eps0.3_ep1000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-vs-ql0.6-ep10000
     env: cliff
     source: paper
@@ -66,7 +66,7 @@ claims:
     row: ql_lp_gamma1.0_eps0.3_ep10000
     baseline: ql_gamma0.6_eps0.3_ep10000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-vs-ql0.9-ep1000
     env: cliff
     source: paper
@@ -76,7 +76,7 @@ claims:
     row: ql_lp_gamma1.0_eps0.3_ep1000
     baseline: ql_gamma0.9_eps0.3_ep1000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-vs-ql0.9-ep10000
     env: cliff
     source: paper
@@ -85,7 +85,7 @@ claims:
     row: ql_lp_gamma1.0_eps0.3_ep10000
     baseline: ql_gamma0.9_eps0.3_ep10000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-vs-ql0.99-ep1000
     env: cliff
     source: extension
@@ -93,7 +93,7 @@ claims:
     row: ql_lp_gamma1.0_eps0.3_ep1000
     baseline: ql_gamma0.99_eps0.3_ep1000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-vs-ql0.99-ep10000
     env: cliff
     source: extension
@@ -101,7 +101,7 @@ claims:
     row: ql_lp_gamma1.0_eps0.3_ep10000
     baseline: ql_gamma0.99_eps0.3_ep10000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-mclp-vs-mc-ep1000
     env: cliff
     source: paper
@@ -111,7 +111,7 @@ claims:
     row: mc_lp_gamma1.0_eps0.3_ep1000
     baseline: mc_gamma1.0_eps0.3_ep1000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-mclp-vs-mc-ep10000
     env: cliff
     source: paper
@@ -120,7 +120,7 @@ claims:
     row: mc_lp_gamma1.0_eps0.3_ep10000
     baseline: mc_gamma1.0_eps0.3_ep10000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-optimum-ep1000
     env: cliff
     source: paper
@@ -128,7 +128,7 @@ claims:
     statement: "QL-LP reaches the optimum: every seed within 0.01 of the exact optimum (1000 episodes)"
     row: ql_lp_gamma1.0_eps0.3_ep1000
     test: every_seed_optimum
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-optimum-ep10000
     env: cliff
     source: paper
@@ -136,7 +136,7 @@ claims:
     statement: "QL-LP reaches the optimum: every seed within 0.01 of the exact optimum (10000 episodes)"
     row: ql_lp_gamma1.0_eps0.3_ep10000
     test: every_seed_optimum
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-mclp-optimum-ep1000
     env: cliff
     source: paper
@@ -144,7 +144,7 @@ claims:
     statement: "MC-LP reaches the optimum: every seed within 0.01 of the exact optimum (1000 episodes)"
     row: mc_lp_gamma1.0_eps0.3_ep1000
     test: every_seed_optimum
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-mclp-optimum-ep10000
     env: cliff
     source: paper
@@ -152,7 +152,7 @@ claims:
     statement: "MC-LP reaches the optimum: every seed within 0.01 of the exact optimum (10000 episodes)"
     row: mc_lp_gamma1.0_eps0.3_ep10000
     test: every_seed_optimum
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-qllp-optimum-vs-ql-ep10000
     env: cliff
     source: paper
@@ -161,7 +161,7 @@ claims:
     row: ql_lp_gamma1.0_eps0.3_ep10000
     baseline: ql_gamma1.0_eps0.3_ep10000
     test: fisher_optimum
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-mclp-optimum-vs-mc-ep10000
     env: cliff
     source: paper
@@ -170,14 +170,14 @@ claims:
     row: mc_lp_gamma1.0_eps0.3_ep10000
     baseline: mc_gamma1.0_eps0.3_ep10000
     test: fisher_optimum
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-greedy-optimum-ep1000
     env: cliff
     source: extension
     statement: "QL-LP masking only loops of greedy actions reaches the optimum (1000 episodes)"
     row: ql_lp_greedy_gamma1.0_eps0.3_ep1000
     test: every_seed_optimum
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
     note: "The variant's 10000-episode row was first reported as reaching the optimum after the data were seen (the best
       of 6 epsilon/budget settings); both budgets are judged here at the study's epsilon for every claim, 0.3."
   - id: cliff-greedy-optimum-ep10000
@@ -186,7 +186,7 @@ claims:
     statement: "QL-LP masking only loops of greedy actions reaches the optimum (10000 episodes)"
     row: ql_lp_greedy_gamma1.0_eps0.3_ep10000
     test: every_seed_optimum
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
     note: "First reported as 1.000 on 20 of 20 seeds by a lowest-index tie-break among Q-values 1e-15 apart."
   - id: cliff-qltime-vs-ql-ep10000
     env: cliff
@@ -195,14 +195,14 @@ claims:
     row: ql_time_gamma1.0_eps0.3_ep10000
     baseline: ql_gamma1.0_eps0.3_ep10000
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: cliff-mclp-decay-optimum-ep10000
     env: cliff
     source: extension
     statement: "MC-LP with epsilon decaying to 0 (learning rate 0.1) reaches the optimum (10000 episodes)"
     row: mc_lp_decay_lr0.1_gamma1.0_eps0.3_ep10000
     test: every_seed_optimum
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
     note: "Found by the search rows (recipes/study_cliff.py --rows search) after the main rows were seen."
 
   # -- doom (the recipe path, 5 seeds) ----------------------------------------------------------------------------------
@@ -214,7 +214,7 @@ claims:
     row: mc_lp_gamma1.0
     baseline: mc_gamma1.0
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: doom-mclp-vs-mc0.9
     env: doom
     source: paper
@@ -223,7 +223,7 @@ claims:
     row: mc_lp_gamma1.0
     baseline: mc_gamma0.9
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: doom-mclp-route
     env: doom
     source: paper
@@ -235,7 +235,7 @@ claims:
     test: permutation
     metric: risky_success_fraction
     alternative: less
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: doom-revisit-vs-mc
     env: doom
     source: extension
@@ -243,7 +243,7 @@ claims:
     row: mc_lp_cellrevisits_gamma1.0
     baseline: mc_gamma1.0
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: doom-time-vs-mc
     env: doom
     source: extension
@@ -251,7 +251,7 @@ claims:
     row: mc_time_gamma1.0
     baseline: mc_gamma1.0
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
 
   # -- grasp (the recipe path, 5 seeds) ---------------------------------------------------------------------------------
   - id: grasp-ppolp-vs-ppo
@@ -263,7 +263,7 @@ claims:
     row: ppo_lp_eq11_gamma1.0
     baseline: ppo_gamma1.0
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: grasp-ppolp-vs-ppo0.7
     env: grasp
     source: paper
@@ -273,7 +273,7 @@ claims:
     row: ppo_lp_eq11_gamma1.0
     baseline: ppo_gamma0.7
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: grasp-ppolp-route
     env: grasp
     source: paper
@@ -284,7 +284,7 @@ claims:
     test: permutation
     metric: risky_success_fraction
     alternative: less
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: grasp-masked-vs-ppo
     env: grasp
     source: extension
@@ -292,7 +292,7 @@ claims:
     row: ppo_lp_maskedcritic_gamma1.0
     baseline: ppo_gamma1.0
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: grasp-masked-vs-ppo0.7
     env: grasp
     source: extension
@@ -300,7 +300,7 @@ claims:
     row: ppo_lp_maskedcritic_gamma1.0
     baseline: ppo_gamma0.7
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"
   - id: grasp-time-vs-ppo
     env: grasp
     source: extension
@@ -308,4 +308,4 @@ claims:
     row: ppo_time_gamma1.0
     baseline: ppo_gamma1.0
     test: permutation
-    added: "2026-12-21T22:10Z"
+    added: "2026-12-21T21:32Z"

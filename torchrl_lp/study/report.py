@@ -1,7 +1,8 @@
 """The study's report, from the published runs alone (:mod:`torchrl_lp.study.published`) and the claims file
 (:mod:`torchrl_lp.study.claims`): ``docs/results.md`` (the claims and their verdicts per env, one figure per env, then
 every row's table), ``docs/results_recipe_path.md`` (the cliff's few-seed checks of the recipe path) and the README's
-reproduction-status table. :func:`write_report` writes all three; the same files always give the same text.
+reproduction-status table. :func:`write_report` writes all three, :func:`cliff_study_page` the cliff engine study's
+own tables and figures (``docs/runs/cliff/README.md``); the same files always give the same text.
 
 How a claim is judged (:func:`judge_claims`): its test (``permutation``, ``fisher_optimum``, ``every_seed_optimum``,
 :mod:`torchrl_lp.evaluation.significance`) on the per-seed figures of its rows, Holm's correction over the env's claims
@@ -23,11 +24,13 @@ import numpy as np
 import torch
 
 from torchrl_lp.evaluation import bootstrap_interval, fisher_exact_test, holm_adjust, permutation_test
+from torchrl_lp.mdp.finite_mdp import FiniteMDP
 from torchrl_lp.plotting.grid import plot_value_heatmap
 from torchrl_lp.study.claims import Claim, ClaimSet, load_claims
-from torchrl_lp.study.figures import plot_row_bands
+from torchrl_lp.study.cliff import format_summary, summarise
+from torchrl_lp.study.figures import plot_row_bands, write_study_figures
 from torchrl_lp.study.published import load_runs, run_success
-from torchrl_lp.study.rows import ROWS
+from torchrl_lp.study.rows import ROWS, Row, row_name
 
 __all__ = [
     "VERDICTS",
@@ -35,6 +38,7 @@ __all__ = [
     "rows_table",
     "status_table",
     "summarise_rows",
+    "cliff_study_page",
     "write_report",
     "write_status",
 ]
@@ -557,3 +561,38 @@ def write_report(
                 run["layout"], torch.tensor(run["q_table"]), docs / figure, show_q_values=True, title=f"{name}, seed 0"
             )
     return {"pages": {str(p): t for p, t in pages.items()}, "judged": judged}
+
+
+# -- The cliff study's own README (docs/runs/cliff/README.md, SEARCH.md) --------------------------------------------
+
+
+def cliff_study_page(
+    runs_dir: str | Path,
+    *,
+    rows: Sequence[Row],
+    command: str,
+    figures_dir: str | Path | None = None,
+    links_from: str | Path = ".",
+    mdp: FiniteMDP,
+    layout: str,
+    p_slip: float,
+) -> str:
+    """The cliff engine study's page: its tables per training budget (:func:`~torchrl_lp.study.cliff.format_summary`
+    of the files under ``runs_dir``) and, with ``figures_dir``, its figures (drawn there) and the hypothesis table
+    (:func:`~torchrl_lp.study.figures.write_study_figures`), linked relative to ``links_from`` (the page's folder);
+    ``command`` is the line the page says wrote it."""
+    sections = []
+    for budget in sorted({r.episodes for r in rows}):
+        table = format_summary(summarise(runs_dir, [row_name(r) for r in rows if r.episodes == budget]))
+        sections.append(f"## {budget} training episodes per seed (exact greedy success per seed)\n\n{table}")
+        if figures_dir is not None:
+            paths, hypothesis = write_study_figures(
+                runs_dir, figures_dir, mdp=mdp, layout=layout, p_slip=p_slip, episodes=budget
+            )
+            links = "\n".join(f"![{p.stem}]({os.path.relpath(p, links_from)})" for p in paths)
+            sections.append(
+                f"### LP's target and the routes' loop-free success under exploration ({budget} episodes)\n\n"
+                f"{hypothesis}\n\n{links}"
+            )
+    text = "\n\n".join(sections)
+    return f"# Cliff study (torchrl_lp.tabular)\n\nWritten by `{command}`.\n\n{text}\n"
