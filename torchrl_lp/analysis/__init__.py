@@ -4,12 +4,14 @@ table): success oracles and uniformity (Theorem 2) tools, over the models of :mo
 
 - :mod:`~torchrl_lp.analysis.oracle`: :func:`optimal_success_rate` (finite-horizon DP), :func:`evaluate_policy` (any
   tabular or callable policy, exact), :func:`evaluate_policies` (many deterministic policies at once),
-  :func:`greedy_success` (a Q-table's greedy policy), :func:`discounted_optimal_policy` (value iteration on the
+  :func:`greedy_success` (a Q-table's greedy policy, lowest index among ties), :func:`tie_robust_success` (the same
+  under every way of breaking ties: worst, best, uniform), :func:`discounted_optimal_policy` (value iteration on the
   discounted binary return), :func:`discounted_greedy_success`, :func:`greedy_policy`, :func:`epsilon_greedy_policy`.
 - :mod:`~torchrl_lp.analysis.uniformity`: :func:`policy_transition_matrix`, :func:`communicating_classes`,
   :func:`closed_classes`, :func:`looping_classes`, :func:`bellman_nullspace`, :func:`greedy_loop_cells`,
   :func:`value_plateaus`.
-- :mod:`~torchrl_lp.analysis.summary`: :func:`exact_references`, :func:`q_table_summary` (what a run reports).
+- :mod:`~torchrl_lp.analysis.summary`: :func:`exact_references`, :func:`q_table_summary`, :func:`tie_robust_figures`
+  (what a run reports).
 
 Every function takes a :class:`FiniteMDP`, or a cliff layout with its ``p_slip`` (and ``max_steps``) for the model of
 :meth:`FiniteMDP.from_cliff`. A learned model is passed as its Q-table, a ``[n_states, n_actions]`` tensor indexed by
@@ -20,6 +22,7 @@ from torchrl_lp.analysis.oracle import (
     DiscountedSolution,
     OptimalSuccess,
     PolicyEvaluation,
+    TieRobustSuccess,
     discounted_greedy_success,
     discounted_optimal_policy,
     epsilon_greedy_policy,
@@ -30,8 +33,9 @@ from torchrl_lp.analysis.oracle import (
     greedy_table_policy,
     optimal_success_rate,
     policy_distribution,
+    tie_robust_success,
 )
-from torchrl_lp.analysis.summary import exact_references, q_table_summary
+from torchrl_lp.analysis.summary import exact_references, q_table_summary, tie_robust_figures
 from torchrl_lp.analysis.uniformity import (
     ValuePlateaus,
     bellman_nullspace,
@@ -49,6 +53,7 @@ __all__ = [
     "FiniteMDP",
     "OptimalSuccess",
     "PolicyEvaluation",
+    "TieRobustSuccess",
     "ValuePlateaus",
     "as_finite_mdp",
     "bellman_nullspace",
@@ -69,5 +74,7 @@ __all__ = [
     "policy_distribution",
     "policy_transition_matrix",
     "q_table_summary",
+    "tie_robust_figures",
+    "tie_robust_success",
     "value_plateaus",
 ]

@@ -9,6 +9,8 @@ failure) after ``max_steps`` actions.
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -21,6 +23,8 @@ __all__ = [
     "DiscountedSolution",
     "OptimalSuccess",
     "PolicyEvaluation",
+    "TIE_TOLERANCE",
+    "TieRobustSuccess",
     "discounted_greedy_success",
     "discounted_optimal_policy",
     "epsilon_greedy_policy",
@@ -31,6 +35,7 @@ __all__ = [
     "greedy_table_policy",
     "optimal_success_rate",
     "policy_distribution",
+    "tie_robust_success",
 ]
 
 LayoutLike = str | Sequence[str] | CliffLayout
@@ -61,6 +66,10 @@ Q_TABLE_TIMED_ERR = (
     "q_values must have shape [n_cells, {n_actions}] = [{n_cells}, {n_actions}] or, time-indexed, "
     "[n_cells * (max_steps + 1), {n_actions}] = [{timed_rows}, {n_actions}]; got {shape}."
 )
+TOLERANCE_ERR = "tolerance must be a finite real number >= 0, got {tolerance!r}."
+Q_NAN_ERR = "q_values holds {count} NaN entries (the first at index {index}); a table with NaN cannot be judged."
+#: Values this close to a state's best allowed one count as tied (:func:`tie_robust_success`).
+TIE_TOLERANCE = 1e-9
 NOT_CONVERGED_ERR = (
     "value iteration did not converge within {max_iter} iterations (last change {change:.3e} > tol {tol:.1e})."
 )
@@ -114,6 +123,30 @@ class DiscountedSolution:
     values: torch.Tensor
     q_values: torch.Tensor
     policy: torch.Tensor
+
+
+@dataclass(frozen=True)
+class TieRobustSuccess:
+    """The exact success of a Q-table's greedy behaviour under every way of breaking its ties
+    (:func:`tie_robust_success`).
+
+    Attributes:
+        worst: float64 ``[...]`` (one per table), the lowest success of any policy that only takes tied actions: a
+            lower bound on every fixed tie-break rule (lowest index, highest index, ...).
+        best: the highest such success, an upper bound on every rule.
+        uniform: the success when each step breaks its ties uniformly at random.
+        tolerance: the absolute tolerance that made actions tied.
+    """
+
+    worst: torch.Tensor
+    best: torch.Tensor
+    uniform: torch.Tensor
+    tolerance: float
+
+    @property
+    def fragile(self) -> torch.Tensor:
+        """Bool ``[...]``: the success depends on how ties are broken (``worst != best``)."""
+        return self.worst != self.best
 
 
 def greedy_policy(
@@ -277,15 +310,20 @@ def optimal_success_rate(
         0.6561
     """
     mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
-    values = _terminal_values(mdp)
     q_values = torch.empty(mdp.max_steps, mdp.n_states, mdp.n_actions, dtype=torch.float64)
-    live = ~mdp.terminal
-    disallowed = ~mdp.action_mask
-    for t in range(mdp.max_steps - 1, -1, -1):
-        q_values[t] = mdp.backup(values[t + 1]).masked_fill_(disallowed, -torch.inf)
-        values[t] = torch.where(live, q_values[t].max(dim=-1).values, values[t])
+
+    def value_at(t: int, next_values: torch.Tensor) -> torch.Tensor:
+        q_values[t] = mdp.backup(next_values).masked_fill_(~mdp.action_mask, -torch.inf)
+        return _live_or_terminal(mdp, q_values[t].max(dim=-1).values)
+
+    values = _backward_induction(mdp, value_at)
     policy = greedy_policy(q_values, atol=1e-12)
     return OptimalSuccess(success_rate=_from_start(mdp, values), values=values, q_values=q_values, policy=policy)
+
+
+def _live_or_terminal(mdp: FiniteMDP, values: torch.Tensor) -> torch.Tensor:
+    """``values [..., S]`` on the non-terminal states, the terminal values (1 on goals, 0 on failures) on the rest."""
+    return torch.where(mdp.terminal, mdp.goal.to(torch.float64), values)
 
 
 def _from_start(mdp: FiniteMDP, values: torch.Tensor) -> float:
@@ -308,18 +346,30 @@ def _chain(mdp: FiniteMDP, policy: torch.Tensor) -> tuple[torch.Tensor, torch.Te
     return torch.where(terminal, states.unsqueeze(-1), next_states), torch.where(terminal, stay, probs)
 
 
+def _backward_induction(
+    mdp: FiniteMDP, value_at: Callable[[int, torch.Tensor], torch.Tensor], batch: tuple[int, ...] = ()
+) -> torch.Tensor:
+    """The values ``[max_steps + 1, *batch, n_states]`` with ``values[t] = value_at(t, values[t + 1])`` for ``t <
+    max_steps`` and the terminal values at ``max_steps``: the one finite-horizon recursion of this module."""
+    values = _terminal_values(mdp, batch)
+    for t in range(mdp.max_steps - 1, -1, -1):
+        values[t] = value_at(t, values[t + 1])
+    return values
+
+
 def _policy_values(
     mdp: FiniteMDP, chain_at: Callable[[int], tuple[torch.Tensor, torch.Tensor]], batch: tuple[int, ...] = ()
 ) -> torch.Tensor:
     """The success probability ``[max_steps + 1, *batch, n_states]`` of following, after ``t`` actions, the chain
-    ``chain_at(t)`` (:func:`_chain` of the policy of time ``t``, ``[*batch, S, K']``), by backward induction: the one
-    policy evaluation behind :func:`evaluate_policy` and :func:`evaluate_policies`."""
-    values = _terminal_values(mdp, batch)
-    for t in range(mdp.max_steps - 1, -1, -1):
+    ``chain_at(t)`` (:func:`_chain` of the policy of time ``t``, ``[*batch, S, K']``): the one policy evaluation behind
+    :func:`evaluate_policy` and :func:`evaluate_policies`."""
+
+    def value_at(t: int, next_values: torch.Tensor) -> torch.Tensor:
         next_states, probs = chain_at(t)
-        reached = values[t + 1].gather(-1, next_states.flatten(-2)).view(next_states.shape)
-        torch.sum(probs * reached, dim=-1, out=values[t])
-    return values
+        reached = next_values.gather(-1, next_states.flatten(-2)).view(next_states.shape)
+        return torch.sum(probs * reached, dim=-1)
+
+    return _backward_induction(mdp, value_at, batch)
 
 
 def _validated_policy(mdp: FiniteMDP, policy: torch.Tensor, *, max_steps: int | None) -> torch.Tensor:
@@ -468,17 +518,30 @@ def greedy_table_policy(
         [1, 3]
     """
     mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
+    by_step = _tables_by_step(mdp, q_values, batched=False)
+    policy = greedy_policy(by_step, action_mask=mdp.action_mask)
+    return policy[0] if by_step.shape[0] == 1 else policy
+
+
+def _tables_by_step(mdp: FiniteMDP, q_values: torch.Tensor, *, batched: bool) -> torch.Tensor:
+    """The table(s) ``q_values`` (see :func:`greedy_table_policy`; ``[..., rows, n_actions]`` when ``batched``) as the
+    values acted on after ``t`` actions, ``[..., T, n_states, n_actions]``: ``T = 1`` for a time-blind table,
+    ``max_steps`` for a time-indexed one."""
     timed_rows = mdp.n_states * (mdp.max_steps + 1)
     shape = tuple(q_values.shape) if isinstance(q_values, torch.Tensor) else type(q_values).__name__
-    if shape not in ((mdp.n_states, mdp.n_actions), (timed_rows, mdp.n_actions)):
+    if (
+        not isinstance(q_values, torch.Tensor)
+        or (q_values.ndim < 2 if batched else q_values.ndim != 2)
+        or shape[-2:] not in ((mdp.n_states, mdp.n_actions), (timed_rows, mdp.n_actions))
+    ):
         raise ValueError(
             Q_TABLE_TIMED_ERR.format(n_cells=mdp.n_states, n_actions=mdp.n_actions, timed_rows=timed_rows, shape=shape)
         )
-    if shape[0] == timed_rows:
-        by_steps_left = q_values.reshape(mdp.n_states, mdp.max_steps + 1, -1)
-        steps_left = torch.arange(mdp.max_steps, 0, -1)  # after t actions, max_steps - t are left
-        return greedy_policy(by_steps_left[:, steps_left].transpose(0, 1), action_mask=mdp.action_mask)
-    return greedy_policy(q_values, action_mask=mdp.action_mask)
+    if shape[-2] == mdp.n_states:
+        return q_values.unsqueeze(-3)
+    by_steps_left = q_values.reshape(*shape[:-2], mdp.n_states, mdp.max_steps + 1, mdp.n_actions)
+    steps_left = torch.arange(mdp.max_steps, 0, -1)  # after t actions, max_steps - t are left
+    return by_steps_left[..., steps_left, :].transpose(-3, -2)
 
 
 def greedy_success(
@@ -506,6 +569,86 @@ def greedy_success(
     """
     mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
     return evaluate_policy(mdp, greedy_table_policy(mdp, q_values)).success_rate
+
+
+def tie_robust_success(
+    model: ModelLike,
+    q_values: torch.Tensor,
+    *,
+    tolerance: float = TIE_TOLERANCE,
+    p_slip: float | None = None,
+    max_steps: int | None = None,
+) -> TieRobustSuccess:
+    """The exact success of a learned Q-table's greedy behaviour however its ties are broken, for one table or a batch.
+
+    After ``t`` actions in state ``s`` the tied actions are the allowed ``a`` with ``Q[s, a] >= max_allowed Q[s] -
+    tolerance`` (of a time-indexed table, its row for the steps left). Over every policy that only ever takes tied
+    actions (and may choose differently at each step), backward induction gives the lowest success (``worst``, a
+    Markov choice attains it, so no rule does worse: a lower bound on every fixed tie-break rule, lowest index, highest
+    index, ...) and the highest (``best``, an upper bound); ``uniform`` breaks the ties uniformly at random at each
+    step, evaluated exactly. The lowest-index rule (:func:`greedy_success`, what the sampled evaluations act by) lies
+    in ``[worst, best]``, as does ``uniform``. The values are compared in float64 whatever the table's dtype.
+
+    Args:
+        model: a :class:`~torchrl_lp.mdp.finite_mdp.FiniteMDP`, or a cliff layout.
+        q_values: time-blind ``[..., n_states, n_actions]`` or time-indexed ``[..., n_states * (max_steps + 1),
+            n_actions]`` tables (the layout of :func:`greedy_table_policy`); leading dims are a batch (e.g. one table
+            per seed).
+
+    Keyword Args:
+        tolerance: the absolute tolerance, a finite number >= 0 (default :data:`TIE_TOLERANCE`, 1e-9); 0 ties only
+            equal values.
+        p_slip: the cliff's slip probability in [0, 1] (layouts only).
+        max_steps: the cliff's step limit, >= 1 (layouts only).
+
+    Returns:
+        a :class:`TieRobustSuccess` of float64 tensors shaped like the batch (0-d for one table).
+
+    Raises:
+        ValueError: a tolerance that is negative, not finite or not a real number (:data:`TOLERANCE_ERR`), a table of
+            another shape (:data:`Q_TABLE_TIMED_ERR`) or one holding NaN (:data:`Q_NAN_ERR`).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.analysis import greedy_success, tie_robust_success
+        >>> from torchrl_lp.mdp.cliff_layout import LEFT, RIGHT
+        >>> q = torch.zeros(3, 4)
+        >>> q[0, [RIGHT, LEFT]] = q[1, RIGHT] = 1.0  # at S, right and left (into the wall: a self-loop) tie
+        >>> judged = tie_robust_success("S.G", q, p_slip=0.0, max_steps=4)
+        >>> judged.worst.item(), judged.best.item(), judged.uniform.item(), judged.fragile.item()
+        (0.0, 1.0, 0.875, True)
+        >>> greedy_success("S.G", q, p_slip=0.0, max_steps=4)  # the lowest index, right, wins the tie
+        1.0
+    """
+    if (
+        isinstance(tolerance, bool)
+        or not isinstance(tolerance, numbers.Real)
+        or not math.isfinite(tolerance)
+        or tolerance < 0
+    ):
+        raise ValueError(TOLERANCE_ERR.format(tolerance=tolerance))
+    mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
+    by_step = _tables_by_step(mdp, q_values, batched=True).to(torch.float64)
+    nan = q_values.isnan()
+    if nan.any():
+        raise ValueError(Q_NAN_ERR.format(count=int(nan.sum()), index=tuple(nan.nonzero()[0].tolist())))
+    allowed_values = by_step.masked_fill(~mdp.action_mask, -torch.inf)
+    tied = mdp.action_mask & (allowed_values >= allowed_values.max(dim=-1, keepdim=True).values - tolerance)
+    time_dependent = by_step.shape[-3] > 1
+    batch = tuple(by_step.shape[:-3])
+
+    def judged(reduce: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]) -> torch.Tensor:
+        def value_at(t: int, next_values: torch.Tensor) -> torch.Tensor:
+            return _live_or_terminal(mdp, reduce(mdp.backup(next_values), tied[..., t if time_dependent else 0, :, :]))
+
+        return (mdp.start * _backward_induction(mdp, value_at, batch)[0]).sum(-1)
+
+    return TieRobustSuccess(
+        worst=judged(lambda q, ties: q.masked_fill(~ties, torch.inf).min(dim=-1).values),
+        best=judged(lambda q, ties: q.masked_fill(~ties, -torch.inf).max(dim=-1).values),
+        uniform=judged(lambda q, ties: torch.where(ties, q, 0.0).sum(dim=-1) / ties.sum(dim=-1)),
+        tolerance=float(tolerance),
+    )
 
 
 def discounted_optimal_policy(

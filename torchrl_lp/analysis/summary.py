@@ -7,15 +7,17 @@ from typing import Any
 import torch
 
 from torchrl_lp.analysis.oracle import (
+    TieRobustSuccess,
     discounted_greedy_success,
     evaluate_policy,
     greedy_table_policy,
     optimal_success_rate,
+    tie_robust_success,
 )
 from torchrl_lp.analysis.uniformity import greedy_loop_cells, value_plateaus
 from torchrl_lp.mdp.finite_mdp import ModelLike, as_finite_mdp
 
-__all__ = ["exact_references", "q_table_summary"]
+__all__ = ["exact_references", "q_table_summary", "tie_robust_figures"]
 
 
 def exact_references(
@@ -48,7 +50,9 @@ def exact_references(
 def q_table_summary(
     model: ModelLike, q_table: torch.Tensor, *, p_slip: float | None = None, max_steps: int | None = None
 ) -> dict[str, Any]:
-    """The exact success of a learned Q-table's greedy policy, its uniformity measures (the largest value spread over
+    """The exact success of a learned Q-table's greedy policy (lowest index among ties, what the sampled evaluation
+    acts by), the same under every way of breaking ties within the default tolerance (:func:`tie_robust_figures`), its
+    uniformity measures (the largest value spread over
     the deterministic regions, the states where the greedy policy loops) and the table itself. A time-indexed table
     (see :func:`~torchrl_lp.analysis.oracle.greedy_table_policy`) gets its exact success and the table only.
 
@@ -70,9 +74,31 @@ def q_table_summary(
     """
     mdp = as_finite_mdp(model, p_slip=p_slip, max_steps=max_steps)
     policy = greedy_table_policy(mdp, q_table)
-    summary: dict[str, Any] = {"exact_greedy_success": float(evaluate_policy(mdp, policy).success_rate)}
+    summary: dict[str, Any] = {
+        "exact_greedy_success": float(evaluate_policy(mdp, policy).success_rate),
+        **tie_robust_figures(tie_robust_success(mdp, q_table)),
+    }
     if policy.ndim == 1:
         summary["value_plateau_max_spread"] = value_plateaus(model, q_table, p_slip=p_slip).max_spread
         summary["greedy_loop_cells"] = greedy_loop_cells(model, q_table, p_slip=p_slip).tolist()
     summary["q_table"] = q_table.tolist()
     return summary
+
+
+def tie_robust_figures(judged: TieRobustSuccess, index: int | tuple[int, ...] = ()) -> dict[str, float]:
+    """The keys a run's file gets from :func:`~torchrl_lp.analysis.oracle.tie_robust_success`, for one table (the
+    batch entry ``index``): ``exact_greedy_success_worst``, ``_best``, ``_uniform`` and ``tie_tolerance``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.analysis import tie_robust_figures, tie_robust_success
+        >>> figures = tie_robust_figures(tie_robust_success("S.G", torch.zeros(3, 4), p_slip=0.0, max_steps=5))
+        >>> figures["exact_greedy_success_worst"], figures["exact_greedy_success_best"], figures["tie_tolerance"]
+        (0.0, 1.0, 1e-09)
+    """
+    return {
+        "exact_greedy_success_worst": float(judged.worst[index]),
+        "exact_greedy_success_best": float(judged.best[index]),
+        "exact_greedy_success_uniform": float(judged.uniform[index]),
+        "tie_tolerance": judged.tolerance,
+    }

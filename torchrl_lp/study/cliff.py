@@ -6,6 +6,13 @@ Each seed's file holds the keys of the recipe path's ``results.json`` (``trainin
 per batch) and the engine's ``config`` (a :class:`~torchrl_lp.tabular.engine.TabularConfig` as a dict; with the task's
 keys of :func:`cliff_references`, it identifies the run), so one report reads both; files are written by the
 published-run writer (:func:`~torchrl_lp.study.published.write_published`) in this module's :func:`compact_json`.
+
+``exact_greedy_success`` is the exact success of the table's lowest-index greedy policy, the one the sampled
+evaluation (``success_rate``) acted by; ``exact_greedy_success_worst``, ``_best`` and ``_uniform`` are the same under
+every way of breaking the ties within ``tie_tolerance`` (:func:`~torchrl_lp.analysis.oracle.tie_robust_success`):
+the summary judges a row by the worst and counts the seeds whose worst and best differ as fragile. Each file keeps its
+Q-table at full float64 precision (JSON's float repr round-trips it), a time-aware one in the recipe path's
+time-indexed layout (:func:`~torchrl_lp.tabular.engine.time_indexed_tables`), so that any seed can be re-judged.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from torchrl_lp.analysis import exact_references
+from torchrl_lp.analysis import exact_references, tie_robust_figures
 from torchrl_lp.evaluation import mean_interval, wilson_interval
 from torchrl_lp.study.published import SEED_FILE, load_row, write_published
 from torchrl_lp.study.rows import Row, row_name, tabular_config
@@ -26,6 +33,8 @@ from torchrl_lp.tabular.engine import (
     TabularConfig,
     evaluate_sampled,
     exact_greedy_success,
+    tie_robust_greedy_success,
+    time_indexed_tables,
     train_slots,
 )
 from torchrl_lp.training.configs import algo_name
@@ -36,7 +45,11 @@ __all__ = ["cliff_references", "compact_json", "format_summary", "run_rows", "su
 HISTORY_POINTS = (
     50  # the learning curve (exact greedy success) is logged at most this many times, at least every 50 episodes
 )
-Q_DECIMALS = 6  # stored Q-tables are rounded (the exact success is computed before, from the full table)
+WORST, BEST = "exact_greedy_success_worst", "exact_greedy_success_best"
+NO_TIE_ROBUST_ERR = (
+    "row {row!r} seed {seed}: the seed file has no {keys} (written before the tie-robust evaluation); rerun the row "
+    "(recipes/study_cliff.py) to summarise it."
+)
 
 
 def cliff_references(layout, *, p_slip: float, max_steps: int, gamma: float) -> dict[str, Any]:
@@ -114,6 +127,8 @@ def run_rows(
         result = train_slots(mdp, slot_configs, slot_seeds, exact_success=exact, curve_every=curve_every, progress=bar)
         sampled = evaluate_sampled(mdp, result.policy, result.seeds, episodes=eval_episodes)
         final = exact(result.policy)
+        tie_robust = tie_robust_greedy_success(mdp, result.q)
+        tables = time_indexed_tables(mdp, result.q) if slot_configs[0].time_aware else result.q[:, 0]
         wall = (time.perf_counter() - started) / len(slots)  # the batch's time, shared out per run
         if bar is not None:
             bar.close()
@@ -140,13 +155,14 @@ def run_rows(
                 ],
                 **(references or {}).get(float(config.gamma), {}),
                 "exact_greedy_success": float(final[i]),
+                **tie_robust_figures(tie_robust, i),
                 "row": name,
                 "engine": "torchrl_lp.tabular",
                 "config": dataclasses.asdict(config),
                 "train_success": float(result.train_successes[i]) / config.episodes,
                 "loop_rate": float(result.loop_rate[i]),
                 "greedy_policy": None if config.time_aware else result.policy[i, 0].tolist(),
-                "q_table": None if config.time_aware else result.q[i, 0].tolist(),
+                "q_table": tables[i].tolist(),
                 "provenance": provenance,
             }
             written.append(
@@ -156,24 +172,22 @@ def run_rows(
 
 
 def compact_json(results: dict[str, Any]) -> str:
-    """A seed's file as small JSON: one key per line, tables on one line, Q-values rounded to :data:`Q_DECIMALS`, the
-    learning curve thinned to at most :data:`HISTORY_POINTS` points (the last kept).
+    """A seed's file as small JSON: one key per line, tables on one line at full precision, the learning curve thinned
+    to at most :data:`HISTORY_POINTS` points (the last kept).
 
     Examples:
         >>> print(
         ...     compact_json(
-        ...         {"row": "r", "q_table": [[0.12345678, 1.0]], "history": [{"episodes": 50, "exact_success": 0.5}]}
+        ...         {"row": "r", "q_table": [[0.1 + 0.2, 1.0]], "history": [{"episodes": 50, "exact_success": 0.5}]}
         ...     )
         ... )
         {
         "row": "r",
-        "q_table": [[0.123457, 1.0]],
+        "q_table": [[0.30000000000000004, 1.0]],
         "history": [{"episodes": 50, "exact_success": 0.5}]
         }
     """
     results = dict(results)
-    if results.get("q_table") is not None:
-        results["q_table"] = [[round(v, Q_DECIMALS) for v in row] for row in results["q_table"]]
     history = results.get("history") or []
     if len(history) > HISTORY_POINTS:
         stride = -(-len(history) // HISTORY_POINTS)
@@ -184,8 +198,13 @@ def compact_json(results: dict[str, Any]) -> str:
 
 
 def summarise(out_dir: str | Path, rows: Iterable[str] | None = None) -> list[dict[str, Any]]:
-    """Per row: seeds, mean exact greedy success with a 95 % interval across seeds, worst seed, seeds >= 0.99, the
-    sampled success mean and the frames per run."""
+    """Per row: seeds, the mean exact greedy success under the worst tie-break (``exact_greedy_success_worst``) with
+    a 95 % interval across seeds, its worst seed and seeds >= 0.99, the fragile seeds (worst and best tie-break
+    differ), the sampled success mean and the frames per run.
+
+    Raises:
+        ValueError: a seed file without the tie-robust figures (:data:`NO_TIE_ROBUST_ERR`).
+    """
     out_dir = Path(out_dir)
     names = sorted(p.name for p in out_dir.iterdir() if p.is_dir()) if rows is None else list(rows)
     summary = []
@@ -193,7 +212,10 @@ def summarise(out_dir: str | Path, rows: Iterable[str] | None = None) -> list[di
         runs = load_row(out_dir / name)
         if not runs:
             continue
-        exact = [r["exact_greedy_success"] for r in runs]
+        for run in runs:
+            if WORST not in run or BEST not in run:
+                raise ValueError(NO_TIE_ROBUST_ERR.format(row=name, seed=run.get("seed"), keys=[WORST, BEST]))
+        exact = [r[WORST] for r in runs]
         low, high = mean_interval(exact)
         summary.append(
             {
@@ -204,6 +226,7 @@ def summarise(out_dir: str | Path, rows: Iterable[str] | None = None) -> list[di
                 "exact_high": high,
                 "worst": min(exact),
                 "at_least_0.99": sum(v >= 0.99 for v in exact),
+                "fragile": sum(r[WORST] != r[BEST] for r in runs),
                 "sampled_mean": sum(r["success_rate"] for r in runs) / len(runs),
                 "loop_rate": sum(r["loop_rate"] for r in runs) / len(runs),
                 "frames": sum(r["train_frames"] for r in runs) / len(runs),
@@ -217,21 +240,22 @@ def format_summary(summary: list[dict[str, Any]]) -> str:
 
     Examples:
         >>> print(format_summary([{"row": "ql_gamma0.9_eps0.3_ep1000", "seeds": 2, "exact_mean": 0.8, "exact_low": 0.7,
-        ...     "exact_high": 0.9, "worst": 0.6561, "at_least_0.99": 1, "sampled_mean": 0.79, "loop_rate": 0.3,
-        ...     "frames": 9000}]))
-        | row | seeds | exact greedy success (95 % CI) | worst seed | seeds >= 0.99 | sampled | loop rate | frames/run |
-        | --- | --- | --- | --- | --- | --- | --- | --- |
-        | ql_gamma0.9_eps0.3_ep1000 | 2 | 0.800 [0.700, 0.900] | 0.656 | 1 | 0.790 | 0.30 | 9000 |
+        ...     "exact_high": 0.9, "worst": 0.6561, "at_least_0.99": 1, "fragile": 0, "sampled_mean": 0.79,
+        ...     "loop_rate": 0.3, "frames": 9000}]))  # doctest: +NORMALIZE_WHITESPACE
+        | row | seeds | exact greedy success, worst tie-break (95 % CI) | worst seed | seeds >= 0.99 | fragile seeds
+        | sampled | loop rate | frames/run |
+        | --- | --- | --- | --- | --- | --- | --- | --- | --- |
+        | ql_gamma0.9_eps0.3_ep1000 | 2 | 0.800 [0.700, 0.900] | 0.656 | 1 | 0 | 0.790 | 0.30 | 9000 |
     """
     lines = [
-        "| row | seeds | exact greedy success (95 % CI) | worst seed | seeds >= 0.99 | sampled | loop rate "
-        "| frames/run |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| row | seeds | exact greedy success, worst tie-break (95 % CI) | worst seed | seeds >= 0.99 | fragile seeds "
+        "| sampled | loop rate | frames/run |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in summary:
         lines.append(
             f"| {r['row']} | {r['seeds']} | {r['exact_mean']:.3f} [{r['exact_low']:.3f}, {r['exact_high']:.3f}] | "
-            f"{r['worst']:.3f} | "
-            f"{r['at_least_0.99']} | {r['sampled_mean']:.3f} | {r['loop_rate']:.2f} | {r['frames']:.0f} |"
+            f"{r['worst']:.3f} | {r['at_least_0.99']} | {r['fragile']} | "
+            f"{r['sampled_mean']:.3f} | {r['loop_rate']:.2f} | {r['frames']:.0f} |"
         )
     return "\n".join(lines)

@@ -2,7 +2,8 @@
 
 - :mod:`~torchrl_lp.tabular.engine`: :class:`TabularConfig` (QL / MC, Loop Penalty and its variants, ``sequential`` /
   ``episode_mean`` updates, time-aware tables, living and count penalties), :func:`train_seeds` (one row) and
-  :func:`train_slots` (several rows in one batch), :func:`evaluate_sampled`, :func:`exact_greedy_success`.
+  :func:`train_slots` (several rows in one batch), :func:`evaluate_sampled`, :func:`exact_greedy_success` (lowest
+  index among ties), :func:`tie_robust_greedy_success` (under every way of breaking ties), :func:`time_indexed_tables`.
 - :mod:`~torchrl_lp.tabular.streams`: counter-based random numbers, so a seed runs the same alone or in a batch.
 """
 
@@ -17,6 +18,8 @@ from torchrl_lp.tabular.engine import (
     loop_masks,
     sample_episodes,
     shaped_rewards,
+    tie_robust_greedy_success,
+    time_indexed_tables,
     train_seeds,
     train_slots,
     update_tables,
@@ -35,6 +38,8 @@ __all__ = [
     "mix64",
     "sample_episodes",
     "shaped_rewards",
+    "tie_robust_greedy_success",
+    "time_indexed_tables",
     "train_seeds",
     "train_slots",
     "uniforms",

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import torch
 from torchrl.objectives.value.functional import td0_return_estimate
 
-from torchrl_lp.analysis.oracle import evaluate_policies
+from torchrl_lp.analysis.oracle import TIE_TOLERANCE, TieRobustSuccess, evaluate_policies, tie_robust_success
 from torchrl_lp.objectives.functional import (
     LOOP_MASK_ACTIONS,
     TABULAR_UPDATE_RULES,
@@ -57,6 +57,8 @@ __all__ = [
     "loop_masks",
     "sample_episodes",
     "shaped_rewards",
+    "tie_robust_greedy_success",
+    "time_indexed_tables",
     "train_seeds",
     "train_slots",
     "update_tables",
@@ -606,3 +608,62 @@ def exact_greedy_success(mdp, policy: torch.Tensor) -> torch.Tensor:
         [0.875]
     """
     return evaluate_policies(mdp, policy)
+
+
+def time_indexed_tables(mdp, q: torch.Tensor) -> torch.Tensor:
+    """Time-aware tables ``[N, max_steps, S, A]`` (row ``t`` after ``t`` actions) in the recipe path's time-indexed
+    layout ``[N, S * (max_steps + 1), A]``, row ``state * (max_steps + 1) + steps left``
+    (:func:`~torchrl_lp.analysis.oracle.greedy_table_policy`); the rows with no step left, never acted on, hold 0 (the
+    value after the last step).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.mdp.finite_mdp import FiniteMDP
+        >>> mdp = FiniteMDP.from_cliff("S.G", p_slip=0.0, max_steps=2)
+        >>> q = torch.zeros(1, 2, 3, 4, dtype=torch.float64)
+        >>> q[0, 0, 0, 1] = 1.0  # state 0, after 0 actions (2 left): right
+        >>> time_indexed_tables(mdp, q)[0, 0 * 3 + 2].tolist()
+        [0.0, 1.0, 0.0, 0.0]
+    """
+    _check_tables(mdp, q, time_aware=True)
+    n, horizon, n_states, n_actions = q.shape
+    by_steps_left = q.new_zeros(n, n_states, horizon + 1, n_actions)
+    by_steps_left[:, :, 1:] = q.flip(1).transpose(1, 2)  # steps left k = max_steps - t
+    return by_steps_left.reshape(n, n_states * (horizon + 1), n_actions)
+
+
+def tie_robust_greedy_success(mdp, q: torch.Tensor, *, tolerance: float = TIE_TOLERANCE) -> TieRobustSuccess:
+    """The exact greedy success of tables ``[N, T_q, S, A]`` under every way of breaking ties within ``tolerance``,
+    all seeds at once: the oracle's :func:`~torchrl_lp.analysis.oracle.tie_robust_success` of each seed's table (a
+    time-aware one in :func:`time_indexed_tables`' layout). Its ``worst <=`` :func:`exact_greedy_success` of
+    :func:`greedy_tables` (the lowest index) ``<= best``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.mdp.finite_mdp import FiniteMDP
+        >>> mdp = FiniteMDP.from_cliff("S.G", p_slip=0.0, max_steps=4)
+        >>> q = torch.zeros(2, 1, 3, 4, dtype=torch.float64)
+        >>> q[:, 0, :2, 1] = 1.0  # both seeds go right
+        >>> q[1, 0, 0, 3] = 1.0  # seed 1: left (into the wall) ties with right at S
+        >>> judged = tie_robust_greedy_success(mdp, q)
+        >>> judged.worst.tolist(), judged.best.tolist(), exact_greedy_success(mdp, greedy_tables(mdp, q)).tolist()
+        ([1.0, 0.0], [1.0, 1.0], [1.0, 1.0])
+    """
+    _check_tables(mdp, q)
+    tables = time_indexed_tables(mdp, q) if q.shape[1] > 1 else q[:, 0]
+    return tie_robust_success(mdp, tables, tolerance=tolerance)
+
+
+def _check_tables(mdp, q: torch.Tensor, *, time_aware: bool = False) -> None:
+    """Raises :data:`TABLE_SHAPE_ERR` unless ``q`` is ``[N, T_q, S, A]`` with ``T_q`` 1 or ``max_steps`` (only
+    ``max_steps`` when ``time_aware``)."""
+    n_states, n_actions = mdp.action_mask.shape
+    if (
+        not isinstance(q, torch.Tensor)
+        or q.ndim != 4
+        or q.shape[1] not in ((mdp.max_steps,) if time_aware else (1, mdp.max_steps))
+        or tuple(q.shape[2:]) != (n_states, n_actions)
+    ):
+        shape = tuple(q.shape) if isinstance(q, torch.Tensor) else type(q).__name__
+        n = q.shape[0] if isinstance(q, torch.Tensor) and q.ndim else "N"
+        raise ValueError(TABLE_SHAPE_ERR.format(n=n, t=mdp.max_steps, s=n_states, a=n_actions, shape=shape))

@@ -51,8 +51,9 @@ class Task:
         exact_success: ``(q_table) -> float``, the exact success of a learned Q-table's greedy policy, where the env's
             model is known (the cliff, FrozenLake); the loop logs it every iteration, so it must be cheap.
         final_analysis: ``(q_table or None, *, gamma, plot_path) -> dict``, the exact figures ``results.json`` gets at
-            the end (the optimum, the discounted-optimal policy's success and, given a Q-table, its analysis; a plot
-            at ``plot_path`` unless None), where the env's model is known.
+            the end (the optimum, the discounted-optimal policy's success and, given a Q-table, its analysis: the
+            greedy success of the lowest index and under every tie-break, worst, best and uniform; a plot at
+            ``plot_path`` unless None), where the env's model is known.
         optimal_success_rate: the exact optimum where it is known (the cliff, FrozenLake), else None.
         layout: the cliff's ASCII map (for its exact analysis and plots), else None.
         p_slip: the cliff's slip probability, else None.
