@@ -30,7 +30,7 @@ from torchrl_lp.plotting.grid import plot_value_heatmap
 from torchrl_lp.study.cliff import summarise
 from torchrl_lp.study.published import load_row
 from torchrl_lp.study.rows import Row, row_name
-from torchrl_lp.tabular.engine import TabularConfig, train_seeds
+from torchrl_lp.tabular.engine import tables_by_step
 
 __all__ = [
     "ROUTES",
@@ -256,8 +256,8 @@ def write_study_figures(
     route_epsilons: Sequence[float] = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5),
 ) -> tuple[list[Path], str]:
     """The study's pictures for one training budget, from the per-seed files under ``runs_dir``, and a markdown table of
-    the hypothesis test. Writes ``cliff_q_<row>.png`` (QL-LP and time-aware QL, seed 0; the time-aware table is
-    re-trained, bit-identical to the study's run), ``cliff_loop_rate_vs_epsilon_ep<episodes>.png`` (when the study has
+    the hypothesis test. Writes ``cliff_q_<row>.png`` (QL-LP and time-aware QL, seed 0, from their published
+    tables), ``cliff_loop_rate_vs_epsilon_ep<episodes>.png`` (when the study has
     several epsilons) and ``cliff_route_values_ep<episodes>.png`` into ``out_dir``."""
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     rows = {p.name: p for p in runs_dir.iterdir() if p.is_dir() and p.name.endswith(f"_ep{episodes}")}
@@ -272,7 +272,7 @@ def write_study_figures(
         tables[row(ql_lp, 0.3)] = torch.tensor(load_row(rows[row(ql_lp, 0.3)])[0]["q_table"])
     if row(time_aware_ql, 0.3) in rows:
         first = load_row(rows[row(time_aware_ql, 0.3)])[0]
-        tables[row(time_aware_ql, 0.3)] = train_seeds(mdp, TabularConfig(**first["config"]), [first["seed"]]).q[0]
+        tables[row(time_aware_ql, 0.3)] = tables_by_step(mdp, torch.tensor([first["q_table"]], dtype=torch.float64))[0]
     paths += write_q_heatmaps(layout, tables, out_dir, mdp=mdp)
 
     families = {

@@ -58,6 +58,7 @@ __all__ = [
     "sample_episodes",
     "shaped_rewards",
     "tie_robust_greedy_success",
+    "tables_by_step",
     "time_indexed_tables",
     "train_seeds",
     "train_slots",
@@ -630,6 +631,23 @@ def time_indexed_tables(mdp, q: torch.Tensor) -> torch.Tensor:
     by_steps_left = q.new_zeros(n, n_states, horizon + 1, n_actions)
     by_steps_left[:, :, 1:] = q.flip(1).transpose(1, 2)  # steps left k = max_steps - t
     return by_steps_left.reshape(n, n_states * (horizon + 1), n_actions)
+
+
+def tables_by_step(mdp, tables: torch.Tensor) -> torch.Tensor:
+    """The inverse of :func:`time_indexed_tables`: time-indexed tables ``[N, S * (max_steps + 1), A]`` (a published
+    time-aware run's ``q_table``) as the engine's ``[N, max_steps, S, A]``, row ``t`` after ``t`` actions.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_lp.mdp.finite_mdp import FiniteMDP
+        >>> mdp = FiniteMDP.from_cliff("S.G", p_slip=0.0, max_steps=2)
+        >>> q = torch.rand(1, 2, 3, 4, dtype=torch.float64)
+        >>> torch.equal(tables_by_step(mdp, time_indexed_tables(mdp, q)), q)
+        True
+    """
+    n = tables.shape[0]
+    by_steps_left = tables.reshape(n, mdp.n_states, mdp.max_steps + 1, -1)
+    return by_steps_left[:, :, 1:].flip(2).transpose(1, 2)  # steps left k = max_steps - t, for k >= 1
 
 
 def tie_robust_greedy_success(mdp, q: torch.Tensor, *, tolerance: float = TIE_TOLERANCE) -> TieRobustSuccess:
