@@ -19,7 +19,6 @@ import os
 import tempfile
 import time
 import warnings
-from pathlib import Path
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 warnings.filterwarnings("ignore", category=DeprecationWarning)
@@ -30,10 +29,11 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 
 from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT  # noqa: E402
 from torchrl_lp.mdp.finite_mdp import FiniteMDP  # noqa: E402
+from torchrl_lp.recipes import CONFIG_DIR as RECIPES_CONFIG_DIR  # noqa: E402
 from torchrl_lp.tabular import TabularConfig, evaluate_sampled, exact_greedy_success, train_seeds  # noqa: E402
 from torchrl_lp.training import train  # noqa: E402
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "recipes" / "conf")
+CONFIG_DIR = str(RECIPES_CONFIG_DIR)
 TARGET_S = 120.0
 
 

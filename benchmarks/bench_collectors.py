@@ -20,11 +20,11 @@ import warnings
 
 from hydra import compose, initialize_config_dir
 
+from torchrl_lp.recipes import CONFIG_DIR
 from torchrl_lp.training import make_learner
 from torchrl_lp.training.collectors import make_collector
 from torchrl_lp.training.loop import algo_config, build_task
 
-CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "recipes", "conf")
 KINDS = (("sync", 1), ("multisync", 1), ("multisync", 2), ("ray", 1), ("ray", 2))
 
 
@@ -35,7 +35,7 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=100, help="the doom step limit: frames per env per batch")
     args = parser.parse_args()
     warnings.filterwarnings("ignore", category=DeprecationWarning)
-    with initialize_config_dir(config_dir=os.path.abspath(CONFIG_DIR), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name="config", overrides=["env=doom", "algo=mc", f"env.kwargs.max_steps={args.max_steps}"])
     task = build_task(cfg)
     spec_env = task.make_env(1, 0)

@@ -35,13 +35,14 @@ import torch  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
+from torchrl_lp.recipes import CONFIG_DIR as RECIPES_CONFIG_DIR  # noqa: E402
 from torchrl_lp.training import make_learner, train  # noqa: E402
 from torchrl_lp.training.checkpoint import seed_everything  # noqa: E402
 from torchrl_lp.training.collectors import EpisodeCollector  # noqa: E402
 from torchrl_lp.training.loop import algo_config, build_task  # noqa: E402
 from torchrl_lp.transforms import LoopMaskTransform  # noqa: E402
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "recipes" / "conf")
+CONFIG_DIR = str(RECIPES_CONFIG_DIR)
 FAMILIES = (("QL", "ql", "ql_lp"), ("MC", "mc", "mc_lp"), ("PPO", "ppo", "ppo_lp"))
 WARMUP_ITERATIONS = 3
 SOLVED = 0.99

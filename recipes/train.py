@@ -1,59 +1,7 @@
-"""Train one run: ``python recipes/train.py env=cliff algo=ql_lp gamma=1.0 seed=0``.
+"""Train one run: ``python recipes/train.py env=cliff algo=ql_lp gamma=1.0 seed=0`` (``torchrl-lp-train`` once
+installed). The recipe and its configs are :mod:`torchrl_lp.recipes.train`; ``--help`` lists every choice."""
 
-Seeds in one go: ``python recipes/train.py -m seed=0,1,2,3,4``. Each override set gets its own directory,
-``outputs/<env>/<algo>_gamma<g>/[<other overrides>/]seed<k>/``, holding the resolved ``config.yaml``, scalars (CSV),
-``checkpoint.pt``, ``results.json`` and plots. A non-empty run directory is refused: add ``resume=true`` to continue a
-killed run, or ``overwrite=true`` to start it again. ``python recipes/train.py --help`` lists every choice.
-"""
-
-from pathlib import Path
-
-import hydra
-from hydra.core.config_store import ConfigStore
-from hydra.core.hydra_config import HydraConfig
-from hydra.types import RunMode
-from omegaconf import DictConfig, OmegaConf
-
-from torchrl_lp.training import train
-from torchrl_lp.training.loggers import LOGGERS
-from torchrl_lp.training.run_dir import RESULTS_FILE
-
-CONF = Path(__file__).resolve().parent / "conf"
-REFUSED_ERR = "error: {refused}"
-
-
-def recipe_choices(group: str) -> str:
-    """The choices of a config group for ``--help``: its yaml files and the aliases registered in code (``algo=ql_lp``:
-    :mod:`torchrl_lp.training.configs`; the loggers: :data:`LOGGERS`)."""
-    if group == "logger":
-        return " | ".join(LOGGERS)
-    registered = ConfigStore.instance().repo.get(group, {})
-    return " | ".join(
-        sorted({path.stem for path in (CONF / group).glob("*.yaml")} | {Path(name).stem for name in registered})
-    )
-
-
-OmegaConf.register_new_resolver("recipe_choices", recipe_choices, replace=True)
-
-
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> float:
-    hydra_cfg = HydraConfig.get()
-    run_dir = Path(hydra_cfg.runtime.output_dir)
-    print(f"run dir: {run_dir}")
-    try:
-        results = train(cfg, run_dir)
-    except FileExistsError as refused:
-        if hydra_cfg.mode == RunMode.MULTIRUN:
-            raise  # hydra runs the sweep's other jobs, then reports this one
-        raise SystemExit(REFUSED_ERR.format(refused=refused)) from None  # its message says what to do: no traceback
-    print(
-        f"{cfg.env.name}/{cfg.algo.name} gamma={cfg.gamma} seed={cfg.seed}: success {results['success_rate']:.3f} "
-        f"[{results['ci_low']:.3f}, {results['ci_high']:.3f}] over {results['eval_episodes']} episodes -> "
-        f"{run_dir / RESULTS_FILE}"
-    )
-    return results["success_rate"]
-
+from torchrl_lp.recipes.train import main
 
 if __name__ == "__main__":
     main()

@@ -25,9 +25,10 @@ from conftest import run_script_in_process
 from hydra import compose, initialize_config_dir
 
 import torchrl_lp.training  # noqa: F401  (registers hydra's algo=<family>_lp aliases, as recipes/train.py's import does)
+from torchrl_lp.recipes import CONFIG_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "recipes" / "conf"
+CONF = CONFIG_DIR
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```\n(?:<!-- output -->\n```text\n(.*?)^```\n)?", re.S | re.M)
 RUN_KINDS = ("python", "bash")
 NOT_CODE = ("text", "yaml", "bibtex")

@@ -18,6 +18,8 @@ import pytest  # noqa: E402
 import torch  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 
+from torchrl_lp.recipes import CONFIG_DIR as RECIPES_CONFIG_DIR  # noqa: E402
+
 torch.set_num_threads(1)
 
 # Worker processes that the tests start in this process (MultiSyncCollector, ParallelEnv without an explicit start
@@ -27,7 +29,7 @@ torch.set_num_threads(1)
 multiprocessing.set_forkserver_preload(["torch", "tensordict", "torchrl.envs", "torchrl.collectors", "torchrl_lp"])
 multiprocessing.set_start_method("forkserver", force=True)  # force: even where torchrl, imported first, chose spawn
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "recipes" / "conf")
+CONFIG_DIR = str(RECIPES_CONFIG_DIR)
 
 
 def compose_config(*overrides):

@@ -1,6 +1,6 @@
-"""The layer contract (docs/contributing.md): a package of the library imports only packages below it, and none imports
-the study; every import counts, at module level or inside a function, so a lazy import cannot hide an arrow that runs
-back up. The package-level import graph has no cycle."""
+"""The layer contract (docs/contributing.md): a package of the library imports only packages below it (so only the
+recipes import the study); every import counts, at module level or inside a function, so a lazy import cannot hide an
+arrow that runs back up. The package-level import graph has no cycle."""
 
 import ast
 from pathlib import Path
@@ -8,6 +8,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: Top to bottom; a package may import only packages of the layers below its own.
 LAYERS = (
+    ("recipes",),
     ("study",),
     ("training",),
     ("plotting",),
@@ -16,6 +17,8 @@ LAYERS = (
     ("evaluation", "mdp", "transforms"),
 )
 RANK = {package: len(LAYERS) - depth for depth, packages in enumerate(LAYERS) for package in packages}
+#: Applications of the library: only a package above them imports them, never the top-level ``torchrl_lp``.
+APPLICATIONS = ("recipes", "study")
 PACKAGE = "torchrl_lp"
 #: Where each installed package's sources are, under the repository root: ``transforms/`` is ``torchrl_lp.transforms``.
 SOURCES = {PACKAGE: "torchrl_lp", f"{PACKAGE}.transforms": "transforms"}
@@ -71,9 +74,9 @@ def layer_violations(root: Path) -> tuple[list[str], dict[str, set[str]]]:
                 why = f"{importer!r} is in no layer of LAYERS"
             elif target not in RANK:
                 why = f"{target!r} is in no layer of LAYERS"
-            elif target == "study" or (importer != "" and RANK[target] >= RANK[importer]):
+            elif (importer == "" and target in APPLICATIONS) or (importer != "" and RANK[target] >= RANK[importer]):
                 allowed = sorted(p for p in RANK if importer == "" or RANK[p] < RANK[importer])
-                why = f"{importer or PACKAGE!r} may import only {[p for p in allowed if p != 'study']}"
+                why = f"{importer or PACKAGE!r} may import only {[p for p in allowed if p not in APPLICATIONS]}"
             else:
                 continue
             violations.append(f"{path.relative_to(root).as_posix()}:{line}: {module} imports {imported} ({why})")

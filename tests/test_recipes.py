@@ -11,15 +11,22 @@ import sys
 import textwrap
 from pathlib import Path
 
+import imageio.v3 as iio
+import numpy as np
 import pytest
-import torch
 from conftest import compose_config as config
 from conftest import run_script_in_process
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from torchrl_lp.recipes import CONFIG_DIR
 from torchrl_lp.training import train, validate_config
-from torchrl_lp.training.evaluate_checkpoint import evaluate_run
+from torchrl_lp.training.algorithms import make_learner
+from torchrl_lp.training.checkpoint import load_checkpoint
+from torchrl_lp.training.evaluate_checkpoint import evaluate_run, record_frames
+from torchrl_lp.training.loggers import VIDEO_FPS
+from torchrl_lp.training.loop import algo_config, build_task
 from torchrl_lp.training.run_dir import EVALUATION_FILE, claim_run_dir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -159,13 +166,13 @@ def test_an_lp_alias_is_its_family_with_loop_penalty(env, family):
 
 def test_an_env_with_per_algo_settings_refuses_a_family_without_its_file(tmp_path):
     conf = tmp_path / "conf"
-    shutil.copytree(ROOT / "recipes" / "conf", conf)
+    shutil.copytree(CONFIG_DIR, conf)
     (conf / "env_algo" / "doom_mc.yaml").unlink()
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         cfg = compose(config_name="config", overrides=["env=doom", "algo=mc_lp"])
     message = (
-        r"env=doom sets per-algorithm settings \(recipes/conf/env_algo/doom_<family>.yaml\), but none for the mc "
-        r"family of algo=mc_lp: add recipes/conf/env_algo/doom_mc.yaml"
+        r"env=doom sets per-algorithm settings \(torchrl_lp/recipes/conf/env_algo/doom_<family>.yaml\), but none for "
+        r"the mc family of algo=mc_lp: add env_algo/doom_mc.yaml there \(or to your --config-dir\)"
     )
     with pytest.raises(ValueError, match=message):
         validate_config(cfg)
@@ -204,10 +211,17 @@ def test_train_refuses_a_finished_run_directory_before_building_anything(tmp_pat
     )
 
 
-def video_frames(evaluation):
-    video = torch.load(evaluation["video"], weights_only=True)
-    assert video.dtype == torch.uint8 and video.ndim == 5 and video.shape[:1] == (1,) and video.shape[2] == 3
-    return video
+def decoded_video(path) -> np.ndarray:
+    """The frames ``[T, H, W, 3]`` of an MP4 (decoded by ffmpeg) or a GIF (by Pillow)."""
+    return iio.imread(path, plugin="FFMPEG" if str(path).endswith(".mp4") else "pillow", index=None)[..., :3]
+
+
+def video_frames(evaluation) -> np.ndarray:
+    """The decoded frames of an evaluation's MP4, as many as it recorded."""
+    assert evaluation["video"].endswith(".mp4") and evaluation["video_note"] == "", evaluation
+    frames = decoded_video(evaluation["video"])
+    assert frames.dtype == np.uint8 and frames.shape[0] == evaluation["video_frames"]
+    return frames
 
 
 def test_evaluate_recipe_on_the_cliff_writes_evaluate_json_and_a_video(tmp_path):
@@ -227,9 +241,23 @@ def test_evaluate_recipe_on_the_cliff_writes_evaluate_json_and_a_video(tmp_path)
     assert evaluation["episodes"] == 30 and evaluation["checkpoint_episodes"] == 40 and evaluation["env"] == "cliff"
     assert evaluation["ci_low"] <= evaluation["success_rate"] <= evaluation["ci_high"]
     assert evaluation["successes"] == round(evaluation["success_rate"] * 30)
-    video = video_frames(evaluation)
-    assert video.shape[3:] == (80, 96) and video.shape[1] >= 2, "two episodes of at least one step each"
-    assert (video[0, 1:] != video[0, :-1]).any(), "the agent moves between frames"
+    assert (
+        evaluation["video"] == str(run_dir / "evaluate.mp4") and f"video: {run_dir / 'evaluate.mp4'}" in result.stdout
+    )
+    frames = video_frames(evaluation)
+    assert frames.shape[1:] == (80, 96, 3) and frames.shape[0] >= 4, "two episodes, each a first and a last frame"
+    # The same episodes recorded again (the evaluation's seed) are what the file shows, frame by frame: each decoded
+    # frame is nearest to the recorded frame at its own index (or one identical to it), whatever H.264's loss.
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    task = build_task(cfg)
+    learner = make_learner(task, task.eval_env(1, 0), algo_config(cfg))
+    learner.load_state_dict(load_checkpoint(run_dir / "checkpoint.pt")["learner"])
+    recorded = record_frames(task, learner, episodes=2, seed=0, exploration="deterministic").numpy()
+    assert recorded.shape == frames.shape and len(np.unique(recorded, axis=0)) >= 2, "the agent moves"
+    flat = lambda video: video.reshape(len(video), -1).astype(np.float32)  # noqa: E731
+    distance = np.abs(flat(frames)[:, None] - flat(recorded)[None]).mean(axis=-1)  # [decoded, recorded]
+    assert (recorded[distance.argmin(axis=1)] == recorded).all(), "a frame is out of place"
+    assert distance.diagonal().max() < 8, "mean absolute error per frame, of 255"
     assert f"success {evaluation['success_rate']:.3f}" in result.stdout
 
 
@@ -239,8 +267,64 @@ def test_evaluate_records_a_video_on_each_engine_env(env_name, tmp_path, monkeyp
     train(config(*ENGINE_TINY[env_name], *ENGINE_COMMON), tmp_path / "run")
     evaluation = evaluate_run(tmp_path / "run", episodes=2, num_envs=1, seed=0, video_episodes=1)
     assert evaluation["episodes"] == 2 and 0.0 <= evaluation["success_rate"] <= 1.0
-    video = video_frames(evaluation)
-    assert video.shape[3:] == (64, 64) and video.shape[1] >= 1 and video.float().std() > 0, "real rendered frames"
+    frames = video_frames(evaluation)
+    assert frames.shape[1:] == (64, 64, 3) and frames.shape[0] >= 2 and frames.std() > 0, "real rendered frames"
+
+
+def test_tensorboard_gets_the_video_too(tmp_path):
+    run_dir = tmp_path / "run"
+    train(config(*SMALL, "algo=ql_lp", "train.episodes=16"), run_dir)
+    evaluation = evaluate_run(run_dir, episodes=4, num_envs=2, seed=0, video_episodes=2, logger="tensorboard")
+    mp4 = video_frames(evaluation)
+    # the experiment's own event file (add_hparams writes its hyper-parameters into a sub-folder's)
+    events = min((run_dir / "evaluate").rglob("events.out.tfevents.*"), key=lambda path: len(path.parts))
+    accumulator = EventAccumulator(str(events), size_guidance={"images": 0})
+    accumulator.Reload()
+    (image,) = accumulator.Images("episodes")
+    assert (image.height, image.width, image.step) == (80, 96, 0)
+    gif = iio.imread(image.encoded_image_string, extension=".gif", index=None)[..., :3]
+    durations = [iio.immeta(image.encoded_image_string, extension=".gif", index=i)["duration"] for i in range(len(gif))]
+    # Pillow merges a run of identical frames into one that lasts as long: the GIF plays every recorded frame
+    assert sum(durations) == evaluation["video_frames"] * 1000 / VIDEO_FPS
+    assert gif.shape[1:] == mp4.shape[1:] and len(gif) <= len(mp4)
+
+
+def test_without_ffmpeg_the_video_is_a_gif_and_without_imageio_none_and_the_results_are_written(tmp_path, monkeypatch):
+    run_dir = tmp_path / "run"
+    train(config(*SMALL, "algo=ql_lp", "train.episodes=16"), run_dir)
+    evaluate = ROOT / "recipes" / "evaluate.py"
+    args = [f"run_dir={run_dir}", "episodes=4", "num_envs=2", "video=true", "video_episodes=1"]
+    # Each package hidden as an uninstalled one is: its import fails, its module spec is None.
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
+    result = run_script_in_process(evaluate, *args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    evaluation = json.loads((run_dir / EVALUATION_FILE).read_text())
+    assert evaluation["video"] == str(run_dir / "evaluate.gif") and "a GIF, not an MP4" in evaluation["video_note"]
+    assert f"video: {run_dir / 'evaluate.gif'} ({evaluation['video_frames']} frames; a GIF, not an MP4" in result.stdout
+    assert decoded_video(run_dir / "evaluate.gif").shape[1:] == (80, 96, 3)
+
+    monkeypatch.setitem(sys.modules, "imageio", None)
+    (run_dir / EVALUATION_FILE).unlink()
+    result = run_script_in_process(evaluate, *args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    evaluation = json.loads((run_dir / EVALUATION_FILE).read_text())
+    assert evaluation["video"] is None and evaluation["episodes"] == 4, "the evaluation is written all the same"
+    assert "no video written: no video encoder is installed (imageio is missing)" in result.stdout
+    assert "pip install 'torchrl-lp[video]'" in evaluation["video_note"]
+
+
+def test_the_recipes_run_as_modules_and_from_a_config_dir_of_ones_own(tmp_path):
+    conf = tmp_path / "my_conf" / "env"
+    conf.mkdir(parents=True)
+    (conf / "short_cliff.yaml").write_text("defaults:\n  - cliff\n  - _self_\nname: short_cliff\n")
+    result = subprocess.run(
+        [sys.executable, "-m", "torchrl_lp.recipes.train", "--config-dir", "my_conf", "env=short_cliff", "--help"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "torchrl-lp-train" in result.stdout and "name: short_cliff" in result.stdout
 
 
 CORRIDOR = textwrap.dedent('''

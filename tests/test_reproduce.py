@@ -11,6 +11,7 @@ import pytest
 from conftest import run_script_in_process, without_wall_time
 
 from torchrl_lp.evaluation import mean_interval, student_t_quantile
+from torchrl_lp.recipes import CONFIG_DIR
 from torchrl_lp.study.claims import CLAIMS, Claim
 from torchrl_lp.study.published import load_runs, thin_history
 from torchrl_lp.study.report import STATUS_END, STATUS_START, judge_claim, status_table, write_status
@@ -83,7 +84,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     restarted = json.loads((out / "cliff" / "ql_lp_gamma1.0" / "seed1" / "results.json").read_text())
     assert without_wall_time(restarted["history"]) == without_wall_time(reference["history"])
     assert (
-        plan_runs("cliff", ["ql_lp_gamma1.0"], [1], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY)[
+        plan_runs("cliff", ["ql_lp_gamma1.0"], [1], out_dir=out, config_dir=CONFIG_DIR, overrides=TINY)[
             0
         ].state
         == "finished"
@@ -96,7 +97,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
             ["ql_lp_gamma1.0"],
             [0],
             out_dir=out,
-            config_dir=ROOT / "recipes" / "conf",
+            config_dir=CONFIG_DIR,
             overrides=[*TINY, "train.episodes=32"],
         )
 
@@ -121,7 +122,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
             ["ql_lp_gamma1.0"],
             [0],
             out_dir=out,
-            config_dir=ROOT / "recipes" / "conf",
+            config_dir=CONFIG_DIR,
             overrides=[*TINY, "train.episodes=32"],
             published_root=docs / "runs",
         )
@@ -134,7 +135,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
             ["ql_lp_gamma1.0"],
             [0],
             out_dir=out,
-            config_dir=ROOT / "recipes" / "conf",
+            config_dir=CONFIG_DIR,
             overrides=TINY,
             published_root=tmp_path / "legacy",
         )

@@ -2,7 +2,7 @@
 
 :class:`QLConfig`, :class:`MCConfig` and :class:`PPOConfig` each hold only their family's knobs (QL has no
 ``clip_epsilon``, PPO no ``target_update_interval``); the defaults are the paper's (Tables 2-3, Appendix A.3) and
-those of ``recipes/conf/algo/<family>.yaml``. ``loop_penalty`` is a field of every family: ``algo=ql_lp`` is
+those of ``torchrl_lp/recipes/conf/algo/<family>.yaml``. ``loop_penalty`` is a field of every family: ``algo=ql_lp`` is
 ``algo=ql algo.loop_penalty=true``, a hydra alias registered here (:data:`LP_ALIAS_SUFFIX`), so that the study's row
 names and every saved run's ``algo.name`` keep working.
 """
@@ -204,7 +204,7 @@ def algo_name(family: str, loop_penalty: bool) -> str:
 
 
 def _register_lp_aliases() -> None:
-    """For hydra, on import (before any compose): ``algo=<family>_lp``, ``recipes/conf/algo/<family>.yaml`` with
+    """For hydra, on import (before any compose): ``algo=<family>_lp``, the recipes' ``conf/algo/<family>.yaml`` with
     ``loop_penalty: true``, and the ``algo_name`` resolver of its ``name: ${algo_name:${.family},${.loop_penalty}}``."""
     OmegaConf.register_new_resolver("algo_name", algo_name, replace=True)
     store = ConfigStore.instance()

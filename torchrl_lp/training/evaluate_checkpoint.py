@@ -1,9 +1,10 @@
 """Look at a trained agent: evaluate a run's checkpoint again, with a Wilson interval, and record a few episodes.
 
-What ``recipes/evaluate.py run_dir=<dir> episodes=100 video=true`` calls. The run's own ``config.yaml`` rebuilds its
-task and learner, ``checkpoint.pt`` (loaded with ``weights_only=True``) restores the weights, and the result lands in
-``<run_dir>/evaluate.json``; the video goes through TorchRL's ``VideoRecorder`` into the logger's folder
-``<run_dir>/evaluate/`` (CSV: ``evaluate/videos/episodes_0.pt``, uint8 ``[1, T, 3, H, W]``).
+What ``torchrl-lp-evaluate run_dir=<dir> episodes=100 video=true`` (``recipes/evaluate.py``) calls. The run's own
+``config.yaml`` rebuilds its task and learner, ``checkpoint.pt`` (loaded with ``weights_only=True``) restores the
+weights, and the result lands in ``<run_dir>/evaluate.json``. The video is ``<run_dir>/evaluate.mp4`` (a GIF without
+imageio-ffmpeg, none without imageio: :func:`~torchrl_lp.training.loggers.write_video`), and a TensorBoard logger's
+event file in ``<run_dir>/evaluate/`` holds it too.
 """
 
 from __future__ import annotations
@@ -14,22 +15,21 @@ from typing import Any
 
 import torch
 from omegaconf import OmegaConf
-from torchrl.envs import UnaryTransform
 from torchrl.envs.utils import set_exploration_type
-from torchrl.record import VideoRecorder
 
 from torchrl_lp.evaluation import evaluate_success
 from torchrl_lp.training.algorithms import make_learner
 from torchrl_lp.training.checkpoint import load_checkpoint, seed_everything
-from torchrl_lp.training.loggers import flat_hparams, make_logger
+from torchrl_lp.training.loggers import flat_hparams, log_video, make_logger, write_video
 from torchrl_lp.training.loop import EVAL_EXPLORATION, algo_config, build_task
 from torchrl_lp.training.run_dir import CHECKPOINT_FILE, CONFIG_FILE, EVALUATION_FILE
 
-__all__ = ["EVALUATION_FILE", "VIDEO_TAG", "as_uint8_frames", "evaluate_run", "record_video"]
+__all__ = ["EVALUATION_FILE", "VIDEO_STEM", "VIDEO_TAG", "as_uint8_frames", "evaluate_run", "record_frames"]
 
-VIDEO_TAG = "episodes"
+VIDEO_STEM = "evaluate"  # <run_dir>/evaluate.mp4, beside evaluate.json
+VIDEO_TAG = "episodes"  # the video's tag in a TensorBoard event file
 NOT_A_RUN_ERR = (
-    "No config.yaml in {run_dir}: run_dir must be a run directory of recipes/train.py (it holds config.yaml and "
+    "No config.yaml in {run_dir}: run_dir must be a run directory of torchrl-lp-train (it holds config.yaml and "
     "checkpoint.pt)."
 )
 EXPLORATION_ERR = "exploration must be one of {choices} (or null: the run's eval.exploration), got {value!r}."
@@ -52,7 +52,7 @@ def evaluate_run(
     """Evaluates the checkpoint of the run in ``run_dir`` and writes ``evaluate.json`` there.
 
     Args:
-        run_dir: a finished (or checkpointed) run directory of ``recipes/train.py``.
+        run_dir: a finished (or checkpointed) run directory of ``torchrl-lp-train``.
 
     Keyword Args:
         episodes (int): evaluation episodes, counted as in training's final evaluation (a fixed quota per sub-env).
@@ -60,10 +60,13 @@ def evaluate_run(
         seed (int): the evaluation's seed (env and policy randomness).
         exploration (str): ``deterministic`` or ``random``; None: the run's ``eval.exploration``.
         video_episodes (int): episodes to record as one video (0: no video).
-        logger (str): the TorchRL logger (``csv``, ``tensorboard``, ``wandb``) that receives the video and scalars.
+        logger (str): the TorchRL logger (``csv``, ``tensorboard``, ``wandb``) of the evaluation's settings; a
+            TensorBoard one receives the video too.
 
     Returns:
-        The content of ``evaluate.json``: the success rate with its Wilson interval and the checkpoint's counters.
+        The content of ``evaluate.json``: the success rate with its Wilson interval, the checkpoint's counters and,
+        with a video, its file (``video``, None where no encoder is installed), ``video_frames`` and ``video_note``
+        (why the video is a GIF or missing; empty for an MP4).
     """
     run_dir = Path(run_dir)
     if not (run_dir / CONFIG_FILE).is_file():
@@ -112,15 +115,16 @@ def evaluate_run(
     if video_episodes > 0:
         experiment = make_logger(logger, run_dir, "evaluate")
         experiment.log_hparams(flat_hparams({"evaluate": {k: v for k, v in evaluation.items() if k != "video"}}))
-        evaluation["video"] = record_video(
-            task, learner, experiment, episodes=video_episodes, seed=seed, exploration=exploration
-        )
+        frames = record_frames(task, learner, episodes=video_episodes, seed=seed, exploration=exploration)
+        path, note = write_video(frames, run_dir / VIDEO_STEM)
+        log_video(experiment, VIDEO_TAG, frames)
+        evaluation.update(video=None if path is None else str(path), video_frames=len(frames), video_note=note)
     (run_dir / EVALUATION_FILE).write_text(json.dumps(evaluation, indent=2))
     return evaluation
 
 
 def as_uint8_frames(pixels: torch.Tensor) -> torch.Tensor:
-    """Float frames in [0, 1] (``ToTensorImage``'s) as the uint8 frames ``VideoRecorder`` stores (it casts, not scales).
+    """Float frames in [0, 1] (``ToTensorImage``'s) as uint8 frames (scaled and rounded: a cast would floor to 0).
 
     Examples:
         >>> as_uint8_frames(torch.tensor([0.0, 0.5, 1.0]))
@@ -129,34 +133,23 @@ def as_uint8_frames(pixels: torch.Tensor) -> torch.Tensor:
     return (pixels * 255).round().clamp(0, 255).to(torch.uint8)
 
 
-def record_video(task, learner, logger, *, episodes: int, seed: int, exploration: str) -> str | None:
-    """Records ``episodes`` episodes of the greedy policy on the task's video env into one video of ``logger``;
-    returns the video file (CSV logger) or None (the logger keeps it in its own files)."""
+def record_frames(task, learner, *, episodes: int, seed: int, exploration: str) -> torch.Tensor:
+    """The uint8 frames ``[T, H, W, 3]`` of ``episodes`` episodes of the greedy policy on the task's video env, one
+    after the other, each from its first observation to its last: the ``pixels`` of the cliff's render, of the doom
+    and grasp observations (ToTensorImage's float ``[3, H, W]``, scaled back)."""
     env = task.video_env(seed)
     try:
         keys = env.observation_spec.keys(True)
         if "pixels" not in keys:
             raise KeyError(NO_PIXELS_ERR.format(name=task.name, keys=sorted(map(str, keys))))
-        if env.observation_spec[
-            "pixels"
-        ].dtype.is_floating_point:  # ToTensorImage's [0, 1] floats: VideoRecorder wants uint8
-            env = env.append_transform(
-                UnaryTransform(in_keys=["pixels"], out_keys=["video_frames"], fn=as_uint8_frames)
-            )
-            in_key = "video_frames"
-        else:
-            in_key = "pixels"
-        recorder = VideoRecorder(logger, tag=VIDEO_TAG, in_keys=[in_key], skip=1, make_grid=False)
-        env = env.append_transform(recorder)
+        episodes_frames = []
         with torch.no_grad(), set_exploration_type(EVAL_EXPLORATION[exploration]):
             for _ in range(episodes):
-                env.rollout(task.max_steps, learner.greedy, break_when_any_done=True)
-        recorder.dump()
+                rollout = env.rollout(task.max_steps, learner.greedy, break_when_any_done=True).reshape(-1)
+                episodes_frames += [rollout["pixels"], rollout["next", "pixels"][-1:]]
     finally:
         env.close()
-    videos = (
-        sorted(Path(logger.log_dir, logger.exp_name, "videos").glob(f"{VIDEO_TAG}_*"))
-        if hasattr(logger, "exp_name")
-        else []
-    )
-    return str(videos[-1]) if videos else None
+    frames = torch.cat(episodes_frames)
+    if frames.dtype.is_floating_point:
+        frames = as_uint8_frames(frames).permute(0, 2, 3, 1)
+    return frames.contiguous()

@@ -58,8 +58,8 @@ STOPPED_NOTE = (
 LAST_CHECKPOINT = "Its last checkpoint, {path}, is intact."
 NO_CHECKPOINT = "It wrote no checkpoint yet: resume=true would have nothing to start from, start it again instead."
 MISSING_ENV_ALGO_ERR = (
-    "Config error: env={env} sets per-algorithm settings (recipes/conf/env_algo/{env}_<family>.yaml), but none for "
-    "the {family} family of algo={algo}: add recipes/conf/env_algo/{env}_{family}.yaml."
+    "Config error: env={env} sets per-algorithm settings (torchrl_lp/recipes/conf/env_algo/{env}_<family>.yaml), but "
+    "none for the {family} family of algo={algo}: add env_algo/{env}_{family}.yaml there (or to your --config-dir)."
 )
 EVAL_EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
 STARTING_WORKER_ERR = (

@@ -2,7 +2,8 @@
 
 A task knows nothing about algorithms beyond which network shape fits its observations; the algorithms know nothing
 about envs beyond the :class:`Task` fields. A user's env needs no code here: its config names its factory by
-``_target_`` (see :func:`env_task`), e.g. ``recipes/conf/env/my_env.yaml``::
+``_target_`` (see :func:`env_task`), e.g. ``my_conf/env/my_env.yaml`` (``torchrl-lp-train --config-dir my_conf
+env=my_env``)::
 
     name: my_env
     kwargs:

@@ -1,5 +1,5 @@
 # torchrl-lp training recipe. Override anything on the command line, e.g.
-#   python recipes/train.py env=cliff algo=ql gamma=0.9 seed=3 train.episodes=2000
+#   torchrl-lp-train env=cliff algo=ql gamma=0.9 seed=3 train.episodes=2000   (in a clone: python recipes/train.py ...)
 defaults:
   - _self_             # first: the per-(env, algo family) settings (env_algo/, e.g. doom_mc.yaml) override this file's
   - algo: ql_lp        # ql | mc | ppo (conf/algo/), and <family>_lp: the same with algo.loop_penalty=true
@@ -52,11 +52,12 @@ hydra:
         # folder; a rerun that differs only in these is refused, never mixed in).
         exclude_keys: [env, algo, algo.loop_penalty, gamma, seed, resume, overwrite, progress, plots, logger, torch_threads]
   help:
-    app_name: recipes/train.py
+    app_name: torchrl-lp-train
     template: |
-      recipes/train.py: train one run (or a hydra multirun, -m) of a Loop-Penalty or baseline agent.
+      torchrl-lp-train (python recipes/train.py in a clone): train one run (or a hydra multirun, -m) of a Loop-Penalty
+      or baseline agent.
 
-      Usage: python recipes/train.py [KEY=VALUE ...]   e.g. env=cliff algo=ql_lp gamma=1.0 seed=0 train.episodes=2000
+      Usage: torchrl-lp-train [--config-dir MY_CONF] [KEY=VALUE ...]   e.g. env=cliff algo=ql_lp gamma=1.0 seed=0
 
       == Choices ==
       env: ${recipe_choices:env}
