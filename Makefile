@@ -22,8 +22,9 @@ $(STAMP): pyproject.toml
 	# torch first and pinned. On Linux PyPI's torch is the CUDA build (GBs): TORCH_INDEX=https://download.pytorch.org/whl/cpu
 	# gets the CPU one.
 	$(PIP) --no-compile torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
-	# One resolve and one editable build for everything `make test` needs, the docs extra included.
-	$(PIP) --no-compile -e ".[test,ray,docs]"
+	# One resolve and one editable build for everything `make test` needs, the docs extra included (video: the MP4
+	# encoder; tensorboard: the video in an event file; slurm: reproduce's SLURM dry run).
+	$(PIP) --no-compile -e ".[test,ray,docs,video,tensorboard,slurm]"
 	touch $(STAMP)
 
 install: $(STAMP)

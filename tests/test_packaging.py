@@ -1,12 +1,17 @@
-"""The wheel installs `transforms/` as `torchrl_lp.transforms` and no top-level `transforms` module."""
+"""The wheel installs `transforms/` as `torchrl_lp.transforms` and no top-level `transforms` module; it ships the
+recipes with their configs and console scripts, which train and record a video from a clean venv outside the
+repository."""
 
+import json
 import os
 import pathlib
 import shutil
 import subprocess
 import sys
+import sysconfig
 import zipfile
 
+import imageio.v3 as iio
 import pytest
 import tomllib
 
@@ -70,3 +75,54 @@ def test_installed_wheel_imports_from_a_clean_directory(wheel, tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ok"
+
+
+def test_the_wheel_ships_the_recipes_configs_and_console_scripts(wheel):
+    archive = zipfile.ZipFile(wheel)
+    names = set(archive.namelist())
+    configs = {p.relative_to(ROOT).as_posix() for p in (ROOT / "torchrl_lp" / "recipes" / "conf").rglob("*.yaml")}
+    assert configs and configs <= names, sorted(configs - names)
+    (entry_points,) = [name for name in names if name.endswith(".dist-info/entry_points.txt")]
+    scripts = archive.read(entry_points).decode()
+    for recipe in ("train", "evaluate", "reproduce", "compare"):
+        assert f"torchrl-lp-{recipe} = torchrl_lp.recipes.{recipe}:main" in scripts
+
+
+@pytest.mark.slow
+def test_the_installed_wheel_trains_and_records_a_video_outside_the_repository(wheel, tmp_path):
+    venv, work = tmp_path / "venv", tmp_path / "work"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    site = subprocess.run(
+        [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    # The dependencies (torch, TorchRL, hydra, imageio, ...) come from this interpreter's site-packages, added as a
+    # plain path: Python reads no .pth file there, so the checkout's editable install stays out of the new venv.
+    (pathlib.Path(site) / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)], check=True
+    )
+    work.mkdir()
+    clean = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+
+    def run(script, *args):
+        result = subprocess.run([venv / "bin" / script, *args], cwd=work, capture_output=True, text=True, env=clean)
+        assert result.returncode == 0, result.stderr[-3000:]
+        return result.stdout
+
+    where = run("python", "-c", "import torchrl_lp.recipes as r; print(r.__file__)")
+    assert where.startswith(site), where
+    run("torchrl-lp-train", "env=cliff", "algo=ql_lp", "train.episodes=20", "progress=false")
+    (results,) = work.glob("outputs/cliff/ql_lp_gamma1.0/*/seed0/results.json")
+    saved = json.loads(results.read_text())
+    assert saved["train_episodes"] >= 20 and saved["eval_episodes"] == 1000
+    assert saved["provenance"]["commit"] is None, "the wheel's package, not the checkout's"
+    printed = run("torchrl-lp-evaluate", f"run_dir={results.parent}", "episodes=20", "video=true")
+    evaluation = json.loads((results.parent / "evaluate.json").read_text())
+    assert evaluation["video"] == str(results.parent / "evaluate.mp4") and f"video: {evaluation['video']}" in printed
+    frames = iio.imread(evaluation["video"], plugin="FFMPEG", index=None)
+    assert frames.shape == (evaluation["video_frames"], 80, 96, 3)
+    assert "QL-LP gamma=1.0 seed=0" in run("torchrl-lp-compare", "outputs", "--out", "cmp.png")
