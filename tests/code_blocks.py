@@ -3,7 +3,8 @@
 - ```python: executed as written (in a scratch directory). When ``<!-- output -->`` and a ```text block follow it,
   its printed output must match that text (doctest's checker: ``...`` matches anything, whitespace normalised).
 - ```bash: every ``python recipes/train.py`` / ``recipes/evaluate.py`` command is composed with its overrides (every
-  key and group choice must exist, and the config must validate); other ``recipes/`` and ``benchmarks/`` scripts must
+  key and group choice must exist, and the config must validate); a console script ``torchrl-lp-<recipe>`` is checked
+  as ``python recipes/<recipe>.py``, which calls the same main; other ``recipes/`` and ``benchmarks/`` scripts must
   exist and accept the ``--options`` shown (their ``--help``); ``python -m module`` must be importable;
   ``python -c`` code must compile; ``make TARGET`` must be a Makefile target; ``pip install`` is not run.
 - ```text, ```yaml, ```bibtex: not code (maps, trees, outputs, configs shown as text).
@@ -32,6 +33,7 @@ CONF = CONFIG_DIR
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```\n(?:<!-- output -->\n```text\n(.*?)^```\n)?", re.S | re.M)
 RUN_KINDS = ("python", "bash")
 NOT_CODE = ("text", "yaml", "bibtex")
+CONSOLE_SCRIPTS = {f"torchrl-lp-{name}": f"recipes/{name}.py" for name in ("train", "evaluate", "reproduce", "compare")}
 UNKNOWN_KIND_ERR = (
     "{page} block {index}: a code block needs a language: python or bash (run), or text / yaml / bibtex (shown only); "
     "got {kind!r}."
@@ -101,6 +103,8 @@ def check_command(line: str, block: Block) -> None:
     words = shlex.split(line, comments=True)
     if not words:
         return
+    if words[0] in CONSOLE_SCRIPTS:
+        words = ["python", CONSOLE_SCRIPTS[words[0]], *words[1:]]
     where = f"{block.name}: {line!r}"
     if words[0] == "make":
         targets = set(re.findall(r"^([\w-]+):", (ROOT / "Makefile").read_text(), flags=re.M))
@@ -126,5 +130,6 @@ def check_command(line: str, block: Block) -> None:
         assert not missing, f"{where}: {words[1]} --help knows no {missing}"
     else:
         raise AssertionError(
-            f"{where}: a bash block may hold make, pip, python -m/-c and recipes/ or benchmarks/ commands only"
+            f"{where}: a bash block may hold make, pip, python -m/-c, recipes/ or benchmarks/ and torchrl-lp-* "
+            "commands only"
         )

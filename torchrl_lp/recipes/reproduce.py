@@ -13,7 +13,7 @@ hydra multiruns of ``torchrl-lp-train``, published runs and one report. ``torchr
     # publish what a killed sweep finished
     torchrl-lp-reproduce --envs cliff --rows study --docs docs --publish-only
     # every run a task on a Ray cluster; or a SLURM job each (print them first: --dry-run)
-    torchrl-lp-reproduce --envs cliff --launcher ray --ray-address 10.0.0.1:6379 --out /shared/reproduce
+    torchrl-lp-reproduce --envs cliff --launcher ray --ray-address head-node:6379 --out /shared/reproduce
     torchrl-lp-reproduce --envs cliff --launcher submitit_slurm hydra.launcher.partition=cpu --dry-run
 
 A run that finished with the same resolved config is skipped (found in its run directory, or published with that
