@@ -84,9 +84,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     restarted = json.loads((out / "cliff" / "ql_lp_gamma1.0" / "seed1" / "results.json").read_text())
     assert without_wall_time(restarted["history"]) == without_wall_time(reference["history"])
     assert (
-        plan_runs("cliff", ["ql_lp_gamma1.0"], [1], out_dir=out, config_dir=CONFIG_DIR, overrides=TINY)[
-            0
-        ].state
+        plan_runs("cliff", ["ql_lp_gamma1.0"], [1], out_dir=out, config_dir=CONFIG_DIR, overrides=TINY)[0].state
         == "finished"
     )
 
