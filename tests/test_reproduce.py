@@ -138,11 +138,13 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
             published_root=tmp_path / "legacy",
         )
 
-    # --aggregate-only reads docs/runs alone: the run directories are not needed.
+    # --aggregate-only reads docs/runs alone: the run directories are not needed. (The report of the last sweep, not
+    # the first one's: seed 1 has run twice since, and its published wall time is the last run's.)
     again = tmp_path / "again"
     shutil.copytree(docs / "runs", again / "runs")
     reproduce("--aggregate-only", "--docs", str(again))
-    assert (again / "results.md").read_text().split("\n", 3)[3] == report.split("\n", 3)[3]
+    latest = (docs / "results.md").read_text()
+    assert (again / "results.md").read_text().split("\n", 3)[3] == latest.split("\n", 3)[3]
 
 
 def test_a_seed_found_under_two_roots_counts_once(tmp_path):
