@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from conftest import run_script_in_process, without_wall_time
 
+from torchrl_lp.recipes import CONFIG_DIR
 from torchrl_lp.study.claims import load_claims
 from torchrl_lp.study.published import load_runs, thin_history
 from torchrl_lp.study.report import STATUS_END, STATUS_START, judge_claims, status_table, write_status
@@ -83,9 +84,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
     restarted = json.loads((out / "cliff" / "ql_lp_gamma1.0" / "seed1" / "results.json").read_text())
     assert without_wall_time(restarted["history"]) == without_wall_time(reference["history"])
     assert (
-        plan_runs("cliff", ["ql_lp_gamma1.0"], [1], out_dir=out, config_dir=ROOT / "recipes" / "conf", overrides=TINY)[
-            0
-        ].state
+        plan_runs("cliff", ["ql_lp_gamma1.0"], [1], out_dir=out, config_dir=CONFIG_DIR, overrides=TINY)[0].state
         == "finished"
     )
 
@@ -96,7 +95,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
             ["ql_lp_gamma1.0"],
             [0],
             out_dir=out,
-            config_dir=ROOT / "recipes" / "conf",
+            config_dir=CONFIG_DIR,
             overrides=[*TINY, "train.episodes=32"],
         )
 
@@ -121,7 +120,7 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
             ["ql_lp_gamma1.0"],
             [0],
             out_dir=out,
-            config_dir=ROOT / "recipes" / "conf",
+            config_dir=CONFIG_DIR,
             overrides=[*TINY, "train.episodes=32"],
             published_root=docs / "runs",
         )
@@ -134,16 +133,17 @@ def test_sweep_publishes_skips_resumes_and_rebuilds_the_report_from_published_ru
             ["ql_lp_gamma1.0"],
             [0],
             out_dir=out,
-            config_dir=ROOT / "recipes" / "conf",
+            config_dir=CONFIG_DIR,
             overrides=TINY,
             published_root=tmp_path / "legacy",
         )
 
-    # --aggregate-only reads docs/runs alone: the run directories are not needed.
+    # --aggregate-only reads docs/runs alone: the run directories are not needed. (The report of the last sweep, not
+    # the first one's: seed 1 has run twice since, and its published wall time is the last run's.)
     again = tmp_path / "again"
     shutil.copytree(docs / "runs", again / "runs")
     reproduce("--aggregate-only", "--docs", str(again))
-    assert (again / "results.md").read_text() == report
+    assert (again / "results.md").read_text() == (docs / "results.md").read_text()  # the last sweep's report
 
 
 def test_a_seed_found_under_two_roots_counts_once(tmp_path):
