@@ -6,9 +6,13 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import torch
 from conftest import run_script_in_process
+from omegaconf import OmegaConf
 
-from torchrl_lp.study.published import dense_json, load_runs, write_published
+from torchrl_lp.analysis import tie_robust_success
+from torchrl_lp.mdp.cliff_layout import DEFAULT_LAYOUT
+from torchrl_lp.study.published import PlannedRun, dense_json, load_runs, publish_run, write_published
 from torchrl_lp.tabular import TabularConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,3 +58,19 @@ def test_the_cliff_study_publishes_runs_that_name_their_task_and_config(tmp_path
         assert provenance == next(other["provenance"] for other in runs if other["row"] == run["row"])
         assert provenance["command"] == [str(ROOT / "recipes" / "study_cliff.py"), *command]
         assert provenance["commit"] == HEAD and provenance["versions"]["torch"]
+
+
+def test_a_published_tabular_run_keeps_its_whole_table_so_its_ties_can_be_judged_again(tmp_path):
+    table = torch.zeros(30 * 31, 4, dtype=torch.float64)  # time-indexed: every action ties everywhere
+    judged = tie_robust_success(DEFAULT_LAYOUT, table, p_slip=0.1, max_steps=30)
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "results.json").write_text(
+        json.dumps({"seed": 0, "success_rate": 0.0, "q_table": table.tolist(), "history": []})
+    )
+    OmegaConf.save(OmegaConf.create({"seed": 0}), run_dir / "config.yaml")
+    path = publish_run(PlannedRun("cliff", "ql_time_gamma1.0", 0, run_dir, "finished"), tmp_path / "runs")
+    published = torch.tensor(json.loads(path.read_text())["q_table"], dtype=torch.float64)
+    again = tie_robust_success(DEFAULT_LAYOUT, published, p_slip=0.1, max_steps=30)
+    assert published.shape == (930, 4) and (again.worst, again.best) == (judged.worst, judged.best)
+    assert float(again.worst) == 0.0 < float(again.best) == 1.0

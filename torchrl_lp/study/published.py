@@ -38,7 +38,6 @@ __all__ = [
 ]
 
 HISTORY_POINTS = 100  # a published run keeps at most this many history rows (evenly spaced, the last included)
-SMALL_TABLE_ROWS = 64  # a published run keeps a Q-table of at most this many states (the cliff's 30 cells)
 SEED_FILE = "seed{seed}.json"
 
 NO_CONFIG_ERR = (
@@ -82,13 +81,11 @@ def thin_history(history: list[dict[str, Any]], points: int = HISTORY_POINTS) ->
 
 
 def publish_run(run: PlannedRun, runs_root: str | Path) -> Path:
-    """Copies the finished run's results.json, its history thinned (and a large Q-table dropped), with its resolved
-    config to ``<runs_root>/<env>/<row>/seed<k>.json``: the config lets a later sweep skip it without the run
-    directory."""
+    """Copies the finished run's results.json, its history thinned, with its resolved config to
+    ``<runs_root>/<env>/<row>/seed<k>.json``: the config lets a later sweep skip it without the run directory. A
+    tabular run keeps its whole Q-table (a time-indexed one too), so that its exact figures can be judged again."""
     results = json.loads((run.run_dir / RESULTS_FILE).read_text())
     results["history"] = thin_history(results.get("history", []))
-    if len(results.get("q_table", [])) > SMALL_TABLE_ROWS:
-        del results["q_table"]  # a time-indexed table: kilobytes per seed, and no heatmap reads it
     results["row"] = run.row
     results["config"] = OmegaConf.to_container(OmegaConf.load(run.run_dir / CONFIG_FILE), resolve=True)
     return write_published(published_path(runs_root, run.env, run.row, run.seed), results)
