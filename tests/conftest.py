@@ -6,8 +6,10 @@ import io
 import multiprocessing
 import os
 import runpy
+import signal
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -28,6 +30,7 @@ multiprocessing.set_forkserver_preload(["torch", "tensordict", "torchrl.envs", "
 multiprocessing.set_start_method("forkserver", force=True)  # force: even where torchrl, imported first, chose spawn
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "recipes" / "conf")
+TRAIN_SCRIPT = Path(__file__).resolve().parents[1] / "recipes" / "train.py"
 
 
 def compose_config(*overrides):
@@ -60,6 +63,24 @@ def brute_force_loop_mask(states, done, same=lambda a, b: a == b):
 def without_wall_time(history):
     """A run's history without its wall-clock column: what two runs of one seed must share exactly."""
     return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in history]
+
+
+def kill_after_first_checkpoint(args, run_dir: Path, *, timeout_s: float = 120.0) -> None:
+    """Starts ``recipes/train.py *args hydra.run.dir=run_dir`` in a subprocess and SIGKILLs it once its first
+    checkpoint is written; fails unless it died mid-run (a checkpoint, no results.json).
+
+    The run is a session of its own, killed whole: the run and its engine processes die together, as on a killed
+    machine (killing the run alone would leave its ViZDoom engines orphaned after the test)."""
+    command = [sys.executable, str(TRAIN_SCRIPT), *args, f"hydra.run.dir={run_dir}"]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + timeout_s
+    while not (run_dir / "checkpoint.pt").exists() and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.02)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "results.json").exists(), (
+        "the run was not killed mid-way"
+    )
 
 
 def run_script_in_process(script, *args, cwd=None) -> subprocess.CompletedProcess:
@@ -202,6 +223,7 @@ LONGEST_FIRST = [
     "test_collectors.py",
     "test_reproduce.py",
     "test_episode_collection.py",
+    "test_grasp_resume.py",
     "test_recipes.py",
     "test_engine_faults.py",
     "test_grasp_env.py",

@@ -2,16 +2,10 @@
 is learnt from, and runs on the cliff, ViZDoom and PyBullet envs stay deterministic and resume exactly after SIGKILL."""
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import pytest
 import torch
-from conftest import compose_config, without_wall_time
+from conftest import compose_config, kill_after_first_checkpoint, without_wall_time
 from torchrl.envs import GymEnv, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
 from torchrl.objectives.value import GAE
@@ -24,7 +18,6 @@ from torchrl_lp.training.collectors import EpisodeCollector
 from torchrl_lp.training.loop import algo_config, build_task, resolve_device
 from torchrl_lp.transforms import ExactMatch, LoopMaskTransform
 
-ROOT = Path(__file__).resolve().parents[1]
 # Small runs of each env: many short iterations, so that a SIGKILL after the first checkpoint lands mid-run.
 RUNS = {
     "cliff": [
@@ -148,21 +141,9 @@ def test_results_count_env_train_and_eval_frames(tmp_path):
 # process) also shows that a seed fixes the run across processes.
 @pytest.mark.parametrize("env", ["cliff", "doom", "grasp"])
 def test_sigkill_then_resume_gives_the_uninterrupted_result(env, tmp_path):
-    args = [*RUNS[env], "progress=false", "plots=false"]
     reference = train(config(*RUNS[env]), tmp_path / "reference")
     run_dir = tmp_path / "killed"
-    command = [sys.executable, str(ROOT / "recipes" / "train.py"), *args, f"hydra.run.dir={run_dir}"]
-    # A session of its own, killed whole: the run and its ViZDoom engine processes die together, as on a killed machine
-    # (killing the run alone would leave its engines orphaned after the test).
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = time.monotonic() + 120
-    while not (run_dir / "checkpoint.pt").exists() and time.monotonic() < deadline and process.poll() is None:
-        time.sleep(0.02)
-    os.killpg(process.pid, signal.SIGKILL)
-    process.wait()
-    assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "results.json").exists(), (
-        "the run was not killed mid-way"
-    )
+    kill_after_first_checkpoint([*RUNS[env], "progress=false", "plots=false"], run_dir)
     train(config(*RUNS[env], "resume=true"), run_dir)  # what `recipes/train.py ... resume=true` runs, in this process
     result = json.loads((run_dir / "results.json").read_text())
     assert without_wall_time(result["history"]) == without_wall_time(reference["history"])
