@@ -63,7 +63,7 @@ def checkpoint_contents(path):
     return without_timing(load_checkpoint(path))
 
 
-@pytest.mark.slow  # about a minute per row on 2 cores: three runs, 17 PyBullet clients built in all
+@pytest.mark.slow  # ~45 CPU-seconds per row (three runs, 17 PyBullet clients built); 2 min at a load of 11 on 2 cores
 @pytest.mark.parametrize("row", ROWS)
 def test_a_killed_study_grasp_run_resumes_to_the_uninterrupted_one(row, tmp_path):
     overrides = [*row_overrides("grasp", row), "seed=1", *BUDGET]
