@@ -1,9 +1,13 @@
 # Two commands do all set-up on a fresh machine: `make demo` and `make test`.
 PYTHON ?= python3
-VENV := .venv
+VENV ?= .venv
 PY := $(VENV)/bin/python
 TORCH_INDEX ?=
-STAMP := $(VENV)/.installed
+# The TorchRL stack, pinned exactly by constraints/torchrl-$(TORCHRL).txt: 0.15 (the newest supported, the default) or
+# 0.14 (the oldest, `make test-compat`). The stamp names it, so that a venv switched to the other one is reinstalled.
+TORCHRL ?= 0.15
+CONSTRAINTS := constraints/torchrl-$(TORCHRL).txt
+STAMP := $(VENV)/.installed-torchrl$(TORCHRL)
 PIP := $(PY) -m pip install -q
 export RL_LOGGING_LEVEL ?= WARNING
 # Bytecode is written as each module is first imported, into .venv/pycache (nothing beside the sources), even where
@@ -12,9 +16,10 @@ export RL_LOGGING_LEVEL ?= WARNING
 export PYTHONPYCACHEPREFIX ?= $(CURDIR)/$(VENV)/pycache
 unexport PYTHONDONTWRITEBYTECODE
 
-.PHONY: install demo lint format test mutate bench clean
+.PHONY: install demo lint format test test-compat mutate bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
+	rm -f $(VENV)/.installed*
 	# pip comes from the interpreter's own pip where it has one new enough (22.3, `--python`): 2 s, against 5-7 s for
 	# ensurepip. An editable install needs pip >= 21.3.
 	$(PYTHON) -m venv --without-pip $(VENV)
@@ -23,7 +28,7 @@ $(STAMP): pyproject.toml
 	# gets the CPU one.
 	$(PIP) --no-compile torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	# One resolve and one editable build for everything `make test` needs, the docs extra included.
-	$(PIP) --no-compile -e ".[test,ray,docs]"
+	$(PIP) --no-compile -c $(CONSTRAINTS) -e ".[test,ray,docs]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -38,6 +43,14 @@ demo: $(STAMP)
 # $(PY) -m pytest -m "not engine and not ray and not slow".
 test: lint
 	$(PY) -m pytest -q -n 2 --maxschedchunk 1
+
+# The suite on the oldest supported TorchRL (0.14.1) in its own venv, .venv-compat, less the tests that start ViZDoom or
+# PyBullet (marker `engine`: the same TorchRL code paths as the cliff tests, behind a slower env).
+COMPAT_VENV := .venv-compat
+test-compat:
+	$(MAKE) --no-print-directory install VENV=$(COMPAT_VENV) TORCHRL=0.14
+	PYTHONPYCACHEPREFIX=$(CURDIR)/$(COMPAT_VENV)/pycache $(COMPAT_VENV)/bin/python -m pytest -q -n 2 --maxschedchunk 1 \
+		-m "not engine"
 
 # ruff (configured in pyproject.toml): the formatter's check and the linter; `make format` applies both.
 lint: $(STAMP)
@@ -65,4 +78,4 @@ docs: $(STAMP)
 	$(PY) -m mkdocs build --strict --site-dir site
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info outputs mutants
+	rm -rf $(VENV) $(COMPAT_VENV) build dist *.egg-info outputs mutants
