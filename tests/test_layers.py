@@ -13,7 +13,7 @@ LAYERS = (
     ("plotting",),
     ("tabular", "envs"),
     ("objectives", "analysis", "models"),
-    ("evaluation", "mdp", "transforms"),
+    ("evaluation", "mdp", "transforms", "_torchrl_compat"),
 )
 RANK = {package: len(LAYERS) - depth for depth, packages in enumerate(LAYERS) for package in packages}
 PACKAGE = "torchrl_lp"

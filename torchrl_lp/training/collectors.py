@@ -32,6 +32,7 @@ from torchrl.collectors import BaseCollector, MultiSyncCollector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+from torchrl_lp._torchrl_compat import worker_weight_sync_schemes
 from torchrl_lp.training.episodes import first_episodes
 
 __all__ = [
@@ -375,7 +376,9 @@ def make_collector(
     ]
     if name == "multisync":
         try:
-            return FirstEpisodes(MultiSyncCollector(factories, policy, **common))
+            return FirstEpisodes(
+                MultiSyncCollector(factories, policy, weight_sync_schemes=worker_weight_sync_schemes(policy), **common)
+            )
         except Exception as err:
             # A worker that died before it started leaves a half-built collector in the traceback's frames. Left to
             # the interpreter's exit, its weight-sync scheme's __del__ starts a thread there and hangs the process:
