@@ -141,7 +141,8 @@ def test_the_checker_finds_an_import_up_the_layers_even_inside_a_function(tmp_pa
         "torchrl_lp/extra.py:1: torchrl_lp.extra imports torchrl_lp.mdp ('extra' is in no layer of LAYERS)",
         "torchrl_lp/mdp/grid.py:5: torchrl_lp.mdp.grid imports torchrl_lp.training ('mdp' may import only [])",
         "torchrl_lp/training/__init__.py:2: torchrl_lp.training imports torchrl_lp.study.rows ('training' may import "
-        "only ['analysis', 'envs', 'evaluation', 'mdp', 'models', 'objectives', 'plotting', 'tabular', 'transforms'])",
+        "only ['_torchrl_compat', 'analysis', 'envs', 'evaluation', 'mdp', 'models', 'objectives', 'plotting', "
+        "'tabular', 'transforms'])",
         "transforms/functional.py:1: torchrl_lp.transforms.functional imports torchrl_lp.mdp ('transforms' may import "
         "only [])",
     ]

@@ -9,8 +9,8 @@
 
 The rest of what the library uses is the same in both, checked on the installed one by the tests: the collector
 classes and the arguments the library passes them, the losses' keys and the private hooks the LP losses override
-(tests/test_objectives.py), the logger API. A run gives the same results under either, and its checkpoint loads
-under the other.
+(tests/test_objectives.py), the logger API. Checked by hand on the cliff (QL-LP, MC-LP, PPO-LP; 0.14.1 and 0.15.0):
+a seeded run gives the same results under either, and either's checkpoint evaluates under the other.
 
 Examples:
     >>> check_torchrl_version("0.15.0")
