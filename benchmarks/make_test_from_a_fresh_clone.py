@@ -42,7 +42,8 @@ def main() -> None:
         with open(clone / "make_test.log", "w") as log:
             code = subprocess.run(["make", "test"], cwd=clone, stdout=log, stderr=subprocess.STDOUT).returncode
         total = time.time() - start
-        installed = (clone / ".venv" / ".installed").stat().st_mtime - start
+        (stamp,) = (clone / ".venv").glob(".installed*")  # the Makefile's stamp names the TorchRL it installed
+        installed = stamp.stat().st_mtime - start
         summary = (clone / "make_test.log").read_text().strip().splitlines()[-1]
         print(f"make test: {'passed' if code == 0 else f'FAILED (exit {code})'}: {summary}")
         minutes, seconds = divmod(round(total), 60)
