@@ -37,6 +37,14 @@ def test_the_commit_of_a_clean_tree_then_dirty_once_a_tracked_file_changes(repo)
     assert (clean["commit"], clean["dirty"]) == (head, False) and len(head) == 40
     (repo / "notes.txt").write_text("an untracked file: run outputs, notes")
     assert run_provenance(root=repo)["dirty"] is False, "untracked files do not make the tree dirty"
+    published = repo / "docs" / "runs" / "cliff" / "row" / "seed0.json"
+    published.parent.mkdir(parents=True)
+    published.write_text("{}")
+    git(repo, "add", "docs")
+    git(repo, "commit", "-q", "-m", "a published run")
+    head = git(repo, "rev-parse", "HEAD").stdout.strip()
+    published.write_text('{"success_rate": 1.0}')  # a sweep republishing a row while it runs the next ones
+    assert run_provenance(root=repo)["dirty"] is False, "the published runs are results, not code"
     (repo / "code.py").write_text("x = 2\n")
     assert (run_provenance(root=repo)["commit"], run_provenance(root=repo)["dirty"]) == (head, True)
     git(repo, "commit", "-q", "-am", "second")

@@ -455,10 +455,15 @@ def _results_page(runs, judged, rows_by_env, figures_by_env) -> str:
     lines += ["## Every row", ""]
     for env, rows in rows_by_env.items():
         study_rows, _ = _recipe_path_rows(env, rows)
+        lines += [f"### {env}: every row", ""]
+        if not study_rows:  # only the recipe path's checks: on their page
+            lines += [
+                f"No study row has runs yet; the recipe path's checks are on [their page]({RECIPE_PATH_PAGE}).",
+                "",
+            ]
+            continue
         best = max(study_rows, key=lambda r: (r["mean"], r["worst"]))
         lines += [
-            f"### {env}: every row",
-            "",
             f"Best row by mean: `{best['row']}`, mean {_num(best['mean'])}, worst seed {_num(best['worst'])} "
             f"({best['seeds']} seeds).",
             "",
@@ -540,7 +545,9 @@ def write_report(
         env: list(dict.fromkeys(row for j in judged if j["claim"].env == env for row in j["claim"].rows))
         for env in envs
     }
-    figure_names = {env: f"results_{env}.png" for env in envs if claim_rows[env]}
+    figure_names = {  # one figure per env: the learning curves of the rows its claims read, where they have runs
+        env: f"results_{env}.png" for env in envs if any(r["row"] in claim_rows[env] for r in rows_by_env[env])
+    }
     pages = {
         docs / RESULTS_PAGE: _results_page(runs, judged, rows_by_env, figure_names),
         docs / RECIPE_PATH_PAGE: _recipe_path_page(runs, rows_by_env),

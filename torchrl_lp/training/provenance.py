@@ -49,14 +49,19 @@ def _git(root: Path, *args: str) -> str | None:
     return done.stdout if done.returncode == 0 else None
 
 
+#: The published-run tree (``docs/runs``): results, not code; what changes there does not make a run's code dirty.
+PUBLISHED_RUNS = "docs/runs"
+
+
 def _commit_and_dirty(root: Path) -> tuple[str | None, bool | None]:
     """``root``'s ``HEAD`` commit and whether a tracked file differs from it, staged or not; (None, None) unless
     ``root`` is the top of a git work tree with a commit (a wheel in ``site-packages`` inside some repository's
-    ``.venv`` is not that repository's code). Untracked files (run outputs, notes) do not make the tree dirty."""
+    ``.venv`` is not that repository's code). Untracked files (run outputs, notes) do not make the tree dirty, nor do
+    changes under :data:`PUBLISHED_RUNS` (a sweep publishes each finished row there while its next rows run)."""
     found = _git(root, "rev-parse", "--show-toplevel", "HEAD")
     if found is None or Path(found.splitlines()[0]).resolve() != root.resolve():
         return None, None
-    status = _git(root, "status", "--porcelain", "--untracked-files=no")
+    status = _git(root, "status", "--porcelain", "--untracked-files=no", "--", ".", f":(exclude){PUBLISHED_RUNS}")
     return found.splitlines()[1], None if status is None else bool(status.strip())
 
 
