@@ -193,8 +193,8 @@ def test_status_table_goes_between_the_markers_and_nowhere_else(tmp_path):
         text
         == f"# Title\n\nintro\n\n{STATUS_START}\n{status_table(judged, 'docs/results.md')}\n{STATUS_END}\n\n## Rest\n"
     )
-    assert "| At gamma 1, MC-LP reaches a higher success rate than MC | paper | doom | **holds** |" in text
-    assert "[doom](docs/results.md#doom-claims) |" in text
+    assert "| At gamma 1, MC-LP reaches a higher success rate than MC | paper | doom | **holds** | 0.004 |" in text
+    assert "[doom](docs/results.md#doom-claims)" in text
     (tmp_path / "plain.md").write_text("no markers\n")
     with pytest.raises(ValueError, match="has no reproduction-status block"):
         write_status(tmp_path / "plain.md", judged)

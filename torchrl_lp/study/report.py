@@ -494,13 +494,16 @@ def _recipe_path_page(runs, rows_by_env) -> str:
 
 
 def status_table(judged: list[dict[str, Any]], link: str) -> str:
-    """The README's "reproduction status" table: claim, source, env, verdict, test, figures, link."""
-    lines = ["| claim | source | env | verdict | test | figures | details |", "|---|---|---|---|---|---|---|"]
+    """The README's short "reproduction status" table: claim, source, env, verdict and the Holm-adjusted p-value,
+    then a line linking each env's claims on the results page (where the figures and tests are)."""
+    lines = ["| claim | source | env | verdict | p (Holm) |", "|---|---|---|---|---|"]
     lines += [
-        f"| {j['claim'].statement} | {_source(j['claim'])} | {j['claim'].env} | **{j['verdict']}** | "
-        f"{_test_text(j)} | {j['figures']} | [{j['claim'].env}]({link}#{j['claim'].env}-claims) |"
+        f"| {j['claim'].statement} | {'paper' if j['claim'].source == 'paper' else 'extension'} | {j['claim'].env} | "
+        f"**{j['verdict']}** | {_p(j.get('p_holm'))} |"
         for j in judged
     ]
+    envs = dict.fromkeys(j["claim"].env for j in judged)
+    lines += ["", "Figures and tests: " + ", ".join(f"[{env}]({link}#{env}-claims)" for env in envs) + "."]
     return "\n".join(lines)
 
 
