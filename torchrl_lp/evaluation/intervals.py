@@ -8,7 +8,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-__all__ = ["BOOTSTRAP_RESAMPLES", "bootstrap_band", "bootstrap_interval", "wilson_interval"]
+__all__ = ["BOOTSTRAP_RESAMPLES", "bootstrap_band", "bootstrap_interval", "valid_counts", "wilson_interval"]
 
 BOOTSTRAP_RESAMPLES = 10_000
 
@@ -78,6 +78,18 @@ def bootstrap_band(
     return low, high
 
 
+def valid_counts(successes, trials) -> bool:
+    """``successes`` of ``trials`` are integers (not bools), ``0 <= successes <= trials`` and ``trials >= 1``."""
+    return (
+        not isinstance(successes, bool)
+        and not isinstance(trials, bool)
+        and int(successes) == successes
+        and int(trials) == trials
+        and 0 <= successes <= trials
+        and trials >= 1
+    )
+
+
 def wilson_interval(successes: int, trials: int, *, confidence: float = 0.95) -> tuple[float, float]:
     """Wilson score interval for a binomial proportion.
 
@@ -96,14 +108,7 @@ def wilson_interval(successes: int, trials: int, *, confidence: float = 0.95) ->
         >>> round(low, 4), round(high, 4)
         (0.4902, 0.9433)
     """
-    if (
-        isinstance(successes, bool)
-        or isinstance(trials, bool)
-        or int(successes) != successes
-        or int(trials) != trials
-        or not 0 <= successes <= trials
-        or trials < 1
-    ):
+    if not valid_counts(successes, trials):
         raise ValueError(WILSON_ARGS_ERR.format(successes=successes, trials=trials))
     if not 0.0 < confidence < 1.0:
         raise ValueError(CONFIDENCE_ERR.format(confidence=confidence))

@@ -15,6 +15,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from torchrl_lp.evaluation.intervals import valid_counts
+
 __all__ = ["ALTERNATIVES", "fisher_exact_test", "holm_adjust", "permutation_test"]
 
 ALTERNATIVES = ("greater", "less")
@@ -110,14 +112,7 @@ def permutation_test(
 
 
 def _check_counts(name: str, successes: int, trials: int) -> None:
-    if (
-        isinstance(successes, bool)
-        or isinstance(trials, bool)
-        or int(successes) != successes
-        or int(trials) != trials
-        or not 0 <= successes <= trials
-        or trials < 1
-    ):
+    if not valid_counts(successes, trials):
         raise ValueError(COUNTS_ERR.format(name=name, successes=successes, trials=trials))
 
 
