@@ -245,18 +245,13 @@ def _test_claim(claim: Claim, by_row: dict[str, list[dict[str, Any]]], tolerance
         )
     if same_behaviour or not treated or not control or len(set(treated + control)) == 1:
         return {**out, "testable": False, "test": claim.test}
+    opposite = "less" if claim.alternative == "greater" else "greater"
     if claim.test == "fisher_optimum":
         counts = (int(sum(treated)), len(treated), int(sum(control)), len(control))
-        opposite = "less" if claim.alternative == "greater" else "greater"
-        p, q = (
-            fisher_exact_test(*counts, alternative=claim.alternative),
-            fisher_exact_test(*counts, alternative=opposite),
-        )
-        return {**out, "testable": True, "p": p, "p_other": q, "test": "Fisher exact, one-sided"}
-    opposite = "less" if claim.alternative == "greater" else "greater"
-    p = permutation_test(treated, control, alternative=claim.alternative)
-    q = permutation_test(treated, control, alternative=opposite)
-    return {**out, "testable": True, "p": p, "p_other": q, "test": "exact permutation, one-sided"}
+        test, name = (lambda side: fisher_exact_test(*counts, alternative=side)), "Fisher exact, one-sided"
+    else:
+        test, name = (lambda side: permutation_test(treated, control, alternative=side)), "exact permutation, one-sided"
+    return {**out, "testable": True, "p": test(claim.alternative), "p_other": test(opposite), "test": name}
 
 
 def _data_after_claim(claim: Claim, runs: list[dict[str, Any]]) -> str:
